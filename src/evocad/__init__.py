@@ -1,0 +1,85 @@
+"""evocad: parametric CAD for 4D-printed, water-activated self-evolving structures.
+
+Implements Raviv et al., "Active Printed Materials for Complex Self-Evolving Deformations": exact B-rep
+primitives (rigid bar, grid node, linear disk stack, bilayer ring, disk-stopped fold joint) sized from a
+calibrated material/printer profile, exported as STEP and 3MF with a material per body.
+
+Units: millimetres and degrees throughout (the paper's Table 1 is read in inches); times in minutes.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from .errors import (
+    CalibrationRangeError,
+    DesignError,
+    EvocadError,
+    ExportError,
+    GeometryError,
+    InfeasibleDesignError,
+    ParameterError,
+    ProfileError,
+    ResolutionError,
+    RingCannotOpenError,
+    StretchLimitError,
+)
+from .model import Assembly, Body, Instance, Part, as_assembly
+from .primitives import Bar, CrossNode, FoldJoint, LinearStretch, RingStretch
+from .profile import Profile, bundled_profiles, load_profile
+
+__version__ = "0.1.0"
+
+_LAZY = {
+    "export_step": ("evocad.export", "export_step"),
+    "export_3mf": ("evocad.export", "export_3mf"),
+    "export_stl_per_material": ("evocad.export", "export_stl_per_material"),
+    "show": ("evocad.viewer", "show"),
+    "hexagon_coupon": ("evocad.coupon", "hexagon_coupon"),
+    "fold_strip_coupon": ("evocad.coupon", "fold_strip_coupon"),
+}
+
+__all__ = [
+    "load_profile",
+    "bundled_profiles",
+    "Profile",
+    "Bar",
+    "CrossNode",
+    "LinearStretch",
+    "RingStretch",
+    "FoldJoint",
+    "Body",
+    "Part",
+    "Instance",
+    "Assembly",
+    "as_assembly",
+    "export_step",
+    "export_3mf",
+    "export_stl_per_material",
+    "show",
+    "hexagon_coupon",
+    "fold_strip_coupon",
+    "EvocadError",
+    "ProfileError",
+    "ParameterError",
+    "ResolutionError",
+    "CalibrationRangeError",
+    "StretchLimitError",
+    "RingCannotOpenError",
+    "GeometryError",
+    "ExportError",
+    "DesignError",
+    "InfeasibleDesignError",
+    "__version__",
+]
+
+
+def __getattr__(name: str) -> Any:  # lazy: exporters and the viewer pull in lib3mf / ocp-vscode
+    if name in _LAZY:
+        import importlib
+
+        mod, attr = _LAZY[name]
+        value = getattr(importlib.import_module(mod), attr)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'evocad' has no attribute {name!r}")
