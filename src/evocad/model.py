@@ -187,8 +187,8 @@ class Assembly:
         return list(seen.values())
 
     def bodies(self) -> list[Body]:
-        """Every body at its world location, as :class:`Body` objects."""
-        return [Body(p.body.name, p.body.material, p.body.solid, p.location) for p in self.placements()]
+        """Every body at its world location, as :class:`Body` objects named by instance path."""
+        return [Body("/".join(p.path[1:]), p.body.material, p.body.solid, p.location) for p in self.placements()]
 
     def count(self) -> dict[str, int]:
         """Instance and body counts (for reports)."""
@@ -280,6 +280,10 @@ def as_assembly(obj: Any, name: str | None = None, profile: "Profile | None" = N
         return a
     if isinstance(obj, Body):
         obj = [obj]
+    if hasattr(obj, "assembly") and callable(obj.assembly):  # coupons, layouts' assemblies
+        a = obj.assembly()
+        if isinstance(a, Assembly):
+            return a
     if hasattr(obj, "part") and callable(obj.part):
         part = obj.part()
         prof = getattr(obj, "profile", None) or profile

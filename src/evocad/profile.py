@@ -249,7 +249,9 @@ def _check_param(name: str, value: float, lo: float | None = None, hi: float | N
     if not math.isfinite(v):
         raise ParameterError(name, v, f"must be finite; valid {_range_text(lo, hi, True)}")
     if (lo is not None and v <= lo) or (hi is not None and v >= hi):
-        raise ParameterError(name, v, f"valid range is {lo:g} < {name} < {hi:g}")
+        lo_t = f"{lo:g} < " if lo is not None else ""
+        hi_t = f" < {hi:g}" if hi is not None else ""
+        raise ParameterError(name, v, f"valid range is {lo_t}{name}{hi_t}")
     return v
 
 

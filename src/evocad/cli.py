@@ -1,0 +1,268 @@
+"""The ``evocad`` command line (also ``python -m evocad``): a thin layer over the Python API.
+
+Bad input prints one line on stderr and exits with status 2, writing nothing.  Outputs are staged and
+moved into the output folder only when the whole job succeeded.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+from .errors import EvocadError
+
+__all__ = ["main", "build_parser"]
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (exit 2)."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+class UsageError(EvocadError):
+    """A bad command line that argparse itself cannot see."""
+
+
+# --------------------------------------------------------------------------------------------------
+# writing a set of outputs
+# --------------------------------------------------------------------------------------------------
+
+
+def write_outputs(obj: Any, outdir: str, stem: str, extra: dict[str, Any] | None = None,
+                  formats: Sequence[str] = ("step", "3mf", "stl"), protect: Sequence[str] = ()) -> list[Path]:
+    """Write ``obj`` as STEP, 3MF and per-material STL (and ``stem.json`` if ``extra``) into ``outdir``."""
+    from .export import export_3mf, export_step, export_stl_per_material
+    from .model import as_assembly
+    from .outputs import staged_outputs
+
+    asm = as_assembly(obj)
+    with staged_outputs(outdir, protect=tuple(protect)) as out:
+        if "step" in formats:
+            export_step(asm, out.path(f"{stem}.step"))
+        if "3mf" in formats:
+            export_3mf(asm, out.path(f"{stem}.3mf"))
+        if "stl" in formats:
+            export_stl_per_material(asm, out.staging, stem=stem)
+        if extra is not None:
+            out.path(f"{stem}.json").write_text(json.dumps(extra, indent=2, default=_json_default) + "\n")
+    return out.committed
+
+
+def _json_default(o: Any) -> Any:
+    import numpy as np
+
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def _print_paths(paths: Sequence[Path]) -> None:
+    for p in paths:
+        print(f"  {p}")
+
+
+# --------------------------------------------------------------------------------------------------
+# commands
+# --------------------------------------------------------------------------------------------------
+
+
+def _cmd_primitive(args: argparse.Namespace) -> int:
+    from . import FoldJoint, LinearStretch, RingStretch, load_profile
+
+    prof = load_profile(args.profile)
+    if args.kind == "linear":
+        prim = LinearStretch.for_extension(args.extension, prof, strain=args.strain, max_length=args.max_length)
+        stem = args.name or f"linear_{prim.extension:.3f}mm"
+    elif args.kind == "ring":
+        prim = RingStretch.for_extension(args.extension, prof)
+        stem = args.name or f"ring_{prim.extension:.3f}mm"
+    else:
+        prim = FoldJoint.for_angle(
+            args.angle, plane_rotation=args.plane_rotation, direction=args.direction, profile=prof,
+            column=args.column, extrapolate=args.extrapolate, bar_length=args.bar_length,
+        )
+        stem = args.name or f"fold_{prim.stop_angle:.2f}deg"
+    info = {"primitive": prim.describe(), "profile": prof.name}
+    paths = write_outputs(prim, args.output, stem, info, protect=_inputs(args))
+    print(f"{prim!r}")
+    _describe_lines(prim.describe())
+    print(f"wrote {len(paths)} files:")
+    _print_paths(paths)
+    return 0
+
+
+def _describe_lines(d: dict[str, Any]) -> None:
+    for k, v in d.items():
+        if k == "kind":
+            continue
+        print(f"  {k:24s} {v:.6g}" if isinstance(v, float) else f"  {k:24s} {v}")
+
+
+def _cmd_coupon(args: argparse.Namespace) -> int:
+    from .coupon import fold_strip_coupon, hexagon_coupon
+    from .profile import load_profile
+
+    prof = load_profile(args.profile)
+    if args.kind == "hexagon":
+        c = hexagon_coupon(prof, side=args.side, angle=args.angle)
+    else:
+        c = fold_strip_coupon(args.distances, prof, bar_length=args.bar_length)
+    info = {"coupon": c.name, "description": c.description, "profile": prof.name,
+            "measurement_sheet": c.measurement_sheet(), **c.meta}
+    paths = write_outputs(c, args.output, c.name, info, protect=_inputs(args))
+    print(c.description)
+    for row in c.measurement_sheet():
+        cal = "" if row["calibrated"] else "  (uncalibrated)"
+        print(f"  joint {row['joint']}: gap {row['gap_mm']:.4f} mm ({row['gap_inch']:.4f} in), "
+              f"predicted {row['predicted_angle_deg']:.2f} deg{cal}")
+    print(f"wrote {len(paths)} files:")
+    _print_paths(paths)
+    return 0
+
+
+def _cmd_profile(args: argparse.Namespace) -> int:
+    from .profile import bundled_profiles, load_profile
+
+    if args.action == "list":
+        for n in bundled_profiles():
+            print(n)
+        return 0
+    prof = load_profile(args.path)
+    s = prof.summary()
+    if args.json:
+        print(json.dumps(s, indent=2))
+        return 0
+    print(f"profile {s['name']}: {s['description']}")
+    print(f"  source            {s['source']}")
+    pr = s["printer"]
+    print(f"  printer           {pr['name']}, {pr['xy_resolution_mm'] * 1000:.1f} um XY, {pr['z_resolution_mm'] * 1000:.1f} um Z")
+    for k, m in s["materials"].items():
+        print(f"  material {k:9s} {m['printer_material']} ({m['color']}, {m['density_g_cm3']} g/cm3, E {m['youngs_modulus_mpa']} MPa)")
+    print(f"  linear            +{s['linear']['extension_per_layer_mm']:.3f} mm per layer, max strain {s['linear']['max_strain']:.0%}")
+    f = s["fold"]
+    print(f"  fold              {f['gaps']} gap(s), stoppers {f['stopper_diameter_mm']} mm; calibrated "
+          f"{f['real_angle_range_deg'][0]:g}..{f['real_angle_range_deg'][1]:g} deg (real), "
+          f"{f['distance_range_mm'][0]:.4f}..{f['distance_range_mm'][1]:.4f} mm")
+    print("    distance (mm)   expected (deg)   real (deg)")
+    for d, e, r in f["table_mm"]:
+        print(f"    {d:12.4f}   {e:14.1f}   {r:10.1f}")
+    k = s["kinetics"]
+    print(f"  kinetics          {k['model']}: tau {k['tau_min']:.3f} min, t0 {k['t0_min']:.3f} min, "
+          f"fit RMS {k['fit_rms_deg']:.2f} deg, 99 % at {k['time_to_99pct_min']:.1f} min")
+    return 0
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from .demo import run_demo
+
+    return run_demo(args.output, profile=args.profile)
+
+
+def _inputs(args: argparse.Namespace) -> list[str]:
+    out = []
+    for key in ("profile", "design"):
+        v = getattr(args, key, None)
+        if v and os.path.isfile(str(v)):
+            out.append(str(v))
+    return out
+
+
+# --------------------------------------------------------------------------------------------------
+# parser
+# --------------------------------------------------------------------------------------------------
+
+_EXTRA_COMMANDS: list[Callable[[Any], None]] = []
+
+
+def register_command(add: Callable[[Any], None]) -> Callable[[Any], None]:
+    """Let other modules add sub-commands (``add(subparsers)``)."""
+    _EXTRA_COMMANDS.append(add)
+    return add
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
+
+    ap = _Parser(prog="evocad", description="Design 4D-printed self-evolving structures (mm, degrees).")
+    ap.add_argument("--version", action="version", version=f"evocad {__version__}")
+    sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    pp = sub.add_parser("primitive", help="build one primitive and export it")
+    psub = pp.add_subparsers(dest="kind", required=True, parser_class=_Parser)
+    for kind, helptext in (("linear", "linear disk stack"), ("ring", "bilayer ring"), ("fold", "disk-stopped fold joint")):
+        q = psub.add_parser(kind, help=helptext)
+        q.add_argument("-o", "--output", required=True, help="output folder")
+        q.add_argument("--profile", default=None, help="bundled profile name or .toml path")
+        q.add_argument("--name", default=None, help="file name stem")
+        if kind in ("linear", "ring"):
+            q.add_argument("--extension", type=float, required=True, help="lengthening on activation (mm)")
+        if kind == "linear":
+            q.add_argument("--strain", type=float, default=None, help="design strain (default: the profile's limit)")
+            q.add_argument("--max-length", type=float, default=None, help="printed length available (mm)")
+        if kind == "fold":
+            q.add_argument("--angle", type=float, required=True, help="angle between the bars after activation (deg)")
+            q.add_argument("--plane-rotation", type=float, default=0.0, help="fold plane rotation about the bar axis (deg)")
+            q.add_argument("--direction", type=int, choices=(1, -1), default=1, help="material order: +1 or -1")
+            q.add_argument("--column", choices=("real", "expected"), default="real", help="Table 1 column")
+            q.add_argument("--extrapolate", action="store_true", help="allow angles outside the calibrated range")
+            q.add_argument("--bar-length", type=float, default=None, help="bar stubs each side (mm; 0 for none)")
+        q.set_defaults(func=_cmd_primitive)
+
+    pc = sub.add_parser("coupon", help="build a calibration coupon")
+    pc.add_argument("kind", nargs="?", choices=("hexagon", "strip"), default="hexagon")
+    pc.add_argument("-o", "--output", required=True, help="output folder")
+    pc.add_argument("--profile", default=None)
+    pc.add_argument("--side", type=float, default=20.0, help="hexagon side (mm)")
+    pc.add_argument("--angle", type=float, default=120.0, help="hexagon joint angle between bars (deg)")
+    pc.add_argument("--distances", type=float, nargs="+", default=None, help="strip: stopper distances (mm)")
+    pc.add_argument("--bar-length", type=float, default=12.0, help="strip: bar length between joints (mm)")
+    pc.set_defaults(func=_cmd_coupon)
+
+    pr = sub.add_parser("profile", help="inspect material/printer profiles")
+    pr.add_argument("action", choices=("show", "list"))
+    pr.add_argument("path", nargs="?", default=None, help="profile name or .toml path (default connex-hydrogel)")
+    pr.add_argument("--json", action="store_true", help="print the summary as JSON")
+    pr.set_defaults(func=_cmd_profile)
+
+    pd = sub.add_parser("demo", help="build the bundled demo outputs")
+    pd.add_argument("-o", "--output", default="out", help="output folder (default out)")
+    pd.add_argument("--profile", default=None)
+    pd.set_defaults(func=_cmd_demo)
+
+    for add in _EXTRA_COMMANDS:
+        add(sub)
+    return ap
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except EvocadError as exc:
+        msg = " ".join(str(exc).split())
+        print(f"evocad: error: {msg}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("evocad: interrupted; nothing written", file=sys.stderr)
+        return 130
+    except Exception as exc:  # a bug: say so in one line, full traceback with EVOCAD_DEBUG=1
+        if os.environ.get("EVOCAD_DEBUG"):
+            raise
+        print(f"evocad: internal error: {type(exc).__name__}: {exc} (set EVOCAD_DEBUG=1 for a traceback)", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

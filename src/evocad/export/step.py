@@ -1,0 +1,410 @@
+"""STEP export (AP214 or AP242) through OCCT's XDE document and ``STEPCAFControl_Writer``, and read-back.
+
+File structure (mirrors :mod:`evocad.model`; units millimetres):
+
+* one *product* per distinct body solid (the prototype shared by every instance), named after the first
+  body that uses it, carrying the body's sRGB colour (surface style) and its material;
+* one *product* (an assembly) per distinct :class:`~evocad.model.Part`, named after the part, with one
+  component (``NEXT_ASSEMBLY_USAGE_OCCURRENCE`` + placement) per body, named after the body;
+* one *product* per distinct (sub-)assembly, with one component per instance, named after the instance.
+
+So the file grows with the number of distinct solids plus one small occurrence record per placement.
+
+Materials
+---------
+Each body product gets an XCAF material (``XCAFDoc_MaterialTool``): *name* = the profile's material key
+(``rigid``/``expanding``), *description* = ``printer_material``, *density* in g/cm^3.  OCCT's STEP writer
+(material mode, on by default) writes it as the AP214 "material property" pattern: a
+``PROPERTY_DEFINITION('material property','material name', <product definition>)`` pointing at a
+``DESCRIPTIVE_REPRESENTATION_ITEM(<key>, <printer material>)``, and a ``'density'`` property holding a
+``MEASURE_REPRESENTATION_ITEM('density', POSITIVE_RATIO_MEASURE(<g/cm^3>), <unit>)``.  OCCT 7.9 writes
+that unit as g^3 * cm^2 (hard-coded exponents 3 and 2); :func:`export_step` corrects the two
+``DERIVED_UNIT_ELEMENT`` exponents to g^1 * cm^-3 in the STEP model before writing.  OCCT's reader
+(``STEPCAFControl_Reader`` with material mode) reads both versions back to the same XCAF material.
+
+Colours: OCCT's ``Quantity_Color`` stores linear RGB; evocad builds it with ``Quantity_TOC_sRGB`` from the
+profile's hex colour, and the writer puts those sRGB values into ``COLOUR_RGB``.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any, Iterator, Literal
+
+import numpy as np
+
+from ..errors import EvocadError, ExportError, ParameterError
+from ..model import Assembly
+from ._atomic import atomic_output, check_destination
+from ._common import collect, materials_of, resolve, solid_key
+
+__all__ = ["export_step", "read_step", "SCHEMAS", "step_schema"]
+
+#: User-facing schema names and the ``write.step.schema`` values OCCT expects for them.
+SCHEMAS: dict[str, str] = {"AP214": "AP214IS", "AP242": "AP242DIS"}
+
+Schema = Literal["AP214", "AP242"]
+
+# Interface_Static is process-global: hold this lock from setting the parameters until the file is written.
+_STATIC_LOCK = threading.RLock()
+
+_DENSITY_NAME = "density"
+_DENSITY_TYPE = "POSITIVE_RATIO_MEASURE"
+
+
+# --------------------------------------------------------------------------------------------------
+# Small OCP helpers
+# --------------------------------------------------------------------------------------------------
+
+
+@contextmanager
+def _quiet_occt() -> Iterator[None]:
+    """Silence OCCT's default messenger (transfer statistics on stdout) for the block, then restore it."""
+    from OCP.Message import Message, Message_Gravity
+
+    saved = []
+    for p in Message.DefaultMessenger_s().Printers():
+        saved.append((p, p.GetTraceLevel()))
+        p.SetTraceLevel(Message_Gravity.Message_Fail)
+    try:
+        yield
+    finally:
+        for p, level in saved:
+            p.SetTraceLevel(level)
+
+
+def _new_document():
+    from OCP.TCollection import TCollection_ExtendedString
+    from OCP.TDocStd import TDocStd_Document
+    from OCP.UnitsMethods import UnitsMethods_LengthUnit
+    from OCP.XCAFApp import XCAFApp_Application
+    from OCP.XCAFDoc import XCAFDoc_DocumentTool
+
+    app = XCAFApp_Application.GetApplication_s()
+    doc = TDocStd_Document(TCollection_ExtendedString("MDTV-XCAF"))
+    app.InitDocument(doc)
+    XCAFDoc_DocumentTool.SetLengthUnit_s(doc, 1.0, UnitsMethods_LengthUnit.UnitsMethods_LengthUnit_Millimeter)
+    return doc
+
+
+def _set_name(label: Any, name: str) -> None:
+    from OCP.TCollection import TCollection_ExtendedString
+    from OCP.TDataStd import TDataStd_Name
+
+    TDataStd_Name.Set_s(label, TCollection_ExtendedString(name, True))
+
+
+def _get_name(label: Any) -> str:
+    from OCP.TDataStd import TDataStd_Name
+
+    attr = TDataStd_Name()
+    if label.FindAttribute(TDataStd_Name.GetID_s(), attr):
+        return attr.Get().ToExtString()
+    return ""
+
+
+def _srgb_color(hex_color: str):
+    from OCP.Quantity import Quantity_Color, Quantity_TypeOfColor
+
+    s = hex_color.lstrip("#")
+    r, g, b = (int(s[i : i + 2], 16) / 255.0 for i in (0, 2, 4))
+    return Quantity_Color(r, g, b, Quantity_TypeOfColor.Quantity_TOC_sRGB)
+
+
+def _hex_of(color: Any) -> str:
+    from OCP.Quantity import Quantity_TypeOfColor
+
+    r, g, b = color.Values(Quantity_TypeOfColor.Quantity_TOC_sRGB)
+    return "#" + "".join(f"{min(255, max(0, round(c * 255))):02x}" for c in (r, g, b))
+
+
+def step_schema(schema: str) -> str:
+    """OCCT ``write.step.schema`` value for ``"AP214"`` or ``"AP242"`` (raises ParameterError otherwise)."""
+    if not isinstance(schema, str) or schema.upper() not in SCHEMAS:
+        raise ParameterError("schema", schema, f"must be one of {', '.join(repr(s) for s in SCHEMAS)}")
+    return SCHEMAS[schema.upper()]
+
+
+# --------------------------------------------------------------------------------------------------
+# Building the XDE document
+# --------------------------------------------------------------------------------------------------
+
+
+def _build_document(asm: Assembly):
+    """An XCAF document holding ``asm``: products per distinct solid / part / assembly, components per placement."""
+    from OCP.TCollection import TCollection_HAsciiString
+    from OCP.TopLoc import TopLoc_Location
+    from OCP.XCAFDoc import XCAFDoc_ColorType, XCAFDoc_DocumentTool
+
+    mats = materials_of(asm)
+    protos = collect(asm)
+    doc = _new_document()
+    main = doc.Main()
+    st = XCAFDoc_DocumentTool.ShapeTool_s(main)
+    ct = XCAFDoc_DocumentTool.ColorTool_s(main)
+    mt = XCAFDoc_DocumentTool.MaterialTool_s(main)
+
+    mat_labels = {}
+    colors = {}
+    for key, m in mats.items():
+        mat_labels[key] = mt.AddMaterial(
+            TCollection_HAsciiString(m.key), TCollection_HAsciiString(m.printer_material), float(m.density),
+            TCollection_HAsciiString(_DENSITY_NAME), TCollection_HAsciiString(_DENSITY_TYPE),
+        )
+        colors[key] = _srgb_color(m.color)
+
+    solid_labels = {}
+    for key, body in protos.solids.items():
+        shape = body.solid.wrapped
+        bare = shape.Located(TopLoc_Location()) if not shape.Location().IsIdentity() else shape
+        lab = st.AddShape(bare, False, False)
+        _set_name(lab, body.name)
+        ct.SetColor(lab, colors[body.material], XCAFDoc_ColorType.XCAFDoc_ColorSurf)
+        mt.SetMaterial(lab, mat_labels[body.material])
+        solid_labels[key] = lab
+
+    part_labels = {}
+    for pid, part in protos.parts.items():
+        lab = st.NewShape()
+        _set_name(lab, part.name)
+        for b in part.bodies:
+            loc = b.location.wrapped.Multiplied(b.solid.wrapped.Location())
+            comp = st.AddComponent(lab, solid_labels[solid_key(b)], loc)
+            _set_name(comp, b.name)
+        part_labels[pid] = lab
+
+    asm_labels = {}
+    for aid, a in protos.assemblies.items():  # children first
+        lab = st.NewShape()
+        _set_name(lab, a.name)
+        for inst in a.instances:
+            child = asm_labels[id(inst.item)] if isinstance(inst.item, Assembly) else part_labels[id(inst.item)]
+            comp = st.AddComponent(lab, child, inst.location.wrapped)
+            _set_name(comp, inst.name)
+        asm_labels[aid] = lab
+    st.UpdateAssemblies()
+    return doc
+
+
+def _fix_density_units(model: Any) -> int:
+    """Set the density unit OCCT writes (g^3 cm^2) to g cm^-3; returns the number of units corrected."""
+    from OCP.StepBasic import StepBasic_DerivedUnit, StepBasic_SiUnitAndLengthUnit, StepBasic_SiUnitAndMassUnit
+
+    fixed = 0
+    for i in range(1, model.NbEntities() + 1):
+        ent = model.Value(i)
+        if not isinstance(ent, StepBasic_DerivedUnit):
+            continue
+        els = ent.Elements()
+        kinds = []
+        for k in range(els.Lower(), els.Upper() + 1):
+            el = els.Value(k)
+            u = el.Unit()
+            kinds.append((el, isinstance(u, StepBasic_SiUnitAndMassUnit), isinstance(u, StepBasic_SiUnitAndLengthUnit)))
+        if len(kinds) == 2 and sum(m for _, m, _ in kinds) == 1 and sum(ln for _, _, ln in kinds) == 1:
+            for el, is_mass, _ in kinds:
+                el.SetExponent(1.0 if is_mass else -3.0)
+            fixed += 1
+    return fixed
+
+
+def _set_header(model: Any, file_name: str, asm_name: str) -> None:
+    from OCP.APIHeaderSection import APIHeaderSection_MakeHeader
+    from OCP.TCollection import TCollection_HAsciiString
+
+    from .. import __version__
+
+    h = APIHeaderSection_MakeHeader(model)
+    h.SetName(TCollection_HAsciiString(file_name))
+    h.SetOriginatingSystem(TCollection_HAsciiString(f"evocad {__version__}"))
+    h.SetDescriptionValue(1, TCollection_HAsciiString(asm_name))
+    h.SetAuthorValue(1, TCollection_HAsciiString(""))
+    h.SetOrganizationValue(1, TCollection_HAsciiString(""))
+
+
+def _write_file(writer: Any, tmp: Path) -> None:
+    """Write the transferred model to ``tmp`` (separate so tests can inject a failure)."""
+    from OCP.IFSelect import IFSelect_ReturnStatus
+
+    status = writer.Write(os.fspath(tmp))
+    if status != IFSelect_ReturnStatus.IFSelect_RetDone:
+        raise ExportError(f"OCCT STEP writer returned {status.name}")
+
+
+def export_step(obj: Any, path: "str | os.PathLike[str]", schema: Schema = "AP214") -> Path:
+    """Write ``obj`` as a STEP file with names, colours, materials and shared prototypes.
+
+    ``obj``: a primitive, :class:`~evocad.model.Part`, :class:`~evocad.model.Body`, list of bodies or
+    :class:`~evocad.model.Assembly`.  ``schema``: ``"AP214"`` (``AUTOMOTIVE_DESIGN``) or ``"AP242"``
+    (``AP242_MANAGED_MODEL_BASED_3D_ENGINEERING``).  Units: millimetres.  The write is atomic: on failure
+    nothing new is left at ``path`` and a previous file there is kept.  Returns the path written.
+
+    Raises :class:`~evocad.errors.ParameterError` for an unknown schema and
+    :class:`~evocad.errors.ExportError` (naming the path and the cause) if the file cannot be written,
+    including when ``path``'s directory does not exist.
+    """
+    from OCP.Interface import Interface_Static
+    from OCP.STEPCAFControl import STEPCAFControl_Controller, STEPCAFControl_Writer
+    from OCP.STEPControl import STEPControl_StepModelType
+
+    occt_schema = step_schema(schema)
+    dest = check_destination(path)
+    asm = resolve(obj)
+    try:
+        doc = _build_document(asm)
+    except EvocadError:
+        raise
+    except Exception as exc:  # OCCT failure while building the document
+        raise ExportError(f"cannot write {dest}: building the STEP document failed: {exc}") from exc
+    with _STATIC_LOCK, _quiet_occt():
+        STEPCAFControl_Controller.Init_s()
+        ok = Interface_Static.SetCVal_s("write.step.schema", occt_schema)
+        ok &= Interface_Static.SetCVal_s("write.step.unit", "MM")
+        ok &= Interface_Static.SetIVal_s("write.step.assembly", 1)  # always write assemblies as assemblies
+        if not ok:
+            raise ExportError(f"cannot write {dest}: OCCT rejected the STEP write parameters (schema {occt_schema})")
+        writer = STEPCAFControl_Writer()
+        writer.SetNameMode(True)
+        writer.SetColorMode(True)
+        writer.SetMaterialMode(True)
+        writer.SetLayerMode(False)
+        writer.SetPropsMode(False)
+        with atomic_output(dest) as tmp:
+            if not writer.Transfer(doc, STEPControl_StepModelType.STEPControl_AsIs):
+                raise ExportError(f"cannot write {dest}: OCCT could not transfer the document to STEP")
+            model = writer.ChangeWriter().Model()
+            _fix_density_units(model)
+            _set_header(model, dest.name, asm.name)
+            _write_file(writer, tmp)
+    return dest
+
+
+# --------------------------------------------------------------------------------------------------
+# Reading back
+# --------------------------------------------------------------------------------------------------
+
+
+def _material_of(label: Any) -> "dict[str, Any] | None":
+    from OCP.TDataStd import TDataStd_TreeNode
+    from OCP.XCAFDoc import XCAFDoc, XCAFDoc_Material
+
+    node = TDataStd_TreeNode()
+    if not label.FindAttribute(XCAFDoc.MaterialRefGUID_s(), node) or not node.HasFather():
+        return None
+    mat = XCAFDoc_Material()
+    if not node.Father().Label().FindAttribute(XCAFDoc_Material.GetID_s(), mat):
+        return None
+    name = mat.GetName()
+    desc = mat.GetDescription()
+    dens = mat.GetDensity()
+    return {
+        "name": name.ToCString() if name is not None else "",
+        "description": desc.ToCString() if desc is not None else "",
+        "density": float(dens) if dens and dens > 0 else None,
+    }
+
+
+def _color_of(labels: list[Any]) -> "str | None":
+    from OCP.Quantity import Quantity_Color
+    from OCP.XCAFDoc import XCAFDoc_ColorTool, XCAFDoc_ColorType
+
+    for lab in labels:
+        for kind in (XCAFDoc_ColorType.XCAFDoc_ColorSurf, XCAFDoc_ColorType.XCAFDoc_ColorGen):
+            c = Quantity_Color()
+            if XCAFDoc_ColorTool.GetColor_s(lab, kind, c):
+                return _hex_of(c)
+    return None
+
+
+def read_step(path: "str | os.PathLike[str]") -> list[dict[str, Any]]:
+    """Read a STEP file through OCCT XDE and list its placed solids.
+
+    One dict per placed solid, depth first: ``name`` (the instance name of the solid, else its product
+    name), ``product`` (product name), ``material`` (material name or None), ``material_description``,
+    ``density`` (g/cm^3 or None), ``color`` (sRGB hex or None), ``volume`` (mm^3), ``path`` (tuple of
+    names from the root product down to the solid) and ``matrix`` (4x4 world placement, mm).
+
+    Raises :class:`~evocad.errors.ExportError` if the file cannot be read.
+    """
+    from OCP.BRepGProp import BRepGProp
+    from OCP.GProp import GProp_GProps
+    from OCP.IFSelect import IFSelect_ReturnStatus
+    from OCP.STEPCAFControl import STEPCAFControl_Reader
+    from OCP.TDF import TDF_Label, TDF_LabelSequence
+    from OCP.TopAbs import TopAbs_SOLID
+    from OCP.TopExp import TopExp_Explorer
+    from OCP.TopLoc import TopLoc_Location
+    from OCP.XCAFDoc import XCAFDoc_DocumentTool, XCAFDoc_ShapeTool
+
+    p = Path(os.fspath(path))
+    if not p.is_file():
+        raise ExportError(f"cannot read {p}: no such file")
+    doc = _new_document()
+    with _STATIC_LOCK, _quiet_occt():
+        reader = STEPCAFControl_Reader()
+        reader.SetNameMode(True)
+        reader.SetColorMode(True)
+        reader.SetMatMode(True)
+        reader.SetLayerMode(False)
+        status = reader.ReadFile(os.fspath(p))
+        if status != IFSelect_ReturnStatus.IFSelect_RetDone:
+            raise ExportError(f"cannot read {p}: OCCT STEP reader returned {status.name}")
+        if not reader.Transfer(doc):
+            raise ExportError(f"cannot read {p}: OCCT could not transfer the STEP data")
+    main = doc.Main()
+    st = XCAFDoc_DocumentTool.ShapeTool_s(main)
+
+    out: list[dict[str, Any]] = []
+
+    def matrix(loc: Any) -> np.ndarray:
+        t = loc.Transformation()
+        m = np.eye(4)
+        for i in range(3):
+            for j in range(4):
+                m[i, j] = t.Value(i + 1, j + 1)
+        return m
+
+    def walk(label: Any, loc: Any, names: tuple[str, ...], inst: Any) -> None:
+        if XCAFDoc_ShapeTool.IsAssembly_s(label):
+            comps = TDF_LabelSequence()
+            XCAFDoc_ShapeTool.GetComponents_s(label, comps, False)
+            for i in range(1, comps.Length() + 1):
+                c = comps.Value(i)
+                ref = TDF_Label()
+                if not XCAFDoc_ShapeTool.GetReferredShape_s(c, ref):
+                    continue
+                cloc = loc.Multiplied(XCAFDoc_ShapeTool.GetLocation_s(c))
+                walk(ref, cloc, names + (_get_name(c) or _get_name(ref),), c)
+            return
+        shape = XCAFDoc_ShapeTool.GetShape_s(label)
+        if shape.IsNull():
+            return
+        mat = _material_of(label) or (_material_of(inst) if inst is not None else None)
+        color = _color_of([lab for lab in (inst, label) if lab is not None])
+        exp = TopExp_Explorer(shape, TopAbs_SOLID)
+        while exp.More():
+            solid = exp.Current().Moved(loc)
+            exp.Next()
+            props = GProp_GProps()
+            BRepGProp.VolumeProperties_s(solid, props)
+            out.append({
+                "name": names[-1] if names else _get_name(label),
+                "product": _get_name(label),
+                "material": mat["name"] if mat else None,
+                "material_description": mat["description"] if mat else None,
+                "density": mat["density"] if mat else None,
+                "color": color,
+                "volume": float(props.Mass()),
+                "path": names,
+                "matrix": matrix(solid.Location()),
+            })
+
+    free = TDF_LabelSequence()
+    st.GetFreeShapes(free)
+    for i in range(1, free.Length() + 1):
+        lab = free.Value(i)
+        walk(lab, TopLoc_Location(), (_get_name(lab),), None)
+    return out

@@ -1,0 +1,338 @@
+"""3MF export through lib3mf (one material per body), and read-back with lib3mf's strict reader.
+
+File structure (unit: millimetre):
+
+* one ``<basematerials>`` group holding every material of the assembly's profile, named by key
+  (``rigid``, ``expanding``) with ``displaycolor`` from the profile's sRGB colour;
+* one *mesh object* per distinct body solid (the prototype shared by all instances), tessellated once
+  (:func:`evocad.export.mesh.mesh_solid`), welded and closed, with its material as the object-level
+  property (``pid``/``pindex``), named after the first body that uses it;
+* one *components object* per distinct :class:`~evocad.model.Part`, named after the part, with one
+  component per body (transform = the body's location in the part);
+* one root *components object* named after the assembly, with one component per placed part (transform
+  = the part instance's world location; nested sub-assemblies are flattened into it);
+* exactly one *build item*: the root object, identity transform.
+
+So the mesh data grows with the number of distinct solids; each placement adds one ``<component>``
+line.  A single build item keeps the assembly one object in slicers: PrusaSlicer 2.5 loads it as one
+object with one part (volume) per placed body, drops it onto the bed as a whole and never arranges the
+parts apart.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import threading
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import EvocadError, ExportError
+from ..model import Assembly, location_matrix
+from ._atomic import atomic_output, check_destination
+from ._common import collect, materials_of, part_instances, resolve, solid_key
+from .mesh import mesh_solid
+
+__all__ = ["export_3mf", "read_3mf"]
+
+_WRAPPER: Any = None
+_WRAPPER_LOCK = threading.Lock()
+
+
+def _lib3mf():
+    try:
+        import lib3mf
+    except ImportError as exc:  # pragma: no cover - lib3mf is a dependency
+        raise ExportError(f"3MF export needs the 'lib3mf' package: {exc}") from None
+    return lib3mf
+
+
+def _wrapper():
+    """The process-wide lib3mf wrapper (loading the shared library once)."""
+    global _WRAPPER
+    with _WRAPPER_LOCK:
+        if _WRAPPER is None:
+            _WRAPPER = _lib3mf().get_wrapper()
+        return _WRAPPER
+
+
+def _transform(m: np.ndarray):
+    """lib3mf Transform of a 4x4 column-vector matrix (3MF stores the transpose, row-vector convention)."""
+    lib3mf = _lib3mf()
+    t = lib3mf.Transform()
+    for i in range(3):
+        for j in range(3):
+            t.Fields[i][j] = float(m[j, i])
+    for j in range(3):
+        t.Fields[3][j] = float(m[j, 3])
+    return t
+
+
+def _matrix(t: Any) -> np.ndarray:
+    """4x4 column-vector matrix of a lib3mf Transform."""
+    m = np.eye(4)
+    for i in range(3):
+        for j in range(3):
+            m[j, i] = t.Fields[i][j]
+    for j in range(3):
+        m[j, 3] = t.Fields[3][j]
+    return m
+
+
+def _set_geometry(mesh_object: Any, vertices: np.ndarray, triangles: np.ndarray) -> None:
+    """Hand the arrays to lib3mf in one call, without building per-vertex Python structures.
+
+    The generated binding's ``SetGeometry`` copies each vertex into a ctypes structure in a Python loop;
+    this passes pointers into contiguous float32 / uint32 numpy buffers (whose memory layout is exactly
+    lib3mf's packed ``Position``/``Triangle`` arrays) to the same C function.
+    """
+    lib3mf = _lib3mf()
+    v = np.ascontiguousarray(vertices, dtype=np.float32)
+    t = np.ascontiguousarray(triangles, dtype=np.uint32)
+    w = mesh_object._wrapper
+    fn = getattr(w.lib, "lib3mf_meshobject_setgeometry", None)
+    if fn is None:  # pragma: no cover - other binding versions: slow but correct
+        mesh_object.SetGeometry([lib3mf.Position((ctypes.c_float * 3)(*p)) for p in v],
+                                [lib3mf.Triangle((ctypes.c_uint32 * 3)(*q)) for q in t])
+        return
+    w.checkError(mesh_object, fn(
+        mesh_object._handle,
+        ctypes.c_uint64(len(v)), v.ctypes.data_as(ctypes.POINTER(lib3mf.Position)),
+        ctypes.c_uint64(len(t)), t.ctypes.data_as(ctypes.POINTER(lib3mf.Triangle)),
+    ))
+
+
+def _get_geometry(mesh_object: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices (float64 (n, 3), mm) and triangles (int64 (m, 3)) of a lib3mf mesh object, in bulk."""
+    lib3mf = _lib3mf()
+    w = mesh_object._wrapper
+    n = mesh_object.GetVertexCount()
+    m = mesh_object.GetTriangleCount()
+    v = np.zeros((n, 3), dtype=np.float32)
+    t = np.zeros((m, 3), dtype=np.uint32)
+    needed = ctypes.c_uint64(0)
+    w.checkError(mesh_object, w.lib.lib3mf_meshobject_getvertices(
+        mesh_object._handle, ctypes.c_uint64(n), ctypes.byref(needed), v.ctypes.data_as(ctypes.POINTER(lib3mf.Position))))
+    w.checkError(mesh_object, w.lib.lib3mf_meshobject_gettriangleindices(
+        mesh_object._handle, ctypes.c_uint64(m), ctypes.byref(needed), t.ctypes.data_as(ctypes.POINTER(lib3mf.Triangle))))
+    return v.astype(np.float64), t.astype(np.int64)
+
+
+def _rgba(hex_color: str) -> tuple[int, int, int, int]:
+    s = hex_color.lstrip("#")
+    return int(s[0:2], 16), int(s[2:4], 16), int(s[4:6], 16), 255
+
+
+def _build_model(asm: Assembly, tolerance: float, angular_tolerance: float):
+    from .. import __version__
+
+    lib3mf = _lib3mf()
+    wrapper = _wrapper()
+    mats = materials_of(asm)
+    protos = collect(asm)
+    # mesh first: invalid tolerances or meshing failures surface before lib3mf work
+    meshes = {key: mesh_solid(b.solid, tolerance, angular_tolerance) for key, b in protos.solids.items()}
+
+    model = wrapper.CreateModel()
+    model.SetUnit(lib3mf.ModelUnit.MilliMeter)
+    meta = model.GetMetaDataGroup()
+    meta.AddMetaData("", "Title", asm.name, "xs:string", False)
+    meta.AddMetaData("", "Application", f"evocad {__version__}", "xs:string", False)
+
+    group = model.AddBaseMaterialGroup()
+    pids = {key: group.AddMaterial(m.key, wrapper.RGBAToColor(*_rgba(m.color))) for key, m in mats.items()}
+    gid = group.GetUniqueResourceID()
+
+    mesh_objects = {}
+    for key, body in protos.solids.items():
+        v, t = meshes[key]
+        mo = model.AddMeshObject()
+        mo.SetName(body.name)
+        mo.SetType(lib3mf.ObjectType.Model)
+        _set_geometry(mo, v, t)
+        mo.SetObjectLevelProperty(gid, pids[body.material])
+        mesh_objects[key] = mo
+
+    part_objects = {}
+    for pid, part in protos.parts.items():
+        co = model.AddComponentsObject()
+        co.SetName(part.name)
+        for b in part.bodies:
+            co.AddComponent(mesh_objects[solid_key(b)], _transform(location_matrix(b.location)))
+        part_objects[pid] = co
+
+    root = model.AddComponentsObject()
+    root.SetName(asm.name)
+    n = 0
+    for part, world, _path in part_instances(asm):
+        root.AddComponent(part_objects[id(part)], _transform(world))
+        n += 1
+    if n == 0:
+        raise ExportError(f"cannot export {asm.name!r}: the assembly places no parts")
+    model.AddBuildItem(root, wrapper.GetIdentityTransform())
+    return model
+
+
+def _write_file(model: Any, tmp: Path) -> None:
+    """Write the model to ``tmp`` (separate so tests can inject a failure)."""
+    writer = model.QueryWriter("3mf")
+    writer.WriteToFile(os.fspath(tmp))
+
+
+def export_3mf(obj: Any, path: "str | os.PathLike[str]", *, tolerance: float = 0.01,
+               angular_tolerance: float = 0.2) -> Path:
+    """Write ``obj`` as a 3MF file: one material per body, shared meshes, one build item.
+
+    ``tolerance`` is the absolute linear mesh deflection in mm, ``angular_tolerance`` the angular one in
+    radians.  Geometry is written where it is (no lifting onto z = 0; slicers place the object on the bed).
+    The write is atomic: on failure nothing new is left at ``path`` and a previous file there is kept.
+    Returns the path written.  Raises :class:`~evocad.errors.ExportError` naming the path and the cause,
+    :class:`~evocad.errors.ParameterError` for a non-positive tolerance.
+    """
+    dest = check_destination(path)
+    asm = resolve(obj)
+    try:
+        model = _build_model(asm, tolerance, angular_tolerance)
+    except EvocadError:
+        raise
+    except Exception as exc:
+        raise ExportError(f"cannot write {dest}: building the 3MF model failed: {exc}") from exc
+    with atomic_output(dest) as tmp:
+        _write_file(model, tmp)
+    return dest
+
+
+# --------------------------------------------------------------------------------------------------
+# Reading back
+# --------------------------------------------------------------------------------------------------
+
+
+def _read_model(path: Path, strict: bool) -> tuple[Any, list[tuple[int, str]]]:
+    wrapper = _wrapper()
+    model = wrapper.CreateModel()
+    reader = model.QueryReader("3mf")
+    reader.SetStrictModeActive(strict)
+    reader.ReadFromFile(os.fspath(path))
+    warnings = [reader.GetWarning(i) for i in range(reader.GetWarningCount())]
+    return model, warnings
+
+
+def read_3mf(path: "str | os.PathLike[str]", *, geometry: bool = False) -> dict[str, Any]:
+    """Read a 3MF file with lib3mf and describe it.
+
+    First reads in lib3mf's strict mode; ``strict`` is True when that succeeded with no warnings (the
+    strict-mode error, if any, is in ``strict_error`` and the file is then read leniently).  Returns::
+
+        {"path", "unit", "strict", "strict_error", "warnings": [(code, text)], "metadata": {name: value},
+         "material_groups": [{"id", "materials": [{"pindex", "name", "color"}]}],
+         "objects": {id: {"id", "name", "type": "mesh" | "components", "material": name | None,
+                          "vertices": n, "triangles": m, "components": [(object id, 4x4)],
+                          "mesh": (vertices, triangles) if geometry}},
+         "build_items": [{"object": id, "transform": 4x4}],
+         "placements": [{"object": id, "name", "material", "matrix": 4x4}]}
+
+    ``placements`` lists every mesh object at its world transform (build item times component
+    transforms).  Units: millimetres.  Raises :class:`~evocad.errors.ExportError` if the file cannot be read.
+    """
+    lib3mf = _lib3mf()
+    p = Path(os.fspath(path))
+    if not p.is_file():
+        raise ExportError(f"cannot read {p}: no such file")
+    strict_error = None
+    try:
+        model, warnings = _read_model(p, True)
+    except lib3mf.ELib3MFException as exc:
+        strict_error = str(exc)
+        try:
+            model, warnings = _read_model(p, False)
+        except lib3mf.ELib3MFException as exc2:
+            raise ExportError(f"cannot read {p}: {exc2}") from None
+    wrapper = _wrapper()
+
+    unit = model.GetUnit()
+    meta = {}
+    mg = model.GetMetaDataGroup()
+    for i in range(mg.GetMetaDataCount()):
+        md = mg.GetMetaData(i)
+        meta[md.GetName()] = md.GetValue()
+
+    groups = []
+    mat_names: dict[tuple[int, int], str] = {}
+    it = model.GetBaseMaterialGroups()
+    while it.MoveNext():
+        g = it.GetCurrentBaseMaterialGroup()
+        gid = g.GetUniqueResourceID()
+        entries = []
+        for pid in g.GetAllPropertyIDs():
+            r, gg, b, a = wrapper.ColorToRGBA(g.GetDisplayColor(pid))
+            name = g.GetName(pid)
+            entries.append({"pindex": pid, "name": name, "color": f"#{r:02x}{gg:02x}{b:02x}", "alpha": a})
+            mat_names[(gid, pid)] = name
+        groups.append({"id": gid, "materials": entries})
+
+    objects: dict[int, dict[str, Any]] = {}
+    it = model.GetObjects()
+    while it.MoveNext():
+        o = it.GetCurrentObject()
+        oid = o.GetUniqueResourceID()
+        entry: dict[str, Any] = {"id": oid, "name": o.GetName(), "material": None, "components": []}
+        if o.IsMeshObject():
+            mo = model.GetMeshObjectByID(oid)
+            entry["type"] = "mesh"
+            entry["vertices"] = mo.GetVertexCount()
+            entry["triangles"] = mo.GetTriangleCount()
+            gid, pid, has = mo.GetObjectLevelProperty()
+            if has:
+                entry["material"] = mat_names.get((gid, pid), f"<resource {gid} index {pid}>")
+            if geometry:
+                entry["mesh"] = _get_geometry(mo)
+        elif o.IsComponentsObject():
+            co = model.GetComponentsObjectByID(oid)
+            entry["type"] = "components"
+            entry["vertices"] = entry["triangles"] = 0
+            for k in range(co.GetComponentCount()):
+                c = co.GetComponent(k)
+                m = _matrix(c.GetTransform()) if c.HasTransform() else np.eye(4)
+                entry["components"].append((c.GetObjectResourceID(), m))
+        else:  # pragma: no cover - other object kinds (e.g. beam lattices) are not written by evocad
+            entry["type"] = "other"
+            entry["vertices"] = entry["triangles"] = 0
+        objects[oid] = entry
+
+    items = []
+    it = model.GetBuildItems()
+    while it.MoveNext():
+        bi = it.GetCurrent()
+        m = _matrix(bi.GetObjectTransform()) if bi.HasObjectTransform() else np.eye(4)
+        items.append({"object": bi.GetObjectResourceID(), "transform": m})
+
+    placements: list[dict[str, Any]] = []
+
+    def flatten(oid: int, m: np.ndarray, depth: int) -> None:
+        if depth > 64:
+            raise ExportError(f"cannot read {p}: components nest deeper than 64 levels (a cycle?)")
+        o = objects.get(oid)
+        if o is None:
+            return
+        if o["type"] == "mesh":
+            placements.append({"object": oid, "name": o["name"], "material": o["material"], "matrix": m})
+        for cid, cm in o["components"]:
+            flatten(cid, m @ cm, depth + 1)
+
+    for bi in items:
+        flatten(bi["object"], bi["transform"], 0)
+
+    return {
+        "path": str(p),
+        "unit": getattr(unit, "name", str(unit)),
+        "strict": strict_error is None and not warnings,
+        "strict_error": strict_error,
+        "warnings": warnings,
+        "metadata": meta,
+        "material_groups": groups,
+        "objects": objects,
+        "build_items": items,
+        "placements": placements,
+    }

@@ -1,0 +1,95 @@
+"""All-or-nothing output: files are written into a staging folder and moved into place only on success.
+
+A failed job leaves neither partial files nor an empty output folder behind, and never touches a file
+it was not asked to write.  Single files are written with :func:`atomic_write` (temporary file in the
+same folder, then :func:`os.replace`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Callable, Iterator
+
+from .errors import ExportError
+
+__all__ = ["staged_outputs", "atomic_write", "atomic_write_text", "StagedOutputs"]
+
+
+def atomic_write(path: "str | os.PathLike[str]", write: Callable[[Path], None]) -> Path:
+    """Call ``write(tmp_path)`` then move the result to ``path``; on failure no file is left behind."""
+    dest = Path(path)
+    parent = dest.parent if str(dest.parent) else Path(".")
+    if not parent.is_dir():
+        raise ExportError(f"cannot write {dest}: folder {parent} does not exist")
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=".tmp", dir=parent)
+    os.close(fd)
+    tmp = Path(tmp_name)
+    try:
+        write(tmp)
+        if not tmp.exists() or tmp.stat().st_size == 0:
+            raise ExportError(f"cannot write {dest}: the writer produced no data")
+        os.replace(tmp, dest)
+    except ExportError:
+        tmp.unlink(missing_ok=True)
+        raise
+    except Exception as exc:
+        tmp.unlink(missing_ok=True)
+        raise ExportError(f"cannot write {dest}: {type(exc).__name__}: {exc}") from exc
+    return dest
+
+
+def atomic_write_text(path: "str | os.PathLike[str]", text: str) -> Path:
+    return atomic_write(path, lambda p: p.write_text(text, encoding="utf-8"))
+
+
+class StagedOutputs:
+    """A staging folder whose files are committed to ``target`` together."""
+
+    def __init__(self, target: Path, staging: Path):
+        self.target = target
+        self.staging = staging
+        self.committed: list[Path] = []
+
+    def path(self, name: str) -> Path:
+        """Where to write output file ``name`` for now (inside the staging folder)."""
+        if os.sep in name or name.startswith("."):
+            raise ExportError(f"output name {name!r} must be a plain file name")
+        return self.staging / name
+
+    def final(self, name: str) -> Path:
+        """Where file ``name`` will be after commit."""
+        return self.target / name
+
+
+@contextlib.contextmanager
+def staged_outputs(target: "str | os.PathLike[str]", protect: tuple["str | os.PathLike[str]", ...] = ()) -> Iterator[StagedOutputs]:
+    """Stage outputs for folder ``target``; commit every file on normal exit, discard all on error.
+
+    ``protect`` lists input files: committing refuses to replace any of them.
+    """
+    tgt = Path(target)
+    if tgt.exists() and not tgt.is_dir():
+        raise ExportError(f"output {tgt} exists and is not a folder")
+    anchor = tgt.parent if str(tgt.parent) else Path(".")
+    anchor = anchor.resolve()
+    if not anchor.is_dir():
+        raise ExportError(f"cannot create output folder {tgt}: {anchor} does not exist")
+    staging = Path(tempfile.mkdtemp(prefix=f".{tgt.name or 'out'}.staging.", dir=anchor))
+    outs = StagedOutputs(tgt, staging)
+    try:
+        yield outs
+        protected = {Path(p).resolve() for p in protect}
+        files = sorted(p for p in staging.iterdir() if p.is_file())
+        for f in files:
+            if (tgt.resolve() / f.name) in protected:
+                raise ExportError(f"refusing to overwrite input file {tgt / f.name}")
+        tgt.mkdir(parents=False, exist_ok=True)
+        for f in files:
+            os.replace(f, tgt / f.name)
+            outs.committed.append(tgt / f.name)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)

@@ -1,0 +1,29 @@
+import os
+import shutil
+
+import pytest
+from hypothesis import HealthCheck, settings
+
+settings.register_profile(
+    "evocad",
+    deadline=None,
+    max_examples=int(os.environ.get("EVOCAD_HYPOTHESIS_EXAMPLES", "20")),
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
+    derandomize=True,
+)
+settings.load_profile("evocad")
+
+
+@pytest.fixture(scope="session")
+def profile():
+    from evocad import load_profile
+
+    return load_profile()
+
+
+@pytest.fixture
+def prusa(tmp_path):
+    exe = shutil.which("prusa-slicer")
+    if exe is None:
+        pytest.skip("prusa-slicer is not installed (CI installs it: apt-get install prusa-slicer)")
+    return exe

@@ -1,0 +1,75 @@
+"""Calibration coupons: the hexagon closes at its calibrated angles; the strip covers Table 1."""
+
+import math
+
+import numpy as np
+import pytest
+
+from evocad import ParameterError
+from evocad.coupon import fold_strip_coupon, hexagon_coupon
+
+from _geomcheck import assert_bodies_ok
+
+
+def _interior_angles(v):
+    out = []
+    for a, b, c in zip(v, v[1:], v[2:]):
+        u, w = a - b, c - b
+        out.append(math.degrees(math.acos(np.dot(u, w) / np.linalg.norm(u) / np.linalg.norm(w))))
+    return np.array(out)
+
+
+def test_hexagon_closes(profile):
+    c = hexagon_coupon()
+    joints = c.joints
+    assert len(joints) == 5 and all(j is joints[0] for j in joints)
+    assert joints[0].calibrated
+    assert abs(joints[0].stop_angle - 120) < 0.7
+    v = c.vertices(1.0)
+    sides = np.linalg.norm(np.diff(v[1:-1], axis=0), axis=1)
+    assert np.allclose(sides, 20.0, atol=1e-9), "joint-to-joint sides are the design side"
+    assert np.allclose(_interior_angles(v), joints[0].stop_angle, atol=1e-9)
+    assert np.allclose(v[:, 2], 0, atol=1e-9), "the hexagon folds in the print plane"
+    # the two free ends come back to the closing corner and just clear each other
+    gap = c.closing_gap(1.0)
+    assert 0.0 < gap < 0.5
+    assert c.closing_gap(0.0) > 50  # printed straight
+    # printed flat and straight along +X
+    flat = c.vertices(0.0)
+    assert np.allclose(flat[:, 1:], 0, atol=1e-12)
+
+
+def test_hexagon_geometry_valid():
+    c = hexagon_coupon()
+    a = c.assembly()
+    cnt = a.count()
+    assert cnt["instances"] == 11
+    assert cnt["parts"] == 3, "one joint prototype and two bar prototypes"
+    bodies = a.bodies()
+    assert_bodies_ok(bodies)
+    # the activated (folded) coupon does not self-intersect either
+    assert_bodies_ok(c.chain.bodies(1.0))
+
+
+def test_strip_coupon(profile):
+    c = fold_strip_coupon()
+    sheet = c.measurement_sheet()
+    assert len(sheet) == 7
+    assert all(r["calibrated"] for r in sheet)
+    lo, hi = profile.fold_distance_range()
+    res = profile.printer.xy_resolution
+    for r in sheet:
+        assert lo <= r["gap_mm"] <= hi
+        assert r["gap_mm"] / res == pytest.approx(round(r["gap_mm"] / res))
+        assert r["predicted_angle_deg"] == pytest.approx(r["table_real_deg"], abs=1e-9)
+    dirs = [r["direction"] for r in sheet]
+    assert dirs == [1, -1, 1, -1, 1, -1, 1]
+    assert_bodies_ok(c.chain.bodies(1.0))
+    custom = fold_strip_coupon([1.5, 1.8])
+    assert [r["gap_mm"] for r in custom.measurement_sheet()] == [1.5, 1.8]
+    with pytest.raises(ParameterError, match="distances_mm"):
+        fold_strip_coupon([])
+    with pytest.raises(ParameterError, match=r"distances_mm\[1\]"):
+        fold_strip_coupon([1.5, -1])
+    with pytest.raises(ParameterError, match="side"):
+        hexagon_coupon(side=3.0)
