@@ -20,26 +20,13 @@ __all__ = ["staged_outputs", "atomic_write", "atomic_write_text", "StagedOutputs
 
 
 def atomic_write(path: "str | os.PathLike[str]", write: Callable[[Path], None]) -> Path:
-    """Call ``write(tmp_path)`` then move the result to ``path``; on failure no file is left behind."""
-    dest = Path(path)
-    parent = dest.parent if str(dest.parent) else Path(".")
-    if not parent.is_dir():
-        raise ExportError(f"cannot write {dest}: folder {parent} does not exist")
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=".tmp", dir=parent)
-    os.close(fd)
-    tmp = Path(tmp_name)
-    try:
+    """Call ``write(tmp_path)`` then move the result to ``path``; on failure no file is left behind
+    (see :func:`evocad.export._atomic.atomic_output`)."""
+    from .export._atomic import atomic_output
+
+    with atomic_output(path) as tmp:
         write(tmp)
-        if not tmp.exists() or tmp.stat().st_size == 0:
-            raise ExportError(f"cannot write {dest}: the writer produced no data")
-        os.replace(tmp, dest)
-    except ExportError:
-        tmp.unlink(missing_ok=True)
-        raise
-    except Exception as exc:
-        tmp.unlink(missing_ok=True)
-        raise ExportError(f"cannot write {dest}: {type(exc).__name__}: {exc}") from exc
-    return dest
+    return Path(path)
 
 
 def atomic_write_text(path: "str | os.PathLike[str]", text: str) -> Path:

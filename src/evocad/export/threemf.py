@@ -226,7 +226,8 @@ def read_3mf(path: "str | os.PathLike[str]", *, geometry: bool = False) -> dict[
     strict-mode error, if any, is in ``strict_error`` and the file is then read leniently).  Returns::
 
         {"path", "unit", "strict", "strict_error", "warnings": [(code, text)], "metadata": {name: value},
-         "material_groups": [{"id", "materials": [{"pindex", "name", "color"}]}],
+         "material_groups": [{"id", "materials": [{"pindex", "name", "color", "alpha"}]}],
+         "materials": {name: "#rrggbb"} (every group),
          "objects": {id: {"id", "name", "type": "mesh" | "components", "material": name | None,
                           "vertices": n, "triangles": m, "components": [(object id, 4x4)],
                           "mesh": (vertices, triangles) if geometry}},
@@ -332,6 +333,7 @@ def read_3mf(path: "str | os.PathLike[str]", *, geometry: bool = False) -> dict[
         "warnings": warnings,
         "metadata": meta,
         "material_groups": groups,
+        "materials": {m["name"]: m["color"] for g in groups for m in g["materials"]},
         "objects": objects,
         "build_items": items,
         "placements": placements,

@@ -30,6 +30,7 @@ so both share geometry in exports.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
@@ -41,7 +42,7 @@ from ..model import IDENTITY, Body, location_from_matrix
 from ..profile import Profile
 from ._base import Primitive, integer, positive, printable, resolve_profile
 
-__all__ = ["FoldJoint"]
+__all__ = ["FoldJoint", "JointKinematics"]
 
 MAX_FOLD_DEG = 170.0  # beyond this the bars of a stand-alone joint would meet
 ANGLE_TOLERANCE_DEG = 0.1  # for_angle: stop-angle error accepted before moving away from the calibrated diameter
@@ -58,6 +59,65 @@ def _arc_offsets(g: float, theta: float) -> tuple[float, float]:
     if abs(theta) < 1e-6:
         return g * (1 - theta**2 / 6), g * theta / 2
     return g * math.sin(theta) / theta, g * (1 - math.cos(theta)) / theta
+
+
+@dataclass(frozen=True)
+class JointKinematics:
+    """Exact kinematics of a straight-printed arc-hinge joint (prototype frame, mm and degrees).
+
+    ``gap`` g, stopper ``diameter`` D, calibrated bending-line ``offset`` delta, stopper ``thickness`` d,
+    ``gaps`` K.  Used by :class:`FoldJoint` and, with continuous (unquantized) parameters, by the layout's
+    ideal joints.
+    """
+
+    gap: float
+    diameter: float
+    offset: float
+    thickness: float
+    gaps: int
+
+    @property
+    def length(self) -> float:
+        return (self.gaps + 1) * self.thickness + self.gaps * self.gap
+
+    @property
+    def contact_radius(self) -> float:
+        return self.diameter / 2 - self.offset
+
+    @property
+    def stop_fold(self) -> float:
+        """Fold (deg) at which the stoppers touch: ``K g / c``."""
+        return math.degrees(self.gaps * self.gap / self.contact_radius)
+
+    def gap_start(self, j: int) -> float:
+        return self.thickness + j * (self.gap + self.thickness)
+
+    def segment_transforms(self, fold_deg: float) -> list[np.ndarray]:
+        theta = math.radians(fold_deg) / self.gaps
+        out = [np.eye(4)]
+        zb = self.offset
+        rot = _rot_y_neg(theta)
+        ax, az = _arc_offsets(self.gap, theta)
+        for j in range(self.gaps):
+            s = self.gap_start(j)
+            # T = Trans(s, 0, zb) . Arc(g, theta) . Trans(-(s + g), 0, -zb)
+            t = np.eye(4)
+            t[:3, :3] = rot
+            t[:3, 3] = np.array([s, 0.0, zb]) + rot @ np.array([-(s + self.gap), 0.0, -zb]) + np.array([ax, 0.0, az])
+            out.append(out[-1] @ t)
+        return out
+
+    def end_transform(self, fold_deg: float) -> np.ndarray:
+        return self.segment_transforms(fold_deg)[-1]
+
+    def vertex_distance(self, fold_deg: float) -> float:
+        if abs(fold_deg) < 1e-9:
+            return self.length / 2
+        t = self.end_transform(fold_deg)
+        p = t[:3, :3] @ np.array([self.length, 0.0, 0.0]) + t[:3, 3]
+        phi = math.radians(fold_deg)
+        s = -p[2] / math.sin(phi)
+        return float(p[0] + s * math.cos(phi))
 
 
 class FoldJoint(Primitive):
@@ -312,46 +372,28 @@ class FoldJoint(Primitive):
 
     # ---- kinematics ------------------------------------------------------------------------------------
 
+    @property
+    def kinematics(self) -> "JointKinematics":
+        """The joint's exact arc-hinge kinematics (shared with the layout's ideal joints)."""
+        return JointKinematics(self.gap, self.stopper_diameter, self.offset, self.stopper_thickness, self.gaps)
+
     def _gap_start(self, j: int) -> float:
-        return self.stopper_thickness + j * (self.gap + self.stopper_thickness)
+        return self.kinematics.gap_start(j)
 
     def segment_transforms(self, fold_deg: float) -> list[np.ndarray]:
         """4x4 transforms (prototype frame, mm) of the K+1 rigid segments at a signed fold (deg)."""
-        theta = math.radians(fold_deg) / self.gaps
-        out = [np.eye(4)]
-        zb = self.offset
-        for j in range(self.gaps):
-            s = self._gap_start(j)
-            ax, az = _arc_offsets(self.gap, theta)
-            a = np.eye(4)
-            a[:3, :3] = _rot_y_neg(theta)
-            # T = Trans(s, 0, zb) . Arc . Trans(-(s + g), 0, -zb)
-            pre = np.eye(4)
-            pre[:3, 3] = (-(s + self.gap), 0.0, -zb)
-            arc = np.eye(4)
-            arc[:3, :3] = a[:3, :3]
-            arc[:3, 3] = (ax, 0.0, az)
-            post = np.eye(4)
-            post[:3, 3] = (s, 0.0, zb)
-            out.append(out[-1] @ post @ arc @ pre)
-        return out
+        return self.kinematics.segment_transforms(fold_deg)
 
     def end_transform(self, fold_deg: float) -> np.ndarray:
         """Transform of the far flange (prototype frame) at a signed fold (deg)."""
-        return self.segment_transforms(fold_deg)[-1]
+        return self.kinematics.end_transform(fold_deg)
 
     def vertex_distance(self, fold_deg: float) -> float:
         """Distance (mm) from each flange face to the virtual vertex where the bar axes meet.
 
         Straight: half the joint length.  The joint is symmetric, so the value is the same at both ends.
         """
-        if abs(fold_deg) < 1e-9:
-            return self.length / 2
-        t = self.end_transform(fold_deg)
-        p = t[:3, :3] @ np.array([self.length, 0.0, 0.0]) + t[:3, 3]
-        phi = math.radians(fold_deg)
-        s = -p[2] / math.sin(phi)
-        return float(p[0] + s * math.cos(phi))
+        return self.kinematics.vertex_distance(fold_deg)
 
     # ---- geometry --------------------------------------------------------------------------------------
 

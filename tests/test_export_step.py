@@ -1,0 +1,268 @@
+"""STEP export: round trip through OCCT XDE (names, colours, materials, volumes, placements), schema,
+instancing and atomic writes."""
+
+from __future__ import annotations
+
+import re
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pytest
+from build123d import Location
+
+import evocad
+from evocad import Assembly, Body, FoldJoint, LinearStretch, Part, RingStretch
+from evocad.errors import ExportError, ParameterError
+from evocad.export import export_step, read_step
+from evocad.export import step as step_module
+from evocad.model import location_matrix
+
+# --------------------------------------------------------------------------------------------------
+# Test objects
+# --------------------------------------------------------------------------------------------------
+
+
+def hand_assembly() -> Assembly:
+    """One fold-joint prototype placed 3 times, plus a sub-assembly (fold + linear stretch) placed twice."""
+    j = FoldJoint.for_angle(109)
+    proto = j.prototype()
+    sub = Assembly("sub")
+    sub.add(proto, Location((0.0, 20.0, 0.0)) * j.placement, "sub_fold")
+    sub.add(LinearStretch.for_extension(2.6).part(), Location((0.0, 30.0, 1.0)), "sub_linear")
+    top = Assembly("top")
+    for i in range(3):
+        top.add(proto, Location((15.0 * i, 0.0, 2.0 * i), (0.0, 0.0, 1.0), 30.0 * i) * j.placement, f"fold_{i}")
+    top.add(sub, Location((0.0, 0.0, 5.0)), "sub_a")
+    top.add(sub, Location((60.0, 0.0, 5.0), (1.0, 0.0, 0.0), 90.0), "sub_b")
+    return top
+
+
+OBJECTS = {
+    "fold": lambda: FoldJoint.for_angle(109),
+    "fold_rotated": lambda: FoldJoint.for_angle(150, plane_rotation=35.0, extrapolate=True),
+    "linear": lambda: LinearStretch.for_extension(2.6),
+    "ring": lambda: RingStretch.for_extension(8),
+    "hand": hand_assembly,
+}
+
+
+def solid_frame(body: Body) -> np.ndarray:
+    return location_matrix(Location(body.solid.wrapped.Location()))
+
+
+def step_products(text: str) -> list[str]:
+    return re.findall(r"=\s*PRODUCT\('([^']*)'", text)
+
+
+def file_schema(path: Path) -> str:
+    head = path.read_text(encoding="ascii", errors="replace").split("ENDSEC;", 1)[0]
+    m = re.search(r"FILE_SCHEMA\s*\(\s*\(\s*'([^']*)'", head)
+    assert m, "no FILE_SCHEMA in the header"
+    return m.group(1)
+
+
+# --------------------------------------------------------------------------------------------------
+# Round trip
+# --------------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("kind", sorted(OBJECTS))
+def test_round_trip_names_colours_materials_volumes(kind: str, tmp_path: Path) -> None:
+    obj = OBJECTS[kind]()
+    asm = evocad.as_assembly(obj)
+    mats = asm.materials
+    out = export_step(obj, tmp_path / f"{kind}.step")
+    assert out == tmp_path / f"{kind}.step" and out.is_file()
+
+    got = read_step(out)
+    placements = list(asm.placements())
+    assert len(got) == len(placements)
+    assert Counter(d["material"] for d in got) == Counter(p.body.material for p in placements)
+
+    by_path = {d["path"]: d for d in got}
+    assert len(by_path) == len(got), "instance paths must be unique"
+    for pl in placements:
+        d = by_path[pl.path]
+        b = pl.body
+        m = mats[b.material]
+        assert d["name"] == b.name
+        assert d["material"] == m.key
+        assert d["material_description"] == m.printer_material
+        assert d["density"] == pytest.approx(m.density, rel=1e-12)
+        assert d["color"] == m.color
+        assert d["volume"] == pytest.approx(b.volume, rel=1e-6)
+        want = location_matrix(pl.location) @ solid_frame(b)
+        np.testing.assert_allclose(d["matrix"], want, atol=1e-9)
+
+
+def test_one_product_per_distinct_solid_part_and_assembly(tmp_path: Path) -> None:
+    asm = hand_assembly()
+    out = export_step(asm, tmp_path / "hand.step")
+    products = step_products(out.read_text())
+    solids = {(id(b.solid), b.material) for p in asm.parts() for b in p.bodies}
+    n_assemblies = 2  # top and sub (placed twice, written once)
+    assert len(products) == len(solids) + len(asm.parts()) + n_assemblies
+    assert products.count("sub") == 1 and products.count("top") == 1
+    names = set(products)
+    for part in asm.parts():
+        assert part.name in names
+
+
+def test_materials_land_in_the_file(tmp_path: Path) -> None:
+    j = FoldJoint.for_angle(109)
+    mats = j.profile.materials
+    text = export_step(j, tmp_path / "fold.step").read_text()
+    for key, m in mats.items():
+        if key not in {b.material for b in j.bodies()}:
+            continue
+        desc = re.search(rf"DESCRIPTIVE_REPRESENTATION_ITEM\('{key}',\s*'([^']*)'", text)
+        assert desc, f"material {key!r} missing"
+        assert re.sub(r"\s+", " ", desc.group(1)) == m.printer_material
+        assert re.search(rf"MEASURE_REPRESENTATION_ITEM\('density',\s*POSITIVE_RATIO_MEASURE\(\s*{m.density:g}\s*\)", text)
+    assert "'material property','material name'" in text.replace("\n", "").replace("  ", "")
+    # density unit corrected to g * cm^-3 (OCCT writes g^3 * cm^2)
+    exps = re.findall(r"DERIVED_UNIT_ELEMENT\(#\d+,(-?[\d.]+)\)", text)
+    assert exps and set(exps) == {"1.", "-3."}
+
+
+def test_colours_are_srgb_in_the_file(tmp_path: Path) -> None:
+    j = FoldJoint.for_angle(109)
+    text = export_step(j, tmp_path / "fold.step").read_text().replace("\n", "")
+    rgbs = {tuple(round(float(x) * 255) for x in m) for m in re.findall(r"COLOUR_RGB\('[^']*',([\d.eE+-]+),\s*([\d.eE+-]+),\s*([\d.eE+-]+)\)", text)}
+    want = {tuple(int(m.color[i : i + 2], 16) for i in (1, 3, 5)) for m in j.profile.materials.values()}
+    assert rgbs == want
+
+
+# --------------------------------------------------------------------------------------------------
+# Schema
+# --------------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("schema, expected", [("AP214", "AUTOMOTIVE_DESIGN"), ("AP242", "AP242_MANAGED_MODEL_BASED_3D_ENGINEERING"),
+                                              ("ap242", "AP242_MANAGED_MODEL_BASED_3D_ENGINEERING")])
+def test_schema_written(schema: str, expected: str, tmp_path: Path) -> None:
+    out = export_step(FoldJoint.for_angle(109), tmp_path / "s.step", schema=schema)
+    assert file_schema(out).startswith(expected)
+    assert len(read_step(out)) == 6
+
+
+def test_schema_is_set_on_every_call(tmp_path: Path) -> None:
+    j = FoldJoint.for_angle(109)
+    a = export_step(j, tmp_path / "a.step", schema="AP242")
+    b = export_step(j, tmp_path / "b.step")  # default AP214 even after an AP242 write
+    assert file_schema(a).startswith("AP242")
+    assert file_schema(b).startswith("AUTOMOTIVE_DESIGN")
+
+
+@pytest.mark.parametrize("bad", ["AP203", "", None, 214])
+def test_bad_schema_raises_parameter_error(bad, tmp_path: Path) -> None:
+    with pytest.raises(ParameterError) as exc:
+        export_step(FoldJoint.for_angle(109), tmp_path / "x.step", schema=bad)
+    assert "AP214" in str(exc.value) and "AP242" in str(exc.value)
+    assert not (tmp_path / "x.step").exists()
+
+
+# --------------------------------------------------------------------------------------------------
+# Instancing
+# --------------------------------------------------------------------------------------------------
+
+
+def placed_many(n: int) -> Assembly:
+    j = FoldJoint.for_angle(109)
+    proto = j.prototype()
+    a = Assembly(f"grid_{n}")
+    for i in range(n):
+        a.add(proto, Location((12.0 * (i % 10), 12.0 * (i // 10), 0.0)) * j.placement, f"j{i}")
+    return a
+
+
+def test_instancing_keeps_files_small(tmp_path: Path) -> None:
+    sizes = {n: export_step(placed_many(n), tmp_path / f"g{n}.step").stat().st_size for n in (1, 10, 100)}
+    # measured: 1 -> ~51 KB, 10 -> ~56 KB, 100 -> ~108 KB (one part ~50 KB, one placement ~0.6 KB)
+    assert sizes[100] < 3 * sizes[10]
+    assert sizes[100] < 0.05 * 100 * sizes[1]
+    per_placement = (sizes[100] - sizes[10]) / 90
+    assert per_placement < 0.05 * sizes[1], f"{per_placement:.0f} bytes per placement"
+    assert len(step_products((tmp_path / "g100.step").read_text())) == 4 + 1 + 1
+    assert len(read_step(tmp_path / "g100.step")) == 600
+
+
+# --------------------------------------------------------------------------------------------------
+# Inputs
+# --------------------------------------------------------------------------------------------------
+
+
+def test_accepts_part_body_and_body_list(tmp_path: Path) -> None:
+    j = FoldJoint.for_angle(109)
+    bodies = j.bodies()
+    for name, obj, n in (("part", j.part(), 6), ("body", bodies[0], 1), ("list", bodies[:3], 3)):
+        got = read_step(export_step(obj, tmp_path / f"{name}.step"))
+        assert len(got) == n
+        assert [d["name"] for d in got] == [b.name for b in (bodies[:n] if name != "part" else bodies)]
+
+
+def test_unknown_material_is_an_export_error(tmp_path: Path) -> None:
+    b = FoldJoint.for_angle(109).bodies()[0]
+    odd = Body("odd", "unobtainium", b.solid)
+    with pytest.raises(ExportError, match="unobtainium"):
+        export_step(Part("p", (odd,)), tmp_path / "odd.step")
+    assert not (tmp_path / "odd.step").exists()
+
+
+def test_top_level_lazy_reexport() -> None:
+    assert evocad.export_step is export_step
+
+
+# --------------------------------------------------------------------------------------------------
+# Atomic writes
+# --------------------------------------------------------------------------------------------------
+
+
+def test_missing_directory_is_an_export_error(tmp_path: Path) -> None:
+    target = tmp_path / "nope" / "x.step"
+    with pytest.raises(ExportError) as exc:
+        export_step(FoldJoint.for_angle(109), target)
+    assert str(tmp_path / "nope") in str(exc.value)
+    assert not target.exists() and not target.parent.exists()
+
+
+def test_failed_write_leaves_previous_file_intact(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    target = tmp_path / "fold.step"
+    export_step(FoldJoint.for_angle(109), target)
+    before = target.read_bytes()
+
+    def broken(writer, tmp):
+        Path(tmp).write_text("ISO-10303-21; half a file")
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(step_module, "_write_file", broken)
+    with pytest.raises(ExportError) as exc:
+        export_step(RingStretch.for_extension(8), target)
+    assert str(target) in str(exc.value) and "No space left" in str(exc.value)
+    assert target.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fold.step"], "temporary file left behind"
+
+
+def test_failed_first_write_leaves_no_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(step_module, "_write_file", lambda w, t: (_ for _ in ()).throw(RuntimeError("boom")))
+    with pytest.raises(ExportError, match="boom"):
+        export_step(FoldJoint.for_angle(109), tmp_path / "new.step")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_overwrite_replaces_previous_output(tmp_path: Path) -> None:
+    target = tmp_path / "x.step"
+    export_step(FoldJoint.for_angle(109), target)
+    export_step(RingStretch.for_extension(8), target)
+    assert {d["name"] for d in read_step(target)} == {"ring_rigid", "ring_expanding"}
+
+
+def test_path_that_is_a_directory(tmp_path: Path) -> None:
+    with pytest.raises(ExportError, match="directory"):
+        export_step(FoldJoint.for_angle(109), tmp_path)
+
+
+def test_read_step_missing_file(tmp_path: Path) -> None:
+    with pytest.raises(ExportError, match="no such file"):
+        read_step(tmp_path / "missing.step")
