@@ -143,6 +143,26 @@ class SurfaceTarget:
         n = np.stack([-gx, -gy, np.ones_like(gx)], -1)
         return n / np.linalg.norm(n, axis=-1, keepdims=True)
 
+    def closest(self, points: np.ndarray, iterations: int = 30) -> tuple[np.ndarray, np.ndarray]:
+        """Closest surface points (n, 3) and distances (n,) for query points (n, 3), by Gauss-Newton on
+        the surface coordinates (x, y) from the points' own (x, y)."""
+        q = np.asarray(points, float).reshape(-1, 3)
+        x, y = q[:, 0].copy(), q[:, 1].copy()
+        for _ in range(iterations):
+            h = self.height(x, y)
+            gx, gy = self.gradient(x, y)
+            r0, r1, r2 = x - q[:, 0], y - q[:, 1], h - q[:, 2]
+            a11, a12, a22 = 1 + gx * gx, gx * gy, 1 + gy * gy
+            b1, b2 = r0 + gx * r2, r1 + gy * r2
+            det = a11 * a22 - a12 * a12
+            dx = -(a22 * b1 - a12 * b2) / det
+            dy = -(a11 * b2 - a12 * b1) / det
+            x, y = x + dx, y + dy
+            if np.nanmax(np.abs(np.concatenate([dx, dy]))) < 1e-12:
+                break
+        c = self.point(x, y)
+        return c, np.linalg.norm(c - q, axis=1)
+
     def check_defined(self, x: np.ndarray, y: np.ndarray, what: str, key: str = "target") -> None:
         z = self.height(x, y)
         if not np.all(np.isfinite(z)):

@@ -81,7 +81,7 @@ def hinge_rotation(fold_deg: np.ndarray, psi_deg: np.ndarray) -> np.ndarray:
 def fold_and_plane(b_local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Fold (deg) and plane rotation psi (deg) of the hinge taking +X to unit vectors ``b_local``."""
     b = np.asarray(b_local, float)
-    fold = np.degrees(np.arccos(np.clip(b[..., 0], -1.0, 1.0)))
+    fold = np.degrees(np.arctan2(np.hypot(b[..., 1], b[..., 2]), b[..., 0]))  # accurate near 0, unlike arccos
     psi = np.degrees(np.arctan2(b[..., 1], b[..., 2]))
     psi = np.where(np.hypot(b[..., 1], b[..., 2]) < 1e-15, 0.0, psi)
     return fold, psi
@@ -163,3 +163,19 @@ def vertex_distances(gap: np.ndarray, diameter: np.ndarray, offset: np.ndarray, 
     sdist = -p[..., 2] / sp
     out = p[..., 0] + sdist * np.cos(phi)
     return np.where(small, length / 2, out)
+
+
+def ideal_offset(profile: Profile, gap: np.ndarray, column: str = "real") -> np.ndarray:
+    """Calibrated bending-line shift (mm) at stopper distances ``gap`` (vectorized
+    :meth:`Profile.fold_offset`)."""
+    g = np.asarray(gap, float)
+    lo, hi = profile.fold_distance_range()
+    off_lo, off_hi = profile._offset_at_ends(column)
+    c0 = profile.fold.nominal_contact_radius
+    out = np.where(g < lo, off_lo, off_hi).astype(float)
+    inside = (g >= lo) & (g <= hi)
+    if np.any(inside):
+        phi = np.radians(180.0 - profile._pchip[column](g[inside]))
+        out = out.copy()
+        out[inside] = c0 - profile.fold.gaps * g[inside] / phi
+    return out

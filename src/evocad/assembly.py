@@ -1,0 +1,82 @@
+"""The whole flat part as one B-rep assembly: every distinct primitive built once, placed by location.
+
+:func:`build_assembly` turns a :class:`~evocad.layout.Layout` into an :class:`~evocad.model.Assembly`
+with four groups - ``nodes``, ``bars``, ``joints`` and ``stretch`` - that the exporters and
+:func:`evocad.show` accept.  Prototypes are cached on their quantized parameters, so the number of
+distinct solids (and the STEP size) grows with the number of distinct primitives, not with placements.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+import numpy as np
+
+from .model import Assembly, IDENTITY, Part, location_from_matrix
+from .primitives import Bar, CrossNode, FoldJoint, LinearStretch, RingStretch
+
+__all__ = ["build_assembly", "joint_primitive", "stretch_primitive"]
+
+
+def joint_primitive(j: Any, profile) -> FoldJoint | None:
+    """The :class:`FoldJoint` a layout joint's realized parameters describe (None: rigid connection)."""
+    pr = j.primitive
+    if pr is None:
+        return None
+    return FoldJoint(pr["gap_mm"], pr["stopper_diameter_mm"], gaps=pr.get("gaps"), plane_rotation=j.plane_rotation,
+                     direction=j.direction, printed_fold=pr.get("printed_fold_deg", 0.0), bar_length=0.0,
+                     column=pr.get("column", "real"), profile=profile)
+
+
+def stretch_primitive(pr: dict[str, Any], profile) -> LinearStretch | RingStretch:
+    if pr["kind"] == "linear":
+        return LinearStretch(pr["layers"], pr["rigid_thickness_mm"], pr["diameter_mm"], profile)
+    return RingStretch(pr["radius_mm"], pr["t_expanding_mm"], pr["t_rigid_mm"], pr["height_mm"], profile)
+
+
+def build_assembly(layout: Any, progress: Callable[[int, int], None] | None = None) -> Assembly:
+    """Build the printable assembly of a layout (flat, as printed)."""
+    p = layout.profile
+    root = Assembly(layout.name, dict(p.materials), meta={"layout": layout.name, "kind": layout.kind})
+    groups = {k: Assembly(k, dict(p.materials)) for k in ("nodes", "bars", "joints", "stretch")}
+    bodies = {b.id: b for b in layout.bodies}
+    node_parts: dict[Any, Part] = {}
+    bar_parts: dict[Any, Part] = {}
+    total = len(layout.bodies) + len(layout.joints)
+    done = 0
+    arm_cache: dict[Any, CrossNode] = {}
+    for b in layout.bodies:
+        loc = location_from_matrix(b.flat)
+        if b.kind in ("node", "elbow"):
+            key = (tuple(round(a, 6) for a in b.arms), round(b.arm_length, 9))
+            part = node_parts.get(key)
+            if part is None:
+                node = arm_cache.setdefault(key, CrossNode(arms=b.arms, arm_length=b.arm_length, profile=p))
+                part = node_parts[key] = node.prototype()
+            groups["nodes"].add(part, loc, b.id)
+        else:
+            key = round(b.length, 7)
+            part = bar_parts.get(key)
+            if part is None:
+                part = bar_parts[key] = Bar(b.length, profile=p).prototype()
+            groups["bars"].add(part, loc, b.id)
+        done += 1
+        if progress:
+            progress(done, total)
+    for j in layout.joints:
+        a = bodies[j.a]
+        base = a.flat @ j.anchor_a
+        if j.kind == "fold":
+            prim = joint_primitive(j, p)
+            if prim is not None:
+                groups["joints"].add(prim.prototype(), location_from_matrix(base) * prim.placement, j.id)
+        elif j.kind == "stretch" and j.primitive is not None:
+            prim = stretch_primitive(j.primitive, p)
+            groups["stretch"].add(prim.prototype(), location_from_matrix(base), j.id)
+        done += 1
+        if progress:
+            progress(done, total)
+    for k, g in groups.items():
+        if g.instances:
+            root.add(g, IDENTITY, k)
+    return root

@@ -1,0 +1,161 @@
+"""Quantization: from required folds and stretches to printable primitives (profile grid, caches)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Any
+
+import numpy as np
+
+from ..errors import EvocadError, ParameterError
+from ..primitives import FoldJoint, LinearStretch, RingStretch
+from ..primitives.fold import MAX_FOLD_DEG
+from ..profile import Profile
+
+__all__ = ["Quantizer", "StretchChoice", "FoldChoice"]
+
+
+@dataclass(frozen=True)
+class FoldChoice:
+    primitive: dict[str, Any] | None  # None: a rigid connection (fold too small to print)
+    fold: float  # realized fold (deg)
+    calibrated: bool
+    problem: str | None = None
+
+
+@dataclass(frozen=True)
+class StretchChoice:
+    primitive: dict[str, Any] | None
+    extension: float  # realized (mm)
+    printed_length: float  # mm along the bar
+    problem: str | None = None
+
+
+class Quantizer:
+    """Chooses printable fold joints and stretch primitives for a profile; results are cached."""
+
+    def __init__(self, profile: Profile, column: str = "real", stretch: str = "auto"):
+        self.profile = profile
+        self.column = column
+        if stretch not in ("auto", "linear", "ring", "none"):
+            raise ParameterError("stretch", stretch, "must be 'auto', 'linear', 'ring' or 'none'")
+        self.stretch_mode = stretch
+        f = profile.fold
+        res = profile.printer.xy_resolution
+        dmax = math.floor(f.max_stopper_diameter / res + 1e-9) * res
+        self.min_fold = math.degrees(f.gaps * res / (dmax / 2 - profile.fold_offset(res, column)))  # type: ignore[arg-type]
+        self._fold_cache: dict[float, FoldChoice] = {}
+        self.ring_min_extension = (math.pi - 2) * RingStretch.min_radius(profile)
+        self.linear_step = profile.linear.step
+
+    # ---- folds ---------------------------------------------------------------------------------------
+
+    def fold(self, fold_deg: float, printed: float = 0.0) -> FoldChoice:
+        """Printable joint stopping nearest ``fold_deg``; ``printed`` is the signed fold as printed (deg)."""
+        key = (round(float(fold_deg), 7), round(float(printed), 7))
+        hit = self._fold_cache.get(key)  # type: ignore[arg-type]
+        if hit is None:
+            hit = self._fold_cache[key] = self._fold(*key)  # type: ignore[index]
+        return hit
+
+    def _fold(self, phi: float, printed: float = 0.0) -> FoldChoice:
+        p = self.profile
+        if printed == 0.0 and phi < self.min_fold / 2:
+            return FoldChoice(None, 0.0, True)
+        if printed != 0.0:
+            phi = max(phi, printed + 0.2, self.min_fold)
+        problem = None
+        if phi > MAX_FOLD_DEG - 0.5:
+            problem = f"needs a fold of {phi:.2f} deg; joints fold at most {MAX_FOLD_DEG - 0.5:g} deg"
+            phi = MAX_FOLD_DEG - 0.5
+        angle = 180.0 - max(phi, self.min_fold)
+        amin, amax = p.fold_range(self.column)  # type: ignore[arg-type]
+        inside = amin - 1e-9 <= angle <= amax + 1e-9
+        try:
+            gap, dia = FoldJoint.choose_geometry(angle, p, column=self.column, calibrated_only=inside, printed_fold=printed)
+        except EvocadError as exc:
+            return FoldChoice(None, printed, False, f"no printable joint printed at {printed:.2f} deg stops at "
+                              f"{phi:.2f} deg ({exc})")
+        off = p.fold_offset(gap, self.column)  # type: ignore[arg-type]
+        stop = math.degrees(p.fold.gaps * gap / (dia / 2 - off))
+        calibrated = p.is_calibrated_distance(gap)
+        prim = {
+            "kind": "fold", "gap_mm": gap, "stopper_diameter_mm": dia, "offset_mm": off, "gaps": p.fold.gaps,
+            "stop_fold_deg": stop, "stop_angle_deg": 180.0 - stop, "calibrated": calibrated, "column": self.column,
+            "length_mm": (p.fold.gaps + 1) * p.fold.stopper_thickness + p.fold.gaps * gap,
+            "printed_fold_deg": printed,
+        }
+        return FoldChoice(prim, stop, calibrated, problem)
+
+    # ---- stretch ---------------------------------------------------------------------------------------
+
+    def stretch(self, ext: float, available: float, ring_radius_limit: float) -> StretchChoice:
+        """Primitive for a required extension ``ext`` (mm) in a bar section of ``available`` mm whose
+        ring may have an outer radius of at most ``ring_radius_limit`` mm."""
+        p = self.profile
+        half = self.linear_step / 2
+        if ext < half:
+            return StretchChoice(None, 0.0, 0.0)
+        candidates: list[StretchChoice] = []
+        notes = []
+        if self.stretch_mode in ("auto", "linear"):
+            try:
+                lin = LinearStretch.for_extension(ext, p, max_length=available)
+                candidates.append(StretchChoice(_linear_dict(lin), lin.extension, lin.printed_length))
+            except EvocadError as exc:
+                notes.append(str(exc).split(" (")[0])
+                # the largest linear stack that fits
+                n = int(available * p.linear.max_strain / self.linear_step + 1e-9)
+                while n >= 1:
+                    try:
+                        lin = LinearStretch.for_extension(n * self.linear_step, p, max_length=available)
+                        candidates.append(StretchChoice(_linear_dict(lin), lin.extension, lin.printed_length,
+                                                        "partial"))
+                        break
+                    except EvocadError:
+                        n -= 1
+        if self.stretch_mode in ("auto", "ring"):
+            try:
+                ring = RingStretch.for_extension(max(ext, self.ring_min_extension), p)
+                if ring.printed_length <= available + 1e-9 and ring.radius + ring.thickness / 2 <= ring_radius_limit + 1e-9:
+                    candidates.append(StretchChoice(_ring_dict(ring), ring.extension, ring.printed_length,
+                                                    None if ext >= self.ring_min_extension else "partial"))
+                else:
+                    notes.append(f"a ring for {ext:.3g} mm needs {ring.printed_length:.3g} mm of bar and "
+                                 f"{ring.radius + ring.thickness / 2:.3g} mm of clearance, "
+                                 f"only {available:.3g} / {ring_radius_limit:.3g} mm here")
+                    # largest ring that fits
+                    r_fit = min(available / 2 - ring.thickness / 2, ring_radius_limit - ring.thickness / 2)
+                    if r_fit > RingStretch.min_radius(p):
+                        try:
+                            ring2 = RingStretch(p.printer.snap(2 * r_fit, "down") / 2, profile=p)
+                            if ring2.printed_length <= available and ring2.radius + ring2.thickness / 2 <= ring_radius_limit:
+                                candidates.append(StretchChoice(_ring_dict(ring2), ring2.extension, ring2.printed_length,
+                                                                "partial"))
+                        except EvocadError:
+                            pass
+            except EvocadError as exc:
+                notes.append(str(exc).split(" (")[0])
+        if not candidates:
+            why = "; ".join(notes) or f"stretch mode {self.stretch_mode!r} allows no primitive"
+            return StretchChoice(None, 0.0, 0.0, f"needs {ext:.3f} mm of stretch, which no primitive gives here ({why})")
+        best = min(candidates, key=lambda c: abs(c.extension - ext))
+        if abs(best.extension - ext) > half + 1e-9:
+            why = "; ".join(notes)
+            return StretchChoice(best.primitive, best.extension, best.printed_length,
+                                 f"needs {ext:.3f} mm of stretch; the nearest printable primitive gives {best.extension:.3f} mm"
+                                 + (f" ({why})" if why else ""))
+        return StretchChoice(best.primitive, best.extension, best.printed_length)
+
+
+def _linear_dict(s: LinearStretch) -> dict[str, Any]:
+    return {"kind": "linear", "layers": s.layers, "rigid_thickness_mm": s.rigid_thickness, "diameter_mm": s.diameter,
+            "printed_length_mm": s.printed_length, "extension_mm": s.extension, "strain": s.strain}
+
+
+def _ring_dict(r: RingStretch) -> dict[str, Any]:
+    return {"kind": "ring", "radius_mm": r.radius, "t_expanding_mm": r.t_expanding, "t_rigid_mm": r.t_rigid,
+            "height_mm": r.height, "printed_length_mm": r.printed_length, "extension_mm": r.extension,
+            "opening_ratio": r.opening_ratio}
