@@ -163,6 +163,25 @@ def _cmd_profile(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_build(args: argparse.Namespace) -> int:
+    from .build import build_design, compare_methods, format_summary, methods_table
+
+    if args.method == "all":
+        results = compare_methods(args.design, args.output, quiet=args.quiet)
+        print(methods_table(results))
+        print(f"wrote layouts, reports and the comparison into {args.output}")
+        return 0
+    res = build_design(args.design, args.output, method=args.method, strict=True if args.strict else None, quiet=args.quiet)
+    print(format_summary(res.report))
+    print(f"wrote {len(res.files)} files into {Path(args.output).resolve()}:")
+    _print_paths(res.files)
+    if getattr(args, "simulate", False):
+        from .simulate.cli import run_simulation_for
+
+        run_simulation_for(res.layout, args.design, args.output, quiet=args.quiet)
+    return 0
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     from .demo import run_demo
 
@@ -234,6 +253,16 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("path", nargs="?", default=None, help="profile name or .toml path (default connex-hydrogel)")
     pr.add_argument("--json", action="store_true", help="print the summary as JSON")
     pr.set_defaults(func=_cmd_profile)
+
+    pb = sub.add_parser("build", help="design file -> STEP, 3MF, STL per material, layout and report")
+    pb.add_argument("design", help="design file (.toml)")
+    pb.add_argument("-o", "--output", required=True, help="output folder")
+    pb.add_argument("--method", choices=("sectional", "conformal", "length", "all"), default=None,
+                    help="override the design's alignment method; 'all' compares the three")
+    pb.add_argument("--strict", action="store_true", help="fail (exit 2, nothing written) on any infeasible element")
+    pb.add_argument("--simulate", action="store_true", help="also simulate the activation (see evocad simulate)")
+    pb.add_argument("--quiet", action="store_true", help="no progress display")
+    pb.set_defaults(func=_cmd_build)
 
     pd = sub.add_parser("demo", help="build the bundled demo outputs")
     pd.add_argument("-o", "--output", default="out", help="output folder (default out)")

@@ -1,0 +1,192 @@
+"""The main job: design file -> layout -> assembly -> STEP, 3MF, STL per material, layout and report JSON.
+
+:func:`build_design` is what ``evocad build`` runs; every output is staged and committed together, so a
+failure leaves nothing behind.  :func:`compare_methods` solves one surface target with every alignment
+method and tabulates the results.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Sequence
+
+from .progress import Progress
+
+__all__ = ["build_design", "compare_methods", "BuildResult", "report", "format_summary", "methods_table"]
+
+
+@dataclass
+class BuildResult:
+    layout: Any
+    report: dict[str, Any]
+    files: list[Path] = field(default_factory=list)
+    assembly: Any = None
+
+
+def report(layout: Any, assembly: Any = None, files: dict[str, int] | None = None, timing: dict[str, float] | None = None) -> dict[str, Any]:
+    """The build report (``NAME.report.json``)."""
+    pred = {k: v for k, v in layout.predicted.items() if k != "points_mm"}
+    r: dict[str, Any] = {
+        "format": "evocad-report",
+        "version": 1,
+        "name": layout.name,
+        "kind": layout.kind,
+        "method": layout.method,
+        "profile": layout.profile.name,
+        "design": layout.design.get("source"),
+        "primitives": layout.counts(),
+        "infeasible": [i.to_dict() for i in layout.issues if i.severity == "infeasible"],
+        "uncalibrated": layout.uncalibrated,
+        "warnings": [i.to_dict() for i in layout.issues if i.severity == "warning"],
+        "predicted": pred,
+        "alignment": layout.alignment,
+    }
+    if layout.kind == "grid":
+        r["twist_max_deg"] = layout.meta.get("twist_max_deg")
+    if assembly is not None:
+        r["assembly"] = assembly.count()
+    if files is not None:
+        r["files"] = files
+    if timing is not None:
+        r["timing_s"] = timing
+    return r
+
+
+def format_summary(rep: dict[str, Any]) -> str:
+    c = rep["primitives"]
+    p = rep["predicted"]
+    lines = [
+        f"{rep['name']}: {rep['kind']} layout, method {rep['method']}, profile {rep['profile']}",
+        f"  primitives   {c['fold']} fold joints ({len(rep['uncalibrated'])} uncalibrated), {c['linear']} linear, "
+        f"{c['ring']} ring, {c['bar']} bars, {c['node'] + c['elbow']} nodes, {c['rigid_connection']} rigid connections",
+        f"  predicted    RMS {p['rms_mm']:.3f} mm ({p['rms_pct_diag']:.2f} % of diagonal), "
+        f"max {p['max_mm']:.3f} mm ({p['max_pct_diag']:.2f} %)",
+    ]
+    if rep["infeasible"]:
+        ids = ", ".join(i["element"] for i in rep["infeasible"][:8])
+        more = f" (+{len(rep['infeasible']) - 8} more)" if len(rep["infeasible"]) > 8 else ""
+        lines.append(f"  INFEASIBLE   {len(rep['infeasible'])}: {ids}{more}; nearest printable design built (see report)")
+    else:
+        lines.append("  feasible     every element printable")
+    if rep.get("warnings"):
+        lines.append(f"  warnings     {len(rep['warnings'])} (see report)")
+    return "\n".join(lines)
+
+
+def build_design(design_path: Any, outdir: "str | Path", *, method: str | None = None, strict: bool | None = None,
+                 quiet: bool = False, formats: Sequence[str] = ("step", "3mf", "stl")) -> BuildResult:
+    """Run the whole job for one design and write its outputs into ``outdir``."""
+    from dataclasses import replace
+
+    from .assembly import build_assembly
+    from .design import Design, load_design
+    from .export import export_3mf, export_step, export_stl_per_material
+    from .layout import solve_layout
+    from .outputs import staged_outputs
+
+    design = design_path if isinstance(design_path, Design) else load_design(design_path)
+    if method is not None and method != design.method:
+        design = design.with_method(method)
+    if strict is not None:
+        design = replace(design, layout=replace(design.layout, strict=strict))
+    prog = Progress(f"evocad build {design.name}", 7, enabled=not quiet)
+    timing: dict[str, float] = {}
+    t = time.perf_counter()
+    prog.stage("aligning and solving layout")
+    layout = solve_layout(design)
+    timing["layout"] = time.perf_counter() - t
+    t = time.perf_counter()
+    prog.stage("building B-rep assembly")
+    asm = build_assembly(layout, progress=prog.update)
+    timing["assembly"] = time.perf_counter() - t
+    protect = (design.source,) if design.source else ()
+    sizes: dict[str, int] = {}
+    with staged_outputs(outdir, protect=protect) as out:
+        if "step" in formats:
+            t = time.perf_counter()
+            prog.stage("writing STEP")
+            export_step(asm, out.path(f"{design.name}.step"))
+            timing["step"] = time.perf_counter() - t
+        if "3mf" in formats:
+            t = time.perf_counter()
+            prog.stage("writing 3MF")
+            export_3mf(asm, out.path(f"{design.name}.3mf"))
+            timing["3mf"] = time.perf_counter() - t
+        if "stl" in formats:
+            t = time.perf_counter()
+            prog.stage("writing STL per material")
+            export_stl_per_material(asm, out.staging, stem=design.name)
+            timing["stl"] = time.perf_counter() - t
+        prog.stage("writing layout")
+        (out.path(f"{design.name}.layout.json")).write_text(layout.to_json())
+        prog.stage("writing report")
+        for f in out.staging.iterdir():
+            sizes[f.name] = f.stat().st_size
+        rep = report(layout, asm, sizes, timing)
+        out.path(f"{design.name}.report.json").write_text(json.dumps(rep, indent=2) + "\n")
+    prog.done(f"wrote {len(out.committed)} files")
+    return BuildResult(layout, rep, out.committed, asm)
+
+
+def compare_methods(design_path: Any, outdir: "str | Path | None" = None, quiet: bool = False) -> dict[str, Any]:
+    """Solve a surface design with every alignment method; returns ``{method: report}`` (and writes
+    ``NAME.methods.json`` plus each method's layout and report into ``outdir`` if given)."""
+    from .align import METHODS
+    from .design import Design, load_design
+    from .errors import DesignError
+    from .layout import solve_layout
+    from .outputs import staged_outputs
+
+    design = design_path if isinstance(design_path, Design) else load_design(design_path)
+    if design.kind != "surface":
+        raise DesignError("--method all compares surface alignment methods; this design is a curve", key="alignment.method")
+    prog = Progress(f"evocad build {design.name} --method all", len(METHODS), enabled=not quiet)
+    results: dict[str, Any] = {}
+    layouts = {}
+    for m in METHODS:
+        prog.stage(m)
+        t = time.perf_counter()
+        lay = solve_layout(design.with_method(m))
+        layouts[m] = lay
+        results[m] = report(lay, timing={"layout": time.perf_counter() - t})
+    prog.done("compared")
+    if outdir is not None:
+        protect = (design.source,) if design.source else ()
+        with staged_outputs(outdir, protect=protect) as out:
+            for m, lay in layouts.items():
+                out.path(f"{design.name}.{m}.layout.json").write_text(lay.to_json())
+                out.path(f"{design.name}.{m}.report.json").write_text(json.dumps(results[m], indent=2) + "\n")
+            out.path(f"{design.name}.methods.json").write_text(json.dumps(
+                {"name": design.name, "methods": {m: _row(r) for m, r in results.items()}}, indent=2) + "\n")
+    return results
+
+
+def _row(r: dict[str, Any]) -> dict[str, Any]:
+    c = r["primitives"]
+    a = r["alignment"]
+    p = r["predicted"]
+    return {
+        "fold": c["fold"], "linear": c["linear"], "ring": c["ring"], "rigid_connection": c["rigid_connection"],
+        "infeasible": len(r["infeasible"]), "uncalibrated": len(r["uncalibrated"]),
+        "stretch_min": a.get("stretch_min"), "stretch_max": a.get("stretch_max"), "shear_max_deg": a.get("shear_max_deg"),
+        "twist_max_deg": r.get("twist_max_deg"),
+        "rms_pct_diag": p["rms_pct_diag"], "max_pct_diag": p["max_pct_diag"],
+    }
+
+
+def methods_table(results: dict[str, Any]) -> str:
+    """A plain-text table comparing the methods."""
+    head = (f"{'method':10s} {'folds':>6s} {'linear':>6s} {'ring':>5s} {'infeas':>6s} {'uncal':>6s} {'stretch':>13s} "
+            f"{'shear':>7s} {'twist':>7s} {'RMS %':>7s} {'max %':>7s}")
+    lines = [head, "-" * len(head)]
+    for m, r in results.items():
+        w = _row(r)
+        tw = f"{w['twist_max_deg']:.2f}" if w["twist_max_deg"] is not None else "-"
+        lines.append(
+            f"{m:10s} {w['fold']:6d} {w['linear']:6d} {w['ring']:5d} {w['infeasible']:6d} {w['uncalibrated']:6d} "
+            f"{w['stretch_min']:6.3f}-{w['stretch_max']:6.3f} {w['shear_max_deg']:7.2f} {tw:>7s} "
+            f"{w['rms_pct_diag']:7.3f} {w['max_pct_diag']:7.3f}")
+    return "\n".join(lines)

@@ -1,0 +1,291 @@
+"""The bundled fold simulator: the activation of a layout *as designed and quantized*, over time.
+
+Model (after the paper's Simulations section): every rigid piece of the layout (node, elbow, bar) is a rigid
+body; every joint becomes nine links between a triangle of points fixed to the body before it and one fixed to
+the body after it (radius half a bar diameter, set back half a bar diameter from the joint's faces), whose rest lengths are the exact distances of the joint's realized
+kinematics at the current activation - so a fold joint's links drive it from its printed fold to its stop
+angle and no further, and a stretch primitive's links lengthen it by its predicted extension.  The
+activation fraction follows the profile's kinetics (fitted to Table 2) over time.  Where the printable
+(quantized) structure cannot reach every joint's state at once (loops of a grid), the links settle in the
+least-squares compromise: that compromise against the target is the honest error.
+
+Solver: quasi-static path following (:func:`simulate`): the activation is stepped; each state is solved by
+sparse Gauss-Newton with Levenberg-Marquardt damping and a line search from the previous state, stopping on
+the gradient and step size; a step that does not converge is split.  Units: mm, degrees, minutes.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from ..errors import ParameterError
+from ..metrics import rigid_register, shape_error
+from .system import Links, RigidSystem, solve_state
+from .trajectory import Trajectory
+
+__all__ = ["simulate", "compile_layout", "Trajectory", "default_times"]
+
+LINK_RADIUS_MM = 5.0
+
+
+def _link_points(r: float, h: float) -> np.ndarray:
+    """A triangle of link points in an anchor frame, ``h`` mm along +X (into the body for ``h < 0`` on the
+    start side): offsetting the two triangles keeps every link well away from zero length, where a
+    distance is not differentiable."""
+    return np.array([[h, 0.0, 0.0], [h, r, 0.0], [h, 0.0, r]])
+
+
+class CompiledLayout:
+    """The layout as a rigid-body system plus the per-joint data to set link rest lengths."""
+
+    def __init__(self, layout: Any):
+        from ..layout.kinematics import joint_transforms, rx
+
+        self.layout = layout
+        p = layout.profile
+        self.profile = p
+        ids = [b.id for b in layout.bodies]
+        self.index = {k: i for i, k in enumerate(ids)}
+        R0 = np.array([b.flat[:3, :3] for b in layout.bodies])
+        t0 = np.array([b.flat[:3, 3] for b in layout.bodies])
+        r0 = p.bar.diameter / 2
+        a_idx, b_idx, pa, pb, ua_all, ub_all = [], [], [], [], [], []
+        self.joints = layout.joints
+        for j in layout.joints:
+            ia, ib = self.index[j.a], self.index[j.b]
+            # the triangles grow with the joint so long joints (stretch stacks) stay stiff in bending
+            r = max(r0, j.printed_length, LINK_RADIUS_MM)
+            Ua = _link_points(r, -r)
+            Ub = _link_points(r, r)
+            ua_all.append(Ua)
+            ub_all.append(Ub)
+            for u in Ua:
+                for v in Ub:
+                    a_idx.append(ia)
+                    b_idx.append(ib)
+                    pa.append((j.anchor_a @ np.append(u, 1.0))[:3])
+                    pb.append((j.anchor_b @ np.append(v, 1.0))[:3])
+        self.Ua = np.array(ua_all).reshape(-1, 3, 3)
+        self.Ub = np.array(ub_all).reshape(-1, 3, 3)
+        n = len(a_idx)
+        links = Links(np.array(a_idx, dtype=int), np.array(b_idx, dtype=int), np.array(pa).reshape(-1, 3),
+                      np.array(pb).reshape(-1, 3), np.zeros(n), np.ones(n))
+        root = layout.meta.get("root") or ids[0]
+        self.root = root
+        self._fk_cache: dict[float, np.ndarray] = {}
+        self.system = RigidSystem(R0, t0, links, fixed=np.array([self.index[root]], dtype=int))
+        # vectorized per-kind joint data for X(f)
+        self.kind = np.array([j.kind for j in layout.joints])
+        f = p.fold
+        fold = [(k, j) for k, j in enumerate(layout.joints) if j.kind == "fold" and j.primitive is not None]
+        self.fold_idx = np.array([k for k, _ in fold], dtype=int)
+        self.f_gap = np.array([j.primitive["gap_mm"] for _, j in fold])
+        self.f_dia = np.array([j.primitive["stopper_diameter_mm"] for _, j in fold])
+        self.f_off = np.array([j.primitive["offset_mm"] for _, j in fold])
+        self.f_prt = np.array([j.fold_printed for _, j in fold])
+        self.f_stop = np.array([j.fold_realized for _, j in fold])
+        self.f_psi = np.array([j.psi_eff for _, j in fold])
+        self.f_len = (f.gaps + 1) * f.stopper_thickness + f.gaps * self.f_gap
+        self._jt = joint_transforms
+        self._rx = rx
+        st = [(k, j) for k, j in enumerate(layout.joints) if j.kind == "stretch"]
+        self.s_idx = np.array([k for k, _ in st], dtype=int)
+        self.s_len = np.array([j.printed_length for _, j in st])
+        self.s_ext = np.array([j.extension_realized for _, j in st])
+
+    def transforms(self, fraction: float) -> np.ndarray:
+        """X(f) of every joint (nj, 4, 4)."""
+        p = self.profile
+        nj = len(self.joints)
+        X = np.broadcast_to(np.eye(4), (nj, 4, 4)).copy()
+        if self.fold_idx.size:
+            u = self.f_prt + fraction * (self.f_stop - self.f_prt)
+            T = self._jt(self.f_gap, self.f_dia, self.f_off, p.fold.stopper_thickness, p.fold.gaps, u)
+            R1 = np.broadcast_to(np.eye(4), (len(u), 4, 4)).copy()
+            R1[:, :3, :3] = self._rx(-self.f_psi)
+            R2 = np.broadcast_to(np.eye(4), (len(u), 4, 4)).copy()
+            R2[:, :3, :3] = self._rx(self.f_psi)
+            L = np.broadcast_to(np.eye(4), (len(u), 4, 4)).copy()
+            L[:, 0, 3] = self.f_len
+            X[self.fold_idx] = R1 @ T @ R2 @ L
+        if self.s_idx.size:
+            X[self.s_idx, 0, 3] = self.s_len + fraction * self.s_ext
+        return X
+
+    def set_rest(self, fraction: float) -> None:
+        X = self.transforms(fraction)
+        # rest[k, i, j] = | u_i - X_k v_j |
+        Xv = np.einsum("kab,kjb->kja", X[:, :3, :3], self.Ub) + X[:, None, :3, 3]  # (nj, 3(v), 3)
+        d = self.Ua[:, :, None, :] - Xv[:, None, :, :]  # (nj, 3(u), 3(v), 3)
+        self.system.links.rest = np.linalg.norm(d, axis=-1).reshape(-1)
+
+    def fk(self, fraction: float) -> np.ndarray:
+        """Poses (n, 4, 4) of the quantized layout's forward kinematics at ``fraction`` (cached)."""
+        key = round(float(fraction), 15)
+        hit = self._fk_cache.get(key)
+        if hit is None:
+            poses = self.layout.pose(fraction, "realized", root_pose=self.layout.body(self.root).flat)
+            hit = np.array([poses[b.id] for b in self.layout.bodies])
+            if len(self._fk_cache) > 64:
+                self._fk_cache.clear()
+            self._fk_cache[key] = hit
+        return hit
+
+    def predict(self, f0: float, f1: float) -> None:
+        """Predictor for the next state: move every body by its forward-kinematics increment from f0 to f1
+        (exact for chains; close for grids, whose loops the solve then reconciles)."""
+        a, b = self.fk(f0), self.fk(f1)
+        inc = np.linalg.inv(a) @ b  # body-frame increment
+        cur = self.poses()
+        new = cur @ inc
+        self.system.R = new[:, :3, :3]
+        self.system.t = new[:, :3, 3]
+
+    def poses(self) -> np.ndarray:
+        s = self.system
+        out = np.broadcast_to(np.eye(4), (s.n, 4, 4)).copy()
+        out[:, :3, :3] = s.R
+        out[:, :3, 3] = s.t
+        return out
+
+
+def default_times(profile: Any, frames: int = 25, final_fraction: float = 0.999) -> np.ndarray:
+    """``frames`` times (min) from immersion to the profile's ``final_fraction`` activation."""
+    t_end = profile.kinetics.time_at(final_fraction)
+    return np.linspace(0.0, t_end, frames)
+
+
+def _joint_angles(c: CompiledLayout, poses: np.ndarray, ids: list[int]) -> np.ndarray:
+    out = np.empty(len(ids))
+    for m, k in enumerate(ids):
+        j = c.joints[k]
+        xa = poses[c.index[j.a]][:3, :3] @ j.anchor_a[:3, 0]
+        xb = poses[c.index[j.b]][:3, :3] @ j.anchor_b[:3, 0]
+        fold = math.degrees(math.atan2(np.linalg.norm(np.cross(xa, xb)), float(xa @ xb)))
+        out[m] = 180.0 - fold
+    return out
+
+
+def simulate(layout: Any, *, times: Sequence[float] | None = None, frames: int = 25, design: Any = None,
+             progress: Callable[[int, int], None] | None = None, tol_grad: float = 1e-10,
+             max_split: int = 6) -> Trajectory:
+    """Simulate the activation of ``layout`` (as quantized) over ``times`` (minutes; default: ``frames``
+    times up to 99.9 % activation, the last frame fully activated).  Returns a :class:`Trajectory`."""
+    p = layout.profile
+    if times is None:
+        ts = default_times(p, frames)
+        fr = np.asarray(p.kinetics.fraction(ts), float)
+        fr[-1] = 1.0
+    else:
+        ts = np.asarray(times, float)
+        if ts.ndim != 1 or ts.size < 1 or not np.all(np.isfinite(ts)) or np.any(ts < 0) or np.any(np.diff(ts) <= 0):
+            raise ParameterError("times", list(ts) if ts.ndim == 1 else ts, "must be finite, >= 0 and strictly increasing (minutes)")
+        fr = np.asarray(p.kinetics.fraction(ts), float)
+    c = CompiledLayout(layout)
+    fold_ids = [k for k, j in enumerate(layout.joints) if j.kind == "fold" and j.primitive is not None]
+    ids = [b.id for b in layout.bodies]
+    P_all, pos_all, ang_all, log = [], [], [], []
+    steps = 0
+    all_conv = True
+    t_start = time.perf_counter()
+    prev_f = 0.0
+    c.set_rest(0.0)
+    info0 = solve_state(c.system, tol_grad=tol_grad)
+    steps += 1
+    log.append({"fraction": 0.0, "time_min": 0.0, **info0.to_dict()})
+    all_conv &= info0.converged
+    for k, (tk, fk) in enumerate(zip(ts, fr)):
+        if fk > prev_f + 1e-15:
+            # path following with step splitting on failure
+            stack = [fk]
+            depth = 0
+            cur = prev_f
+            while stack:
+                target = stack[-1]
+                state = c.system.copy_state()
+                c.predict(cur, target)
+                c.set_rest(target)
+                info = solve_state(c.system, tol_grad=tol_grad)
+                steps += 1
+                log.append({"fraction": float(target), "time_min": float(tk), **info.to_dict()})
+                bad = (not info.converged) or not np.isfinite(info.cost)
+                if bad and depth < max_split:
+                    c.system.set_state(state)
+                    stack.append(0.5 * (cur + target))
+                    depth += 1
+                    continue
+                all_conv &= info.converged
+                cur = target
+                stack.pop()
+            prev_f = fk
+        poses = c.poses()
+        P_all.append(poses)
+        pos_all.append(layout.points({bid: poses[i] for i, bid in enumerate(ids)}))
+        ang_all.append(_joint_angles(c, poses, fold_ids))
+        if progress:
+            progress(k + 1, len(ts))
+    poses = np.array(P_all)
+    positions = np.array(pos_all)
+    angles = np.array(ang_all) if fold_ids else np.zeros((len(ts), 0))
+    target = layout.target_points
+    R, t = rigid_register(positions[-1], target)
+    reg = np.eye(4)
+    reg[:3, :3] = R
+    reg[:3, 3] = t
+    traj = Trajectory(layout, ts, fr, poses, positions, angles, [layout.joints[k].id for k in fold_ids], target, reg,
+                      log=log)
+    traj.metrics = _metrics(traj, c, design, steps, all_conv, time.perf_counter() - t_start)
+    return traj
+
+
+def _metrics(traj: Trajectory, c: CompiledLayout, design: Any, steps: int, converged: bool, seconds: float) -> dict[str, Any]:
+    layout = traj.layout
+    final = shape_error(traj.positions[-1], traj.target, register=True)
+    bars = [i for i, b in enumerate(layout.bodies) if b.kind == "bar"]
+    # bar strain measured from the bars' sampled end and surface points
+    strain = 0.0
+    if bars:
+        L = np.array([layout.bodies[i].length for i in bars])
+        r = layout.profile.bar.diameter / 2
+        for F in range(traj.frames):
+            Rm = traj.poses[F, bars, :3, :3]
+            ends = np.linalg.norm(Rm[:, :, 0] * L[:, None], axis=1) / L
+            side = np.linalg.norm(Rm[:, :, 0] * L[:, None] - Rm[:, :, 1] * r, axis=1) / np.hypot(L, r)
+            strain = max(strain, float(np.abs(ends - 1).max()), float(np.abs(side - 1).max()))
+    fold_j = [j for j in layout.joints if j.kind == "fold" and j.primitive is not None]
+    if fold_j:
+        req = np.array([180.0 - j.fold_required for j in fold_j])
+        err = traj.joint_angles[-1] - req
+        ang = {"joint_angle_error_max_deg": float(np.abs(err).max()), "joint_angle_error_rms_deg": float(np.sqrt(np.mean(err**2)))}
+    else:
+        ang = {"joint_angle_error_max_deg": 0.0, "joint_angle_error_rms_deg": 0.0}
+    fin: dict[str, Any] = {**final, "max_bar_strain": strain, **ang}
+    if design is not None and getattr(design, "kind", None) == "surface":
+        reg = traj.registered_positions(-1)
+        _, dist = design.target.closest(reg)
+        fin["surface_distance_max_mm"] = float(dist.max())
+        fin["surface_distance_rms_mm"] = float(np.sqrt(np.mean(dist**2)))
+    iters = sum(int(e["iterations"]) for e in traj.log)
+    return {
+        "format": "evocad-simulation",
+        "version": 1,
+        "name": layout.name,
+        "kind": layout.kind,
+        "profile": layout.profile.name,
+        "frames": traj.frames,
+        "steps": steps,
+        "converged": bool(converged),
+        "time_to_full_activation_min": float(traj.times[-1]),
+        "final": fin,
+        "max_bar_strain": strain,
+        "predicted": {k: v for k, v in layout.predicted.items() if k != "points_mm"},
+        "solver": {"method": "sparse Gauss-Newton / Levenberg-Marquardt, quasi-static", "iterations": iters,
+                   "seconds": seconds, "bodies": len(layout.bodies), "links": int(c.system.links.size),
+                   "final_cost": float(traj.log[-1]["cost"]), "final_residual_max_mm": float(traj.log[-1]["residual_max"])},
+        "joint_ids": traj.joint_ids,
+        "log": traj.log,
+    }
