@@ -178,7 +178,14 @@ def _cmd_build(args: argparse.Namespace) -> int:
     if getattr(args, "simulate", False):
         from .simulate.cli import run_simulation_for
 
-        run_simulation_for(res.layout, args.design, args.output, quiet=args.quiet)
+        run_simulation_for(res.layout, args.design, args.output, frames=args.frames, quiet=args.quiet, show=args.show)
+    return 0
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from .simulate.cli import run_simulation
+
+    run_simulation(args.design, args.output, frames=args.frames, quiet=args.quiet, show=args.show)
     return 0
 
 
@@ -262,7 +269,17 @@ def build_parser() -> argparse.ArgumentParser:
     pb.add_argument("--strict", action="store_true", help="fail (exit 2, nothing written) on any infeasible element")
     pb.add_argument("--simulate", action="store_true", help="also simulate the activation (see evocad simulate)")
     pb.add_argument("--quiet", action="store_true", help="no progress display")
+    pb.add_argument("--frames", type=int, default=25, help="with --simulate: trajectory frames")
+    pb.add_argument("--show", action="store_true", help="with --simulate: animate in the OCP CAD Viewer if one is open")
     pb.set_defaults(func=_cmd_build)
+
+    ps = sub.add_parser("simulate", help="simulate the activation: NAME.sim.npz, NAME.sim.json, NAME.png, NAME.gif")
+    ps.add_argument("design", help="design file (.toml)")
+    ps.add_argument("-o", "--output", required=True, help="output folder")
+    ps.add_argument("--frames", type=int, default=25, help="trajectory frames (>= 2)")
+    ps.add_argument("--quiet", action="store_true", help="no progress display")
+    ps.add_argument("--show", action="store_true", help="animate in the OCP CAD Viewer if one is open")
+    ps.set_defaults(func=_cmd_simulate)
 
     pd = sub.add_parser("demo", help="build the bundled demo outputs")
     pd.add_argument("-o", "--output", default="out", help="output folder (default out)")

@@ -108,9 +108,9 @@ class SurfaceTarget:
         tm = trimesh.Trimesh(local, f, process=False)
 
         def height(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-            x = np.asarray(x, float)
-            y = np.asarray(y, float)
-            return np.asarray(interp(np.stack(np.broadcast_arrays(x, y), -1)), float)
+            xb, yb = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float))
+            z = np.asarray(interp(np.stack([xb.ravel(), yb.ravel()], -1)), float)
+            return z.reshape(xb.shape)
 
         dom = (float(local[:, 0].min()), float(local[:, 0].max()), float(local[:, 1].min()), float(local[:, 1].max()))
         return cls(height, f"mesh {name}", dom, frame, tm)

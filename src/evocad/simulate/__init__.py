@@ -177,6 +177,8 @@ def simulate(layout: Any, *, times: Sequence[float] | None = None, frames: int =
     times up to 99.9 % activation, the last frame fully activated).  Returns a :class:`Trajectory`."""
     p = layout.profile
     if times is None:
+        if isinstance(frames, bool) or not isinstance(frames, int) or frames < 2:
+            raise ParameterError("frames", frames, "must be an integer >= 2")
         ts = default_times(p, frames)
         fr = np.asarray(p.kinetics.fraction(ts), float)
         fr[-1] = 1.0

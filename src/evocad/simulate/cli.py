@@ -1,0 +1,69 @@
+"""``evocad simulate`` (and ``evocad build --simulate``): trajectory, summary, PNG and GIF."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from ..progress import Progress
+
+__all__ = ["run_simulation", "run_simulation_for", "format_metrics"]
+
+
+def format_metrics(m: dict[str, Any]) -> str:
+    f = m["final"]
+    lines = [
+        f"{m['name']}: simulated {m['frames']} frames ({m['steps']} solved states, "
+        f"{'converged' if m['converged'] else 'NOT CONVERGED'}) to {m['time_to_full_activation_min']:.1f} min",
+        f"  final shape  RMS {f['rms_mm']:.3f} mm ({f['rms_pct_diag']:.2f} % of diagonal), "
+        f"max {f['max_mm']:.3f} mm ({f['max_pct_diag']:.2f} %)",
+        f"  joints       angle error max {f['joint_angle_error_max_deg']:.2f} deg, RMS {f['joint_angle_error_rms_deg']:.2f} deg",
+        f"  bars         max strain {f['max_bar_strain']:.1e}",
+    ]
+    if "surface_distance_max_mm" in f:
+        lines.append(f"  surface      max distance {f['surface_distance_max_mm']:.3f} mm")
+    return "\n".join(lines)
+
+
+def run_simulation_for(layout: Any, design: Any, outdir: "str | Path", *, frames: int = 25, quiet: bool = False,
+                       show: bool = False) -> dict[str, Any]:
+    """Simulate an already solved layout and write NAME.sim.npz / .sim.json / .png / .gif into ``outdir``."""
+    from ..design import Design, load_design
+    from ..outputs import staged_outputs
+    from ..render import animate_in_viewer, render_final, render_gif
+    from . import simulate
+
+    if design is not None and not isinstance(design, Design):
+        design = load_design(design)
+    name = layout.name
+    prog = Progress(f"evocad simulate {name}", 4, enabled=not quiet)
+    prog.stage("simulating activation")
+    traj = simulate(layout, frames=frames, design=design, progress=prog.update)
+    protect = (design.source,) if design is not None and design.source else ()
+    with staged_outputs(outdir, protect=protect) as out:
+        prog.stage("writing trajectory")
+        traj.save_npz(out.path(f"{name}.sim.npz"))
+        out.path(f"{name}.sim.json").write_text(json.dumps(traj.metrics, indent=2) + "\n")
+        prog.stage("rendering final state")
+        render_final(traj, out.path(f"{name}.png"), design=design)
+        prog.stage("rendering activation GIF")
+        render_gif(traj, out.path(f"{name}.gif"))
+    prog.done(f"wrote {len(out.committed)} files")
+    print(format_metrics(traj.metrics))
+    for p in out.committed:
+        print(f"  {p}")
+    if show:
+        animate_in_viewer(traj)
+    return traj.metrics
+
+
+def run_simulation(design_path: Any, outdir: "str | Path", *, frames: int = 25, quiet: bool = False,
+                   show: bool = False) -> dict[str, Any]:
+    """``evocad simulate DESIGN -o DIR``: solve the layout, then simulate it."""
+    from ..design import load_design
+    from ..layout import solve_layout
+
+    design = load_design(design_path)
+    layout = solve_layout(design)
+    return run_simulation_for(layout, design, outdir, frames=frames, quiet=quiet, show=show)
