@@ -132,7 +132,10 @@ def test_mesh_targets(tmp_path):
     design.write_text('name = "m"\n[target]\nmesh = "wave.obj"\n[grid]\nsize = [40.0, 40.0]\ncells = [4, 4]\n')
     d = load_design(design)
     assert d.kind == "surface" and d.target.mesh_source is not None
-    assert abs(float(d.target.height(10.0, 0.0)) - 3 * math.sin(1.0)) < 0.05
+    # the mesh sits in its own frame (mean normal along +Z); mapped back it lies on the original surface
+    loc = d.target.point(np.linspace(-20, 20, 9), np.zeros(9))
+    orig = loc @ d.target.frame[:3, :3].T + d.target.frame[:3, 3]
+    assert np.abs(orig[:, 2] - 3 * np.sin(orig[:, 0] / 10)).max() < 0.02
     # missing and corrupt meshes
     design.write_text('name = "m"\n[target]\nmesh = "gone.obj"\n[grid]\nsize = [40.0, 40.0]\ncells = [4, 4]\n')
     with pytest.raises(DesignError, match=r"\[target.mesh\] mesh file not found"):

@@ -3,17 +3,19 @@
 ``sectional``
     The paper's "bars remain within a single plane": node ``(i, j)`` goes to ``(x_i, y_j, h(x_i, y_j))``,
     so every x-line lies in the plane ``y = y_j`` and every y-line in ``x = x_i``.  ``x_i`` is found by
-    walking the central section ``y = 0`` outward from the centre with chords equal to the flat spacing
-    (and ``y_j`` likewise along ``x = 0``): the central lines keep their lengths exactly; the others
-    stretch where the surface curves across them.
+    walking outward from the centre so that the shortest chord between neighbouring y-lines, over all the
+    x-lines, equals the flat spacing (and ``y_j`` likewise; the two are iterated to a fixed point): the
+    flattest section keeps its length exactly and every other bar stretches - none has to shrink, which
+    the material could not do.
 ``conformal``
     Least-squares conformal map (libigl ``lscm``) of a triangulation of the target, scaled so that no bar
     needs to shrink (the material only swells), centred on the target's centre and turned to its x axis.
 ``length``
     Length preserving: the nodes' surface coordinates are solved by sparse nonlinear least squares
     (scipy ``least_squares`` with an analytic Jacobian) so every bar's *chord* equals its flat length,
-    starting from the conformal map and weakly held to it (weight ``regularization``) to fix the in-plane
-    freedom.  ARAP/SLIM would preserve triangle shapes, i.e. arc lengths on the surface; bars are straight
+    starting from the sectional map and weakly held to it (weight ``regularization``) to fix the in-plane
+    freedom.  The layout solver then re-solves the node chords so that the *bars* (which run between the
+    joints on the node arms) keep their flat lengths.  ARAP/SLIM would preserve triangle shapes, i.e. arc lengths on the surface; bars are straight
     chords, so evocad solves for chords directly.
 """
 
@@ -55,41 +57,55 @@ def _finish(target: SurfaceTarget, grid: FlatGrid, method: str, xy: np.ndarray, 
 # --------------------------------------------------------------------------------------------------
 
 
-def _walk(target: SurfaceTarget, coords: np.ndarray, along_x: bool) -> np.ndarray:
-    """Surface coordinates along the central section for flat coordinates ``coords``: walking out from
-    0 in both directions, each chord equals the flat distance between neighbours."""
+def _walk(target: SurfaceTarget, coords: np.ndarray, across: np.ndarray, along_x: bool) -> np.ndarray:
+    """Surface coordinates for the flat coordinates ``coords`` of one grid direction.
+
+    Walking out from 0 in both directions, each new line is placed so that the *shortest* chord to the
+    previous line, over every section ``across`` (the other direction's lines), equals the flat spacing:
+    no bar shrinks, the flattest section keeps its length exactly and the others stretch.
+    """
     from scipy.optimize import brentq
 
-    def p(t: float) -> np.ndarray:
-        x, y = (t, 0.0) if along_x else (0.0, t)
-        z = float(target.height(x, y))
-        if not math.isfinite(z):
-            raise DesignError(f"the surface is undefined at ({x:.4g}, {y:.4g}) mm on the central section", key="target")
-        return np.array([x, y, z])
+    acr = np.asarray(across, float)
+
+    def pts(t: float) -> np.ndarray:
+        x, y = (np.full_like(acr, t), acr) if along_x else (acr, np.full_like(acr, t))
+        z = target.height(x, y)
+        if not np.all(np.isfinite(z)):
+            raise DesignError(f"the surface is undefined along the grid line at {t:.4g} mm", key="target")
+        return np.stack([x, y, z], -1)
 
     out = np.zeros(len(coords))
     for sign in (1.0, -1.0):
-        prev_c, prev_t, prev_p = 0.0, 0.0, p(0.0)
+        prev_c, prev_t, prev_p = 0.0, 0.0, pts(0.0)
         for k in np.argsort(sign * coords):
             if sign * coords[k] <= 0:
                 continue
             step = abs(coords[k] - prev_c)
 
             def f(t: float) -> float:
-                return float(np.linalg.norm(p(t) - prev_p) - step)
+                return float(np.min(np.linalg.norm(pts(t) - prev_p, axis=1)) - step)
 
-            t_hi = prev_t + sign * step  # chord >= |dt|, so f(t_hi) >= 0 and f(prev_t) = -step < 0
+            t_hi = prev_t + sign * step  # every chord >= |dt|, so f(t_hi) >= 0; f(prev_t) = -step
             t = t_hi if f(t_hi) <= 1e-14 else brentq(f, min(prev_t, t_hi), max(prev_t, t_hi), xtol=1e-14, rtol=1e-15)
             out[k] = t
-            prev_c, prev_t, prev_p = coords[k], t, p(t)
+            prev_c, prev_t, prev_p = coords[k], t, pts(t)
     return out
 
 
 def sectional(target: SurfaceTarget, grid: FlatGrid, **_: Any) -> SurfaceAlignment:
-    xs = _walk(target, grid.X, along_x=True)
-    ys = _walk(target, grid.Y, along_x=False)
+    # the two directions depend on each other (each walk looks across the other's lines): iterate
+    xs = _walk(target, grid.X, np.array([0.0]), along_x=True)
+    ys = _walk(target, grid.Y, np.array([0.0]), along_x=False)
+    for it in range(20):
+        xs_n = _walk(target, grid.X, ys, along_x=True)
+        ys_n = _walk(target, grid.Y, xs_n, along_x=False)
+        change = max(np.abs(xs_n - xs).max(), np.abs(ys_n - ys).max())
+        xs, ys = xs_n, ys_n
+        if change < 1e-12:
+            break
     Xg, Yg = np.meshgrid(xs, ys)
-    return _finish(target, grid, "sectional", np.stack([Xg, Yg], -1), {})
+    return _finish(target, grid, "sectional", np.stack([Xg, Yg], -1), {"iterations": it + 1})
 
 
 # --------------------------------------------------------------------------------------------------
@@ -148,22 +164,23 @@ def conformal(target: SurfaceTarget, grid: FlatGrid, mesh_resolution: int = 64, 
     uv = (uv @ (s * r).T) + t
     area3 = float(mesh.area)
     tri = uv[np.asarray(mesh.faces)]
-    area2 = float(np.abs(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])).sum() / 2)
+    e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+    area2 = float(np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]).sum() / 2)
     k = math.sqrt(area3 / area2)
     # the point of the map above the target origin (0, 0) is the grid centre
-    to_xy = LinearNDInterpolator(uv, v[:, :2])
-    centre_uv = LinearNDInterpolator(v[:, :2], uv)(np.array([[0.0, 0.0]]))[0]
+    from scipy.spatial import Delaunay
+
+    centre_uv = LinearNDInterpolator(Delaunay(v[:, :2]), uv)(np.array([[0.0, 0.0]]))[0]
     if not np.all(np.isfinite(centre_uv)):
         raise DesignError("the target surface does not cover its own origin; centre the target on (0, 0)", key="target")
     uv_c = (uv - centre_uv) * k
-    to_xy = LinearNDInterpolator(uv_c, v[:, :2])
+    to_xy = LinearNDInterpolator(Delaunay(uv_c), v[:, :2])
     flat = grid.flat_points()
     bars = grid.bars()
     L = grid.flat_lengths()
 
     def place(scale: float) -> np.ndarray:
-        xy = to_xy(flat.reshape(-1, 2) / scale).reshape(flat.shape)
-        return xy
+        return to_xy(flat.reshape(-1, 2) / scale).reshape(flat.shape)
 
     def min_ratio(scale: float) -> float:
         xy = place(scale)
@@ -180,13 +197,22 @@ def conformal(target: SurfaceTarget, grid: FlatGrid, mesh_resolution: int = 64, 
             raise DesignError("the grid extends beyond the target surface under the conformal map; "
                               "make the grid smaller or the target larger", key="grid.size")
         if f1 < 0:
-            hi = 1.0
-            lo = 1.0
-            while min_ratio(lo) < 0 and lo > 0.2:
-                lo *= 0.9
-            if min_ratio(lo) < 0 or not math.isfinite(min_ratio(lo)):
+            # chords scale about like 1/scale: start there, then secant steps to round-off
+            k0, g0 = 1.0, f1
+            k1 = 1.0 + f1
+            g1 = min_ratio(k1)
+            for _ in range(40):
+                if not math.isfinite(g1):
+                    k1 = 0.5 * (k0 + k1)
+                    g1 = min_ratio(k1)
+                    continue
+                if abs(g1) < 1e-13 or g1 == g0:
+                    break
+                k0, k1, g0 = k1, k1 - g1 * (k1 - k0) / (g1 - g0), g1
+                g1 = min_ratio(k1)
+            if not (math.isfinite(g1) and abs(g1) < 1e-9):
                 raise DesignError("the conformal map cannot avoid shrinking bars inside the target", key="alignment.method")
-            scale = brentq(min_ratio, lo, hi, xtol=1e-12)
+            scale = k1
     xy = place(scale)
     if not np.all(np.isfinite(xy)):
         raise DesignError("the grid extends beyond the target surface under the conformal map; "
@@ -205,7 +231,7 @@ def length_preserving(target: SurfaceTarget, grid: FlatGrid, regularization: flo
     from scipy.optimize import least_squares
     from scipy.sparse import coo_matrix
 
-    init = start if start is not None else conformal(target, grid, no_shrink=False)
+    init = start if start is not None else sectional(target, grid)
     x0 = init.domain.reshape(-1, 2).copy()
     n = len(x0)
     rows, cols = grid.shape

@@ -38,6 +38,25 @@ def solve_layout(design: Any, progress: Callable[[str], None] | None = None) -> 
         tol = o.shrink_tolerance if o.shrink_tolerance is not None else design.profile.linear.step / 2
         layout = solve_grid(al, design.profile, node_arm=o.node_arm, stretch=o.stretch, shrink_tolerance=tol,
                             column=o.column, twist_warning=o.twist_warning, name=design.name)
+        if design.method == "length":
+            # the bars run between the joints' virtual vertices on the node arms, not between node centres:
+            # preserve what is built by re-solving the node chords until no bar needs to stretch
+            import numpy as np
+
+            from ..align.surface import length_preserving
+
+            base = design.grid.flat_lengths()
+            target = base.copy()
+            for _ in range(6):
+                ext = np.array([b["extension_ideal_mm"] for b in layout.meta["bars"]])
+                if np.abs(ext).max() < 1e-6:
+                    break
+                target = target - ext
+                al = length_preserving(design.target, design.grid, regularization=design.regularization,
+                                       chord_lengths=target, start=al)
+                layout = solve_grid(al, design.profile, node_arm=o.node_arm, stretch=o.stretch, shrink_tolerance=tol,
+                                    column=o.column, twist_warning=o.twist_warning, name=design.name)
+            layout.alignment["bar_length_iterations"] = _ + 1
     else:
         say("aligning")
         if design.curve_resample:

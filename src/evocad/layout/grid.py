@@ -60,6 +60,12 @@ def _rx4(deg: float) -> np.ndarray:
     return m
 
 
+def default_node_arm(p: Profile) -> float:
+    """Node centre to joint flange (mm): clears the hub and keeps the biggest stopper flanges of
+    perpendicular arms apart (their rims would meet below ``D_max / 2``)."""
+    return max(p.bar.node_diameter / 2, p.fold.max_stopper_diameter / 2) + 2 * p.resolution
+
+
 def node_frames(al: SurfaceAlignment) -> np.ndarray:
     """(ny+1, nx+1, 3, 3) node frames: normal = surface normal; in-plane rotation fitted to neighbours."""
     p, n = al.points, al.normals
@@ -97,7 +103,8 @@ def solve_grid(al: SurfaceAlignment, profile: Profile, *, node_arm: float | None
     nx, ny = grid.cells
     X, Y = grid.X, grid.Y
     sx, sy = grid.spacing
-    a = (p.bar.node_diameter / 2 + 2 * p.resolution) if node_arm is None else float(node_arm)
+    # default arm: the largest stopper flange on one arm must clear the flanges on the perpendicular arms
+    a = default_node_arm(p) if node_arm is None else float(node_arm)
     d, K = f.stopper_thickness, f.gaps
     q = Quantizer(p, column, stretch)
     issues: list[Issue] = []

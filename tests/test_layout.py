@@ -1,0 +1,215 @@
+"""Layout solver: exact ideal reconstruction, quantized prediction, primitive choice, infeasibility flags."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from evocad import DesignError, InfeasibleDesignError
+from evocad.design import load_design
+from evocad.layout import Layout, solve_layout
+
+
+def _surface(expr, size=60.0, cells=6, method="sectional", **layout):
+    d = {"name": "s", "target": {"surface": expr}, "grid": {"size": [size, size], "cells": [cells, cells]},
+         "alignment": {"method": method}}
+    if layout:
+        d["layout"] = layout
+    return load_design(d)
+
+
+def _ideal_error(L):
+    return float(np.abs(L.points(L.pose(1.0, "ideal"), "ideal") - L.target_points).max())
+
+
+# ------------------------------------------------------------------------------------------ curves
+
+def _zigzag_target(n=10, seg=10.0, seed=0):
+    rng = np.random.default_rng(seed)
+    ang = np.cumsum(rng.uniform(-0.7, 0.7, n))
+    pts = np.vstack([[0, 0], np.cumsum(np.stack([np.cos(ang), np.sin(ang)], 1) * seg, 0)])
+    return pts.tolist()
+
+
+def test_curve_chain_reproduces_target_polyline_unquantized():
+    d = load_design({"name": "c", "target": {"curve": _zigzag_target(), "initial": [[0, 0], [100, 0]]},
+                     "alignment": {"bars": 10, "scale": "match-length"}})
+    L = solve_layout(d)
+    assert _ideal_error(L) < 1e-9
+    assert L.predicted["ideal_max_deviation_mm"] < 1e-9
+    assert not L.infeasible
+    # printed flat along the initial curve
+    flat = L.points(L.pose(0.0, "realized", root_pose=L.bodies[0].flat))
+    assert np.abs(flat[:, 1:]).max() < 1e-9
+
+
+def test_3d_curve_from_straight_print_is_exact():
+    t = np.linspace(0, 2 * np.pi, 13)
+    helix = np.stack([20 * np.cos(t), 20 * np.sin(t), 8 * t], 1).tolist()
+    d = load_design({"name": "h", "target": {"curve": helix, "initial": [[0, 0], [150, 0]]},
+                     "alignment": {"bars": 12, "scale": "match-length"}})
+    L = solve_layout(d)
+    assert _ideal_error(L) < 1e-9
+    assert L.predicted["max_pct_diag"] < 2.0
+    folds = [j for j in L.joints if j.kind == "fold"]
+    assert len({round(j.plane_rotation, 3) for j in folds}) > 3, "a helix folds in many planes"
+
+
+@settings(max_examples=15)
+@given(seed=st.integers(0, 10_000), bars=st.integers(3, 14), bent=st.booleans())
+def test_random_curves_rebuild_alignment(seed, bars, bent):
+    rng = np.random.default_rng(seed)
+    target = _zigzag_target(bars, 12.0, seed)
+    if bent:
+        # a gently bent print: joints printed bent to its turns
+        a = np.cumsum(rng.uniform(-0.15, 0.15, bars))
+        init = np.vstack([[0, 0], np.cumsum(np.stack([np.cos(a), np.sin(a)], 1) * 12.0, 0)]).tolist()
+    else:
+        init = [[0, 0], [12.0 * bars, 0]]
+    d = load_design({"name": "r", "target": {"curve": target, "initial": init}, "alignment": {"bars": bars, "scale": "match-length"}})
+    L = solve_layout(d)
+    assert _ideal_error(L) < 1e-8
+    p = L.predicted
+    assert math.isfinite(p["rms_mm"]) and p["rms_mm"] <= p["max_mm"] + 1e-12
+    # every infeasible element is a real element of the layout
+    ids = {b.id for b in L.bodies} | {j.id for j in L.joints} | {b["bar"] for b in L.meta["bars"]}
+    assert all(i.element in ids for i in L.issues)
+
+
+def test_curve_shrink_and_overfold_are_flagged():
+    short = load_design({"name": "c", "target": {"curve": [[0, 0], [40, 0], [60, 10]], "initial": [[0, 0], [100, 0]]},
+                         "alignment": {"bars": 4}})
+    L = solve_layout(short)
+    bad = {i.element for i in L.infeasible if i.kind == "shrink"}
+    assert bad == {"b0", "b1", "b2", "b3"}, L.infeasible
+    hair = load_design({"name": "c", "target": {"curve": [[0, 0], [30, 0], [0.5, 2.0]], "initial": [[0, 0], [60, 0]]},
+                        "alignment": {"resample": False, "scale": "match-length"} if False else {"bars": 2, "scale": "match-length"}})
+    L = solve_layout(hair)
+    assert any(i.kind == "fold" and i.element == "j1" for i in L.infeasible), L.issues
+    with pytest.raises(InfeasibleDesignError, match="b0") as exc:
+        solve_layout(load_design({**{"name": "c", "target": {"curve": [[0, 0], [40, 0], [60, 10]],
+                                                              "initial": [[0, 0], [100, 0]]}},
+                                  "alignment": {"bars": 4}, "layout": {"strict": True}}))
+    assert len(exc.value.issues) == 4
+
+
+def test_bent_print_that_must_unfold_is_flagged():
+    # printed with a 40 deg left turn, the target turns only 10 deg left: a joint cannot unfold
+    init = [[0, 0], [20, 0], [20 + 20 * math.cos(math.radians(40)), 20 * math.sin(math.radians(40))]]
+    tgt = [[0, 0], [20, 0], [20 + 20 * math.cos(math.radians(10)), 20 * math.sin(math.radians(10))]]
+    L = solve_layout(load_design({"name": "u", "target": {"curve": tgt, "initial": init}, "alignment": {"resample": False}}))
+    assert any(i.element == "j1" and i.kind == "fold-direction" for i in L.infeasible), L.issues
+
+
+# ------------------------------------------------------------------------------------------ grids
+
+def test_sine_length_method_needs_no_stretch_only_folds():
+    L = solve_layout(_surface("4*sin(2*pi*x/40)", 80.0, 8, "length"))
+    c = L.counts()
+    assert c["linear"] == 0 and c["ring"] == 0
+    assert c["fold"] > 0
+    assert not L.infeasible
+    assert _ideal_error(L) < 1e-9
+    assert L.predicted["max_pct_diag"] < 1.0
+    # developable: the length method keeps every *bar* (between its joints) at its flat length
+    assert max(abs(b["extension_ideal_mm"]) for b in L.meta["bars"]) < 1e-4
+
+
+@pytest.mark.parametrize("method", ["sectional", "conformal", "length"])
+def test_grid_ideal_reproduces_alignment(method):
+    L = solve_layout(_surface("(x*x - y*y)/200 + 3*sin(x/15)", 60.0, 6, method))
+    assert _ideal_error(L) < 1e-9
+    assert L.kind == "grid" and len(L.point_bodies) == 49
+
+
+@settings(max_examples=8)
+@given(
+    a=st.floats(-8, 8), b=st.floats(-8, 8), c=st.floats(-0.004, 0.004),
+    cells=st.integers(2, 5), method=st.sampled_from(["sectional", "conformal", "length"]),
+)
+def test_random_smooth_surfaces(a, b, c, cells, method):
+    expr = f"{a}*exp(-(u*u+v*v)*6) + {b}*sin(2*pi*(u+0.3*v)) + {c}*x*y"
+    L = solve_layout(_surface(expr, 16.0 * cells, cells, method))
+    assert _ideal_error(L) < 1e-8
+    assert np.isfinite(L.predicted["rms_mm"])
+    ids = {x.id for x in L.bodies} | {j.id for j in L.joints} | {b["bar"] for b in L.meta["bars"]}
+    assert all(i.element in ids for i in L.issues)
+    L2 = Layout.from_json(L.to_json())
+    assert np.allclose(L2.points(L2.pose(1.0)), L.points(L.pose(1.0)), atol=1e-8)
+
+
+def test_double_curvature_uses_rings_beyond_the_linear_limit(profile):
+    d = _surface("30*exp(-(u*u+v*v)*7) - 8*exp(-((u-0.33)**2+(v+0.3)**2)*30)", 120.0, 6, "sectional")
+    L = solve_layout(d)
+    res = profile.resolution
+    c = L.counts()
+    assert c["ring"] > 0 and c["linear"] > 0
+    stretch = {j.a[:-1]: j for j in L.joints if j.kind == "stretch"}
+    for b in L.meta["bars"]:
+        need = b["extension_required_mm"]
+        linear_cap = profile.linear.max_strain * (b["section_mm"] - 4 * res)
+        j = stretch.get(b["bar"])
+        if need > linear_cap + profile.linear.step / 2:
+            assert j is not None and j.primitive["kind"] == "ring", (b, j and j.primitive)
+        elif need >= profile.linear.step / 2 and j is not None:
+            assert j.primitive["kind"] in ("linear", "ring")
+    for j in stretch.values():
+        if j.primitive["kind"] == "linear":
+            assert j.primitive["strain"] <= profile.linear.max_strain + 1e-12
+
+
+def test_folding_only_saddle_reports_stretch_it_cannot_make():
+    L = solve_layout(_surface("(x*x - y*y)/150", 80.0, 8, "sectional", stretch="none"))
+    assert L.counts()["linear"] == L.counts()["ring"] == 0
+    assert np.isfinite(L.predicted["rms_pct_diag"])
+    assert all(i.kind in ("stretch", "shrink") for i in L.infeasible)
+
+
+def test_cell_too_small_is_flagged():
+    L = solve_layout(_surface("0*x", 12.0, 3, "sectional"))
+    assert any(i.kind == "cell-too-small" for i in L.infeasible)
+
+
+def test_layout_json_is_versioned_and_roundtrips():
+    L = solve_layout(_surface("4*sin(2*pi*x/40)", 40.0, 4, "length"))
+    d = json.loads(L.to_json())
+    assert d["format"] == "evocad-layout" and d["version"] == 1
+    assert d["units"] == {"length": "mm", "angle": "deg", "time": "min"}
+    assert set(d["summary"]) == {"primitives", "infeasible", "uncalibrated"}
+    j = next(x for x in d["joints"] if x["kind"] == "fold" and x["primitive"])
+    for k in ("fold_required_deg", "fold_realized_deg", "fold_residual_deg", "plane_rotation_deg", "direction",
+              "calibrated", "angle_between_bars_deg"):
+        assert k in j
+    L2 = Layout.from_json(L.to_json())
+    assert L2.counts() == L.counts()
+    assert np.allclose(L2.points(L2.pose(1.0, "ideal"), "ideal"), L.target_points, atol=1e-9)
+    with pytest.raises(DesignError, match="not an evocad layout"):
+        Layout.from_json('{"format": "other"}')
+    with pytest.raises(DesignError, match="version"):
+        Layout.from_json(json.dumps({**d, "version": 99}))
+    with pytest.raises(DesignError, match="not a layout JSON"):
+        Layout.from_json("{not json")
+
+
+def test_assembly_bodies_valid_and_disjoint():
+    from itertools import combinations
+
+    from evocad.assembly import build_assembly
+    from evocad.geometry import common_volume, is_valid
+
+    L = solve_layout(_surface("(x*x - y*y)/120", 36.0, 2, "sectional"))
+    A = build_assembly(L)
+    cnt = A.count()
+    assert cnt["distinct_solids"] < cnt["bodies"]
+    bodies = A.bodies()
+    shapes = [b.shape for b in bodies]
+    for s in shapes:
+        assert is_valid(s) and s.volume > 0
+    boxes = [s.bounding_box() for s in shapes]
+    for i, j in combinations(range(len(shapes)), 2):
+        bi, bj = boxes[i], boxes[j]
+        if bi.max.X < bj.min.X or bj.max.X < bi.min.X or bi.max.Y < bj.min.Y or bj.max.Y < bi.min.Y:
+            continue
+        assert common_volume(shapes[i], shapes[j]) <= 1e-6, (bodies[i].name, bodies[j].name)
