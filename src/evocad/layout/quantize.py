@@ -72,7 +72,7 @@ class Quantizer:
             phi = MAX_FOLD_DEG - 0.5
         angle = 180.0 - max(phi, self.min_fold)
         amin, amax = p.fold_range(self.column)  # type: ignore[arg-type]
-        inside = amin - 1e-9 <= angle <= amax + 1e-9
+        inside = amin - 1e-6 <= angle <= amax + 1e-6  # round-off from coordinates must not decalibrate
         try:
             gap, dia = FoldJoint.choose_geometry(angle, p, column=self.column, calibrated_only=inside, printed_fold=printed)
         except EvocadError as exc:

@@ -232,7 +232,7 @@ class FoldJoint(Primitive):
         if not 0 < a < 180:
             raise ParameterError("angle", a, "must be between 0 and 180 degrees between the bars (180 is straight: no fold)")
         amin, amax = p.fold_range(column)
-        inside = amin - 1e-9 <= a <= amax + 1e-9
+        inside = amin - 1e-6 <= a <= amax + 1e-6  # tolerate round-off at the table ends
         if not inside and not extrapolate:
             raise CalibrationRangeError(
                 "angle", a,

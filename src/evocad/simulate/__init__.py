@@ -1,8 +1,8 @@
 """The bundled fold simulator: the activation of a layout *as designed and quantized*, over time.
 
 Model (after the paper's Simulations section): every rigid piece of the layout (node, elbow, bar) is a rigid
-body; every joint becomes nine links between a triangle of points fixed to the body before it and one fixed to
-the body after it (radius half a bar diameter, set back half a bar diameter from the joint's faces), whose rest lengths are the exact distances of the joint's realized
+body; every joint becomes twelve links between a tetrahedron of points fixed to the body before it and a triangle
+fixed to the body after it (radius 5 mm or the joint's length, set back as far from the joint's faces), whose rest lengths are the exact distances of the joint's realized
 kinematics at the current activation - so a fold joint's links drive it from its printed fold to its stop
 angle and no further, and a stretch primitive's links lengthen it by its predicted extension.  The
 activation fraction follows the profile's kinetics (fitted to Table 2) over time.  Where the printable
@@ -32,11 +32,15 @@ __all__ = ["simulate", "compile_layout", "Trajectory", "default_times"]
 LINK_RADIUS_MM = 5.0
 
 
-def _link_points(r: float, h: float) -> np.ndarray:
-    """A triangle of link points in an anchor frame, ``h`` mm along +X (into the body for ``h < 0`` on the
-    start side): offsetting the two triangles keeps every link well away from zero length, where a
-    distance is not differentiable."""
-    return np.array([[h, 0.0, 0.0], [h, r, 0.0], [h, 0.0, r]])
+def _link_points(r: float, h: float, tetra: bool = False) -> np.ndarray:
+    """Link points in an anchor frame, ``h`` mm along +X (into the body for ``h < 0`` on the start side):
+    offsetting the two sets keeps every link well away from zero length, where a distance is not
+    differentiable.  The start side gets a fourth point off its plane (a tetrahedron), which removes the
+    mirror solution that distances to three coplanar points always have."""
+    pts = [[h, 0.0, 0.0], [h, r, 0.0], [h, 0.0, r]]
+    if tetra:
+        pts.append([2.0 * h, 0.0, 0.0])
+    return np.array(pts)
 
 
 class CompiledLayout:
@@ -59,7 +63,7 @@ class CompiledLayout:
             ia, ib = self.index[j.a], self.index[j.b]
             # the triangles grow with the joint so long joints (stretch stacks) stay stiff in bending
             r = max(r0, j.printed_length, LINK_RADIUS_MM)
-            Ua = _link_points(r, -r)
+            Ua = _link_points(r, -r, tetra=True)
             Ub = _link_points(r, r)
             ua_all.append(Ua)
             ub_all.append(Ub)
@@ -69,14 +73,16 @@ class CompiledLayout:
                     b_idx.append(ib)
                     pa.append((j.anchor_a @ np.append(u, 1.0))[:3])
                     pb.append((j.anchor_b @ np.append(v, 1.0))[:3])
-        self.Ua = np.array(ua_all).reshape(-1, 3, 3)
+        self.Ua = np.array(ua_all).reshape(-1, 4, 3)
         self.Ub = np.array(ub_all).reshape(-1, 3, 3)
         n = len(a_idx)
         links = Links(np.array(a_idx, dtype=int), np.array(b_idx, dtype=int), np.array(pa).reshape(-1, 3),
-                      np.array(pb).reshape(-1, 3), np.zeros(n), np.ones(n))
+                      np.array(pb).reshape(-1, 3), np.zeros(n), np.ones(n),
+                      group=np.repeat(np.arange(len(layout.joints)), 12))
         root = layout.meta.get("root") or ids[0]
         self.root = root
         self._fk_cache: dict[float, np.ndarray] = {}
+        self._history: list[tuple[float, np.ndarray]] = []
         self.system = RigidSystem(R0, t0, links, fixed=np.array([self.index[root]], dtype=int))
         # vectorized per-kind joint data for X(f)
         self.kind = np.array([j.kind for j in layout.joints])
@@ -120,7 +126,7 @@ class CompiledLayout:
         X = self.transforms(fraction)
         # rest[k, i, j] = | u_i - X_k v_j |
         Xv = np.einsum("kab,kjb->kja", X[:, :3, :3], self.Ub) + X[:, None, :3, 3]  # (nj, 3(v), 3)
-        d = self.Ua[:, :, None, :] - Xv[:, None, :, :]  # (nj, 3(u), 3(v), 3)
+        d = self.Ua[:, :, None, :] - Xv[:, None, :, :]  # (nj, 4(u), 3(v), 3)
         self.system.links.rest = np.linalg.norm(d, axis=-1).reshape(-1)
 
     def fk(self, fraction: float) -> np.ndarray:
@@ -136,14 +142,47 @@ class CompiledLayout:
         return hit
 
     def predict(self, f0: float, f1: float) -> None:
-        """Predictor for the next state: move every body by its forward-kinematics increment from f0 to f1
-        (exact for chains; close for grids, whose loops the solve then reconciles)."""
-        a, b = self.fk(f0), self.fk(f1)
-        inc = np.linalg.inv(a) @ b  # body-frame increment
+        """Predictor for the next state.  With two solved states behind, extrapolate their body-frame
+        increment (it carries how the grid's compromise evolves); otherwise move every body by its
+        forward-kinematics increment (exact for chains)."""
         cur = self.poses()
-        new = cur @ inc
-        self.system.R = new[:, :3, :3]
-        self.system.t = new[:, :3, 3]
+        hist = self._history
+        if len(hist) >= 2 and hist[-1][0] == f0 and hist[-1][0] > hist[-2][0]:
+            (fa, pa), (fb, pb) = hist[-2], hist[-1]
+            ratio = (f1 - fb) / (fb - fa)
+            inc = np.linalg.inv(pa) @ pb
+            from .system import rodrigues
+
+            # scale the rotation (axis-angle) and translation of each increment by the ratio
+            rot = inc[:, :3, :3]
+            ang = np.arccos(np.clip((np.trace(rot, axis1=1, axis2=2) - 1) / 2, -1, 1))
+            axis = np.stack([rot[:, 2, 1] - rot[:, 1, 2], rot[:, 0, 2] - rot[:, 2, 0], rot[:, 1, 0] - rot[:, 0, 1]], 1)
+            nrm = np.linalg.norm(axis, axis=1)
+            w = np.where(nrm[:, None] > 1e-15, axis / np.maximum(nrm, 1e-300)[:, None] * ang[:, None], 0.5 * axis)
+            step = np.broadcast_to(np.eye(4), inc.shape).copy()
+            step[:, :3, :3] = rodrigues(w * ratio)
+            step[:, :3, 3] = inc[:, :3, 3] * ratio
+            new = cur @ step
+            candidates = [new, cur]
+        else:
+            a, b = self.fk(f0), self.fk(f1)
+            candidates = [cur @ (np.linalg.inv(a) @ b), cur]
+        # keep the candidate the links like best at the new activation
+        self.set_rest(f1)
+        best, best_cost = None, np.inf
+        for cand in candidates:
+            r = self.system.residual(cand[:, :3, :3], cand[:, :3, 3])
+            c = float(r @ r)
+            if np.isfinite(c) and c < best_cost:
+                best, best_cost = cand, c
+        self.system.R = best[:, :3, :3]
+        self.system.t = best[:, :3, 3]
+
+    def remember(self, fraction: float) -> None:
+        """Record a solved state for the predictor."""
+        self._history.append((float(fraction), self.poses()))
+        if len(self._history) > 2:
+            self._history.pop(0)
 
     def poses(self) -> np.ndarray:
         s = self.system
@@ -160,18 +199,24 @@ def default_times(profile: Any, frames: int = 25, final_fraction: float = 0.999)
 
 
 def _joint_angles(c: CompiledLayout, poses: np.ndarray, ids: list[int]) -> np.ndarray:
-    out = np.empty(len(ids))
-    for m, k in enumerate(ids):
-        j = c.joints[k]
-        xa = poses[c.index[j.a]][:3, :3] @ j.anchor_a[:3, 0]
-        xb = poses[c.index[j.b]][:3, :3] @ j.anchor_b[:3, 0]
-        fold = math.degrees(math.atan2(np.linalg.norm(np.cross(xa, xb)), float(xa @ xb)))
-        out[m] = 180.0 - fold
-    return out
+    """Angle between the bars (deg) at the given joints: between the joint's two anchor X axes."""
+    if not ids:
+        return np.zeros(0)
+    if getattr(c, "_angle_data", None) is None or c._angle_data[0] != tuple(ids):
+        ja = np.array([c.index[c.joints[k].a] for k in ids])
+        jb = np.array([c.index[c.joints[k].b] for k in ids])
+        ax_a = np.array([c.joints[k].anchor_a[:3, 0] for k in ids])
+        ax_b = np.array([c.joints[k].anchor_b[:3, 0] for k in ids])
+        c._angle_data = (tuple(ids), ja, jb, ax_a, ax_b)
+    _, ja, jb, ax_a, ax_b = c._angle_data
+    xa = np.einsum("nij,nj->ni", poses[ja, :3, :3], ax_a)
+    xb = np.einsum("nij,nj->ni", poses[jb, :3, :3], ax_b)
+    fold = np.degrees(np.arctan2(np.linalg.norm(np.cross(xa, xb), axis=1), np.einsum("ni,ni->n", xa, xb)))
+    return 180.0 - fold
 
 
 def simulate(layout: Any, *, times: Sequence[float] | None = None, frames: int = 25, design: Any = None,
-             progress: Callable[[int, int], None] | None = None, tol_grad: float = 1e-10,
+             progress: Callable[[int, int], None] | None = None, tol_grad: float = 1e-11,
              max_split: int = 6) -> Trajectory:
     """Simulate the activation of ``layout`` (as quantized) over ``times`` (minutes; default: ``frames``
     times up to 99.9 % activation, the last frame fully activated).  Returns a :class:`Trajectory`."""
@@ -197,13 +242,17 @@ def simulate(layout: Any, *, times: Sequence[float] | None = None, frames: int =
     prev_f = 0.0
     c.set_rest(0.0)
     info0 = solve_state(c.system, tol_grad=tol_grad)
+    c.remember(0.0)
     steps += 1
     log.append({"fraction": 0.0, "time_min": 0.0, **info0.to_dict()})
     all_conv &= info0.converged
     for k, (tk, fk) in enumerate(zip(ts, fr)):
         if fk > prev_f + 1e-15:
-            # path following with step splitting on failure
+            # path following with step splitting on failure; the first activation step is entered
+            # through two small ones so the predictor has a history to extrapolate from
             stack = [fk]
+            if prev_f == 0.0:
+                stack += [fk / 4, fk / 16]
             depth = 0
             cur = prev_f
             while stack:
@@ -222,6 +271,7 @@ def simulate(layout: Any, *, times: Sequence[float] | None = None, frames: int =
                     continue
                 all_conv &= info.converged
                 cur = target
+                c.remember(cur)
                 stack.pop()
             prev_f = fk
         poses = c.poses()
