@@ -1,0 +1,83 @@
+"""evocad build: the outputs, the report, the method comparison, strict mode and bad designs."""
+
+import json
+
+import pytest
+
+from evocad.cli import main
+from evocad.export import read_3mf, read_step
+
+SINE = 'name = "sine"\n[target]\nsurface = "4*sin(2*pi*x/40)"\n[grid]\nsize = [40.0, 40.0]\ncells = [4, 4]\n[alignment]\nmethod = "length"\n'
+
+
+def test_build_writes_all_outputs(tmp_path, capsys):
+    d = tmp_path / "sine.toml"
+    d.write_text(SINE)
+    out = tmp_path / "out"
+    assert main(["build", str(d), "-o", str(out), "--quiet"]) == 0
+    names = sorted(p.name for p in out.iterdir())
+    assert names == sorted(["sine.step", "sine.3mf", "sine_rigid.stl", "sine_expanding.stl", "sine.layout.json",
+                            "sine.report.json"])
+    rep = json.loads((out / "sine.report.json").read_text())
+    for k in ("primitives", "infeasible", "uncalibrated", "predicted", "method"):
+        assert k in rep
+    assert rep["method"] == "length"
+    assert {"rms_pct_diag", "max_pct_diag"} <= set(rep["predicted"])
+    assert set(rep["primitives"]) >= {"fold", "linear", "ring", "bar", "node"}
+    lay = json.loads((out / "sine.layout.json").read_text())
+    assert lay["format"] == "evocad-layout"
+    solids = read_step(out / "sine.step")
+    assert len(solids) == rep["assembly"]["bodies"]
+    assert read_3mf(out / "sine.3mf")["strict"]
+    text = capsys.readouterr().out
+    assert "predicted" in text and "sine.step" in text
+    # the design file itself is untouched
+    assert d.read_text() == SINE
+
+
+def test_method_all_compares(tmp_path, capsys):
+    d = tmp_path / "sine.toml"
+    d.write_text(SINE)
+    assert main(["build", str(d), "-o", str(tmp_path / "all"), "--method", "all", "--quiet"]) == 0
+    table = capsys.readouterr().out
+    for m in ("sectional", "conformal", "length"):
+        assert m in table
+        assert (tmp_path / "all" / f"sine.{m}.report.json").is_file()
+    comp = json.loads((tmp_path / "all" / "sine.methods.json").read_text())
+    assert set(comp["methods"]) == {"sectional", "conformal", "length"}
+
+
+def test_strict_infeasible_exits_2_and_writes_nothing(tmp_path, capsys):
+    d = tmp_path / "short.toml"
+    d.write_text('name = "short"\n[target]\ncurve = [[0, 0], [40, 0], [60, 10]]\ninitial = [[0, 0], [100, 0]]\n'
+                 '[alignment]\nbars = 4\n')
+    out = tmp_path / "o"
+    assert main(["build", str(d), "-o", str(out), "--strict", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "infeasible" in err[0] and "b0" in err[0]
+    assert not out.exists()
+    # without --strict: flagged, nearest printable design built
+    assert main(["build", str(d), "-o", str(out), "--quiet"]) == 0
+    rep = json.loads((out / "short.report.json").read_text())
+    assert {i["element"] for i in rep["infeasible"]} == {"b0", "b1", "b2", "b3"}
+
+
+@pytest.mark.parametrize("content,pattern", [
+    ('name = "x"\n', r"\[target\] missing"),
+    ('name = "x"\n[target]\nsurface = "1"\n[grid]\nsize = [40.0, 40.0]\ncells = [4, 4]\n[alignment]\nmethod = "warp"\n',
+     r"unknown alignment method 'warp'"),
+    ('name = "x"\n[target]\nsurface = "open(1)"\n[grid]\nsize = [40.0, 40.0]\ncells = [4, 4]\n', r"calls 'open'"),
+    ('name = "x"\n[target]\nmesh = "nope.obj"\n[grid]\nsize = [40.0, 40.0]\ncells = [4, 4]\n', r"mesh file not found"),
+    ('name = "x"\n[grid]\nsize = 3\n', r"grid|target"),
+])
+def test_bad_designs_one_line_exit_2(tmp_path, capsys, content, pattern):
+    import re
+
+    d = tmp_path / "d.toml"
+    d.write_text(content)
+    out = tmp_path / "o"
+    assert main(["build", str(d), "-o", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and re.search(pattern, err[0]), err
+    assert not out.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d.toml"]

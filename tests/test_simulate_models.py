@@ -1,0 +1,84 @@
+"""The bundled models simulated end to end, and the simulate command's outputs."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from evocad.demo import models_dir
+from evocad.design import load_design
+from evocad.layout import solve_layout
+from evocad.simulate import simulate
+
+MODELS = models_dir()
+
+
+def _sim(name, frames=9):
+    d = load_design(MODELS / f"{name}.toml")
+    L = solve_layout(d)
+    return L, simulate(L, frames=frames, design=d)
+
+
+@pytest.mark.parametrize("name,limit", [("sine_grid", 1.0), ("mit_sal", 1.0), ("double_curvature", 3.0)])
+def test_models_end_within_their_limits(name, limit):
+    L, tr = _sim(name)
+    m = tr.metrics
+    assert m["converged"]
+    assert m["final"]["rms_pct_diag"] < limit and m["final"]["max_pct_diag"] < limit, m["final"]
+    assert m["final"]["max_bar_strain"] <= 1e-6
+
+
+def test_hyperbolic_folding_only_error_is_reported():
+    L, tr = _sim("hyperbolic_grid")
+    f = tr.metrics["final"]
+    for k in ("rms_mm", "max_mm", "rms_pct_diag", "max_pct_diag", "surface_distance_max_mm"):
+        assert np.isfinite(f[k]) and f[k] >= 0
+    assert L.counts()["linear"] == L.counts()["ring"] == 0
+
+
+def test_simulate_cli_writes_trajectory_summary_and_pictures(tmp_path):
+    import imageio.v3 as iio
+
+    from evocad.cli import main
+
+    out = tmp_path / "sim"
+    assert main(["simulate", str(MODELS / "hexagon.toml"), "-o", str(out), "--frames", "8", "--quiet"]) == 0
+    npz = np.load(out / "hexagon.sim.npz")
+    for k in ("times", "fractions", "poses", "positions", "joint_angles", "target", "registration", "joint_ids", "body_ids"):
+        assert k in npz.files
+    assert npz["positions"].shape[0] == 8 and npz["times"][0] == 0
+    s = json.loads((out / "hexagon.sim.json").read_text())
+    for k in ("steps", "converged"):
+        assert k in s
+    for k in ("rms_pct_diag", "max_pct_diag", "max_bar_strain"):
+        assert k in s["final"]
+    png = iio.imread(out / "hexagon.png")
+    assert png.ndim == 3 and png.std() > 5
+    gif = iio.imread(out / "hexagon.gif", index=None)
+    assert gif.shape[0] > 1 and not np.array_equal(gif[0], gif[-1])
+
+
+def test_build_simulate_does_both(tmp_path):
+    from evocad.cli import main
+
+    out = tmp_path / "b"
+    assert main(["build", str(MODELS / "hexagon.toml"), "-o", str(out), "--simulate", "--frames", "5", "--quiet"]) == 0
+    names = {p.name for p in out.iterdir()}
+    assert {"hexagon.step", "hexagon.3mf", "hexagon.layout.json", "hexagon.report.json", "hexagon.sim.npz",
+            "hexagon.sim.json", "hexagon.png", "hexagon.gif"} <= names
+
+
+def test_malformed_design_cli_exit_2_nothing_written(tmp_path):
+    import subprocess
+    import sys
+
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "x"\n[target]\nsurface = "__import__(\'os\').system(\'touch pwned\')"\n[grid]\nsize = [40.0, 40.0]\ncells = [4, 4]\n')
+    for cmd in ("build", "simulate"):
+        out = tmp_path / f"o_{cmd}"
+        r = subprocess.run([sys.executable, "-m", "evocad", cmd, str(bad), "-o", str(out)], capture_output=True, text=True,
+                           cwd=tmp_path, timeout=300)
+        assert r.returncode == 2, r.stderr
+        assert len(r.stderr.strip().splitlines()) == 1 and "target.surface" in r.stderr
+        assert not out.exists() and not (tmp_path / "pwned").exists()
