@@ -1,4 +1,5 @@
 # evocad: `make demo` and `make test` work on a fresh machine with only python3 and make.
+# demo: builds and simulates the bundled models/sine_grid.toml into out/ (plus primitives and coupons).
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin

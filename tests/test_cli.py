@@ -111,3 +111,9 @@ def test_existing_output_folder_keeps_other_files(tmp_path):
     (out / "notes.txt").write_text("mine")
     assert main(["primitive", "fold", "--angle", "110", "-o", str(out)]) == 0
     assert (out / "notes.txt").read_text() == "mine"
+
+
+def test_output_piped_to_a_closed_reader_is_not_a_crash():
+    r = subprocess.run(f"{sys.executable} -m evocad profile show --json | head -c 10", shell=True,
+                       capture_output=True, text=True, timeout=120)
+    assert "internal error" not in r.stderr and "Traceback" not in r.stderr

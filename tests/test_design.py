@@ -162,3 +162,21 @@ def test_toml_errors(tmp_path):
         load_design(p)
     with pytest.raises(DesignError, match="not found"):
         load_design(tmp_path / "missing.toml")
+
+
+def test_simulation_section():
+    d = load_design({**BASE, "simulation": {"frames": 7, "final_fraction": 0.99}})
+    assert d.simulation == {"frames": 7, "final_fraction": 0.99}
+    with pytest.raises(DesignError, match=r"\[simulation.frames\].*2\.\.10000"):
+        load_design({**BASE, "simulation": {"frames": 1}})
+    with pytest.raises(DesignError, match=r"\[simulation.final_fraction\]"):
+        load_design({**BASE, "simulation": {"final_fraction": 1.0}})
+    with pytest.raises(DesignError, match=r"unknown key\(s\) steps"):
+        load_design({**BASE, "simulation": {"steps": 3}})
+
+
+def test_errors_name_the_file(tmp_path):
+    p = tmp_path / "expr.toml"
+    p.write_text('name = "x"\n[target]\nsurface = "foo(x)"\n[grid]\nsize = [40.0, 40.0]\ncells = [4, 4]\n')
+    with pytest.raises(DesignError, match=r"expr\.toml: \[target.surface\]"):
+        load_design(p)

@@ -157,7 +157,7 @@ def _stoppers(bodies):
 def test_fold_calibrated_joint(profile):
     j = FoldJoint.for_angle(109, plane_rotation=30, direction=1)
     assert j.calibrated
-    assert abs(j.stop_angle - 109) < 0.7
+    assert abs(j.stop_angle - 109) < 0.8
     assert j.gap / profile.printer.xy_resolution == pytest.approx(round(j.gap / profile.printer.xy_resolution))
     assert j.stopper_diameter / profile.printer.xy_resolution == pytest.approx(
         round(j.stopper_diameter / profile.printer.xy_resolution))
@@ -238,11 +238,14 @@ def test_fold_sweep(profile, angle, rot, direction):
 def test_fold_angle_quantization_is_fine():
     """Gap and stopper diameter on the printer grid still hit the request closely (typical < 0.1 deg)."""
     req = np.linspace(95, 120, 26)
-    err = np.array([FoldJoint.for_angle(a).stop_angle - a for a in req])
-    assert np.abs(err).max() < 0.7 and np.median(np.abs(err)) < 0.1
+    joints = [FoldJoint.for_angle(a) for a in req]
+    err = np.array([j.stop_angle - a for j, a in zip(joints, req)])
+    assert np.abs(err).max() < 0.8 and np.median(np.abs(err)) < 0.25
+    # calibrated joints stay near the calibrated stoppers (within 0.7 mm of 3.0 mm)
+    assert max(abs(j.stopper_diameter - 3.0) for j in joints) < 0.7
     req = np.linspace(40, 177, 80)
     err = np.array([FoldJoint.for_angle(a, extrapolate=True).stop_angle - a for a in req])
-    assert np.abs(err).max() < 1.5 and np.median(np.abs(err)) < 0.1
+    assert np.abs(err).max() < 1.2 and np.median(np.abs(err)) < 0.1
 
 
 def test_fold_direction_and_plane_rotation_share_prototype():

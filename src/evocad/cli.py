@@ -269,14 +269,14 @@ def build_parser() -> argparse.ArgumentParser:
     pb.add_argument("--strict", action="store_true", help="fail (exit 2, nothing written) on any infeasible element")
     pb.add_argument("--simulate", action="store_true", help="also simulate the activation (see evocad simulate)")
     pb.add_argument("--quiet", action="store_true", help="no progress display")
-    pb.add_argument("--frames", type=int, default=25, help="with --simulate: trajectory frames")
+    pb.add_argument("--frames", type=int, default=None, help="with --simulate: trajectory frames")
     pb.add_argument("--show", action="store_true", help="with --simulate: animate in the OCP CAD Viewer if one is open")
     pb.set_defaults(func=_cmd_build)
 
     ps = sub.add_parser("simulate", help="simulate the activation: NAME.sim.npz, NAME.sim.json, NAME.png, NAME.gif")
     ps.add_argument("design", help="design file (.toml)")
     ps.add_argument("-o", "--output", required=True, help="output folder")
-    ps.add_argument("--frames", type=int, default=25, help="trajectory frames (>= 2)")
+    ps.add_argument("--frames", type=int, default=None, help="trajectory frames (>= 2; default: the design's, else 25)")
     ps.add_argument("--quiet", action="store_true", help="no progress display")
     ps.add_argument("--show", action="store_true", help="animate in the OCP CAD Viewer if one is open")
     ps.set_defaults(func=_cmd_simulate)
@@ -303,6 +303,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("evocad: interrupted; nothing written", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # the reader of our output went away (e.g. '| head'): not an error of ours
+        try:
+            sys.stdout = open(os.devnull, "w")
+        except OSError:
+            pass
+        return 0
     except Exception as exc:  # a bug: say so in one line, full traceback with EVOCAD_DEBUG=1
         if os.environ.get("EVOCAD_DEBUG"):
             raise

@@ -4,7 +4,7 @@
   joints, printed as a straight strip, that fold in the print plane and close into a hexagon.  Measuring
   its angles (and the closing gap) checks one row of Table 1; timing the fold gives Table 2.
 * :func:`fold_strip_coupon` - a straight strip of joints at chosen stopper distances (default: the
-  distances of the profile's Table 1), alternating direction so the strip zig-zags in the plane instead
+  distances of the profile's Table 1; all snapped to the printer grid, repeats dropped), alternating direction so the strip zig-zags in the plane instead
   of curling onto itself; measuring each angle gives a new Table 1.
 
 Both print flat and lie on the bed (joints fold in the print plane: ``plane_rotation = 90``).
@@ -87,32 +87,40 @@ def hexagon_coupon(
 ) -> Coupon:
     """The paper's hexagon (Fig. 2D): five joints at ``angle`` between bars close six bars of ``side`` mm.
 
-    The end bars stop short of the closing corner by ``r / tan(angle / 2)`` plus one voxel, so when the
-    joints reach their stop the two ends just clear each other (see :meth:`Coupon.closing_gap`).
+    The last side is three quarters long, so the free end stops short of the first corner whatever the
+    real angles come out as; the closing gap (:meth:`Coupon.closing_gap`) is one of the measurements.
     """
     p = resolve_profile(profile)
     s = positive("side", side)
-    joint = FoldJoint.for_angle(angle, plane_rotation=90.0, profile=p, column=column, bar_length=0.0,  # type: ignore[arg-type]
-                                extrapolate=not (p.fold_range(column)[0] <= angle <= p.fold_range(column)[1]))  # type: ignore[arg-type]
+    a = positive("angle", angle, "degrees")
+    if not 0 < a < 180:
+        raise ParameterError("angle", a, "must be between 0 and 180 degrees between the bars")
+    # a calibration coupon prints the calibration joint itself: the profile's stopper diameter, and the
+    # table's stopper distance for the angle snapped to the printer grid
+    amin, amax = p.fold_range(column)  # type: ignore[arg-type]
+    g = p.fold_distance(a, column, extrapolate=not (amin <= a <= amax))  # type: ignore[arg-type]
+    lo, hi = p.fold_distance_range()
+    gq = p.printer.snap(g)
+    if lo <= g <= hi and not lo - 1e-9 <= gq <= hi + 1e-9:
+        gq = p.printer.snap(g, "up" if gq < lo else "down")
+    joint = FoldJoint(gq, p.fold.stopper_diameter, plane_rotation=90.0, profile=p, column=column, bar_length=0.0)  # type: ignore[arg-type]
     t = joint.vertex_distance(joint.stop_fold)
-    r = p.bar.diameter / 2
-    alpha = math.radians(joint.stop_angle)
-    clear = r / math.tan(alpha / 2) + p.resolution
     inner = s - 2 * t
-    end = s - t - clear
-    if min(inner, end) < 2 * p.bar.diameter:
-        raise ParameterError("side", s, f"must be >= {2 * t + 2 * p.bar.diameter + clear:.4g} mm for these joints")
-    elems: list = [Bar(end, profile=p)]
+    first = s - t
+    last = 0.75 * s - t  # the last side is 3/4 long: the free end stops short of the first corner
+    if min(inner, last) < 2 * p.bar.diameter:
+        raise ParameterError("side", s, f"must be >= {(2 * p.bar.diameter + t) / 0.75:.4g} mm for these joints")
+    elems: list = [Bar(first, profile=p)]
     for k in range(5):
         elems.append(joint)
-        elems.append(Bar(end if k == 4 else inner, profile=p))
+        elems.append(Bar(last if k == 4 else inner, profile=p))
     chain = Chain(elems, name="hexagon")
     return Coupon(
         "hexagon_coupon",
         chain,
         f"planar hexagon calibration coupon: 5 joints at {joint.stop_angle:.2f} deg, sides {s:g} mm",
         p,
-        {"side_mm": s, "joint_angle_deg": joint.stop_angle, "end_clearance_mm": clear},
+        {"side_mm": s, "joint_angle_deg": joint.stop_angle, "last_side_mm": 0.75 * s},
     )
 
 
@@ -125,20 +133,25 @@ def fold_strip_coupon(
     """A strip of joints at the given stopper distances (mm; default: Table 1's, on the printer grid)."""
     p = resolve_profile(profile)
     bl = positive("bar_length", bar_length)
+    lo, hi = p.fold_distance_range()
     if distances_mm is None:
-        lo, hi = p.fold_distance_range()
-        ds = []
-        for d in p.fold.distance[::-1]:
-            g = p.printer.snap(float(d))
-            if g > hi + 1e-9:
-                g = p.printer.snap(float(d), "down")
-            if g < lo - 1e-9:
-                g = p.printer.snap(float(d), "up")
-            ds.append(g)
+        raw = [float(d) for d in p.fold.distance[::-1]]
     else:
         if len(distances_mm) == 0:
             raise ParameterError("distances_mm", list(distances_mm), "give at least one stopper distance")
-        ds = [positive(f"distances_mm[{i}]", d) for i, d in enumerate(distances_mm)]
+        raw = [positive(f"distances_mm[{i}]", d) for i, d in enumerate(distances_mm)]
+    # on the printer grid (inside the table where the request was), without repeats
+    ds: list[float] = []
+    for i, d in enumerate(raw):
+        g = p.printer.snap(d)
+        if lo <= d <= hi and g > hi + 1e-9:
+            g = p.printer.snap(d, "down")
+        if lo <= d <= hi and g < lo - 1e-9:
+            g = p.printer.snap(d, "up")
+        if g < p.resolution - 1e-12:
+            raise ParameterError(f"distances_mm[{i}]", d, f"must be at least one voxel ({p.resolution:.4g} mm)")
+        if all(abs(g - e) > 1e-9 for e in ds):
+            ds.append(g)
     elems: list = [Bar(bl, profile=p)]
     for k, d in enumerate(ds):
         elems.append(FoldJoint(d, p.fold.stopper_diameter, plane_rotation=90.0, direction=1 if k % 2 == 0 else -1,

@@ -24,8 +24,9 @@
                                          # (default: half the linear stretch step, the stretch quantum)
     column = "real"                      # Table 1 column the joints are calibrated from
     twist_warning = 2.0                  # deg of implied bar twist before a warning
-    [simulation]                         # optional, read by evocad simulate
-    ...
+    [simulation]                         # optional, read by evocad simulate / simulate()
+    frames = 25                          # trajectory frames (>= 2); the command line's --frames wins
+    final_fraction = 0.999               # the last frame's time is when this activation is reached
 
 :func:`load_design` validates all of it and raises :class:`~evocad.errors.DesignError` naming the key.
 """
@@ -57,6 +58,7 @@ _SECTION_KEYS = {
     "grid": {"size", "cells"},
     "alignment": {"method", "bars", "bar_length", "scale", "resample", "regularization"},
     "layout": {"node_arm", "stretch", "strict", "shrink_tolerance", "column", "twist_warning"},
+    "simulation": {"frames", "final_fraction"},
 }
 
 
@@ -142,8 +144,17 @@ def load_design(path_or_dict: "str | os.PathLike[str] | Mapping[str, Any]", *, b
     """Read and validate a design file (TOML) or an equivalent dict.
 
     Relative paths inside (profile, mesh) resolve against the design file's folder (or ``base_dir`` for
-    dicts, default the current folder).
+    dicts, default the current folder).  Every error is a :class:`DesignError` naming the file and key.
     """
+    try:
+        return _load_design(path_or_dict, base_dir=base_dir)
+    except DesignError as exc:
+        if exc.source is None and not isinstance(path_or_dict, Mapping):
+            raise DesignError(str(exc), source=str(path_or_dict)) from None
+        raise
+
+
+def _load_design(path_or_dict: "str | os.PathLike[str] | Mapping[str, Any]", *, base_dir: "str | os.PathLike[str] | None" = None) -> Design:
     from .align import METHODS, FlatGrid
     from .expr import compile_expression
     from .target import CurveTarget, SurfaceTarget, load_mesh
@@ -232,9 +243,13 @@ def load_design(path_or_dict: "str | os.PathLike[str] | Mapping[str, Any]", *, b
         opts.column = lay["column"]
     if "twist_warning" in lay:
         opts.twist_warning = _num(lay["twist_warning"], "layout.twist_warning", src, 0.0, 180.0)
-    sim = raw.get("simulation", {})
-    if not isinstance(sim, Mapping):
-        raise _err("must be a table", "simulation", src)
+    sim_raw = raw.get("simulation", {})
+    sim: dict[str, Any] = {}
+    if "frames" in sim_raw:
+        sim["frames"] = _int(sim_raw["frames"], "simulation.frames", src, 2, 10000)
+    if "final_fraction" in sim_raw:
+        ff = _num(sim_raw["final_fraction"], "simulation.final_fraction", src, 0.0, 0.999999)
+        sim["final_fraction"] = ff
 
     if "curve" in tgt:
         if "grid" in raw:

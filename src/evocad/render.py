@@ -531,6 +531,15 @@ def _disks(pv: Any, template: tuple[np.ndarray, np.ndarray], spans: np.ndarray):
     return pv.PolyData.from_regular_faces(pts.reshape(-1, 3), faces)
 
 
+def _label_format(clim) -> str:
+    """Colour-bar label format with enough decimals that five evenly spaced labels stay distinct."""
+    step = (float(clim[1]) - float(clim[0])) / 4 if clim is not None else 1.0
+    if step <= 0:
+        return "%.2f"
+    digits = max(0, min(6, int(np.ceil(-np.log10(step))) + 1))
+    return f"%.{digits}f"
+
+
 def _tubes(pv: Any, segments: np.ndarray, values: np.ndarray | None, radius: float, sides: int = 10):
     s = np.asarray(segments, float).reshape(-1, 2, 3)
     n = len(s)
@@ -595,7 +604,7 @@ class _Drawing:
         self.stretch = _disks(pv, self.disk, g["markers"][~g["fold"]])
         look = dict(cmap=_CMAP, clim=self.clim, smooth_shading=True, ambient=0.25, diffuse=0.8, specular=0.15)
         bar = dict(title=DISTANCE_TITLE, vertical=False, position_x=0.25, position_y=0.012, width=0.5,
-                   height=0.08, title_font_size=font, label_font_size=font, fmt="%.2f",
+                   height=0.08, title_font_size=font, label_font_size=font, fmt=_label_format(self.clim),
                    color="black", n_labels=5, font_family="arial")
         pl.add_mesh(self.tubes, scalars="distance", scalar_bar_args=bar, show_scalar_bar=True, **look)
         for mesh in (self.nodes, self.anchors):

@@ -79,10 +79,11 @@ class SurfaceTarget:
         areas = np.asarray(mesh.area_faces, float)
         n = (fn * areas[:, None]).sum(0)
         if np.linalg.norm(n) < 1e-12:
-            raise DesignError(f"mesh {name}: faces are not consistently oriented (mean normal is zero)", key=key)
+            raise DesignError(f"mesh {name}: its area-weighted mean normal is zero (a closed or inconsistently oriented "
+                              "mesh); give an open surface patch that can be seen whole from one side", key=key)
         n /= np.linalg.norm(n)
         c = (mesh.triangles_center * areas[:, None]).sum(0) / areas.sum()
-        # frame: z along the mean normal; x along the mesh's principal in-plane axis
+        # frame: z along the mean normal; x along the file's X axis projected onto the mean plane
         ref = np.array([1.0, 0, 0]) if abs(n[0]) < 0.9 else np.array([0, 1.0, 0])
         ex = ref - n * np.dot(ref, n)
         ex /= np.linalg.norm(ex)

@@ -8,8 +8,10 @@ has printed length ``|Q[k+1] - Q[k]| - t(printed)`` at both ends and activated l
 ``|P[k+1] - P[k]| - t(stop)``; a difference is stretch.
 
 Physics limits what a joint can do: it only folds further toward its stoppers.  A vertex whose target
-turn is gentler than (or opposite to) its printed turn cannot be made and is flagged; so is a fold whose
-plane is not the joint's printed plane (3D targets from bent prints).  Straight-printed joints may fold in
+turn is gentler than its printed turn on the same side cannot be made (nor one bent back so far that the
+back rims would touch in print) and is flagged; a target turn to the other side is made by a joint that
+folds through straight.  A fold whose plane is not the joint's printed plane (3D targets from bent
+prints) is flagged too.  Straight-printed joints may fold in
 any plane, so 3D targets from straight prints are exact.
 """
 

@@ -45,7 +45,7 @@ from ._base import Primitive, integer, positive, printable, resolve_profile
 __all__ = ["FoldJoint", "JointKinematics"]
 
 MAX_FOLD_DEG = 170.0  # beyond this the bars of a stand-alone joint would meet
-ANGLE_TOLERANCE_DEG = 0.1  # for_angle: stop-angle error accepted before moving away from the calibrated diameter
+DIAMETER_WEIGHT_DEG_PER_MM = 1.0  # for_angle: 1 mm of stopper diameter away from the calibrated one costs 1 deg
 
 
 def _rot_y_neg(theta: float) -> np.ndarray:
@@ -256,9 +256,11 @@ class FoldJoint(Primitive):
     ) -> tuple[float, float]:
         """Grid-quantized (gap, stopper diameter) in mm whose stop angle is nearest ``angle``.
 
-        Gaps are whole XY voxels; diameters whole XY voxels within the profile's stopper range.  Ties
-        Among the choices within ``ANGLE_TOLERANCE_DEG`` (0.1 degree) of the request, the diameter
-        nearest the calibrated one wins.
+        Gaps and diameters are whole XY voxels, diameters within the profile's stopper range, gaps inside
+        Table 1 when ``calibrated_only``.  The choice minimises the angle error plus
+        ``DIAMETER_WEIGHT_DEG_PER_MM`` (1 degree per mm; a fifth of it beyond the table, where there is
+        no measured geometry to stay near) times the distance from the calibrated stopper diameter: the
+        joint stays near the measured geometry unless leaving it buys accuracy.
         """
         p = profile
         f = p.fold
@@ -291,12 +293,11 @@ class FoldJoint(Primitive):
         if not ok.any():
             raise ParameterError("angle", angle, f"no printable stopper geometry reaches it with profile {p.name!r}")
         err = np.where(ok, np.abs(phi - target), np.inf)
-        best = err.min()
-        # anything within ANGLE_TOLERANCE_DEG (or the best reachable) is as good: then stay nearest the
-        # calibrated diameter, so the joint stays close to the geometry Table 1 was measured on
-        tol = max(best, math.radians(ANGLE_TOLERANCE_DEG))
-        cand = np.argwhere(err <= tol + 1e-12)
-        i, j = min(cand, key=lambda ij: (abs(diam[ij[1]] - f.stopper_diameter), err[tuple(ij)]))
+        # cost: angle error (deg) plus DIAMETER_WEIGHT deg per mm away from the calibrated stoppers, so
+        # the joint stays near the geometry Table 1 was measured on unless that costs real accuracy
+        weight = DIAMETER_WEIGHT_DEG_PER_MM if calibrated_only else DIAMETER_WEIGHT_DEG_PER_MM / 5
+        cost = np.degrees(err) + weight * np.abs(diam[None, :] - f.stopper_diameter)
+        i, j = np.unravel_index(int(np.argmin(cost)), cost.shape)
         return float(gap[i]), float(diam[j])
 
     # ---- predictions ---------------------------------------------------------------------------------

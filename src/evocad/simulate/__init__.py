@@ -215,16 +215,20 @@ def _joint_angles(c: CompiledLayout, poses: np.ndarray, ids: list[int]) -> np.nd
     return 180.0 - fold
 
 
-def simulate(layout: Any, *, times: Sequence[float] | None = None, frames: int = 25, design: Any = None,
+def simulate(layout: Any, *, times: Sequence[float] | None = None, frames: int = 25, final_fraction: float = 0.999,
+             design: Any = None,
              progress: Callable[[int, int], None] | None = None, tol_grad: float = 1e-11,
              max_split: int = 6) -> Trajectory:
     """Simulate the activation of ``layout`` (as quantized) over ``times`` (minutes; default: ``frames``
-    times up to 99.9 % activation, the last frame fully activated).  Returns a :class:`Trajectory`."""
+    times up to ``final_fraction`` (99.9 %) activation, the last frame fully activated).  Returns a
+    :class:`Trajectory`."""
     p = layout.profile
     if times is None:
         if isinstance(frames, bool) or not isinstance(frames, int) or frames < 2:
             raise ParameterError("frames", frames, "must be an integer >= 2")
-        ts = default_times(p, frames)
+        if not 0.0 < final_fraction < 1.0:
+            raise ParameterError("final_fraction", final_fraction, "must satisfy 0 < final_fraction < 1")
+        ts = default_times(p, frames, final_fraction)
         fr = np.asarray(p.kinetics.fraction(ts), float)
         fr[-1] = 1.0
     else:

@@ -26,7 +26,7 @@ def format_metrics(m: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def run_simulation_for(layout: Any, design: Any, outdir: "str | Path", *, frames: int = 25, quiet: bool = False,
+def run_simulation_for(layout: Any, design: Any, outdir: "str | Path", *, frames: int | None = None, quiet: bool = False,
                        show: bool = False) -> dict[str, Any]:
     """Simulate an already solved layout and write NAME.sim.npz / .sim.json / .png / .gif into ``outdir``."""
     from ..design import Design, load_design
@@ -38,13 +38,17 @@ def run_simulation_for(layout: Any, design: Any, outdir: "str | Path", *, frames
         design = load_design(design)
     name = layout.name
     prog = Progress(f"evocad simulate {name}", 4, enabled=not quiet)
+    opts = dict(design.simulation) if design is not None else {}
+    if frames is not None:
+        opts["frames"] = frames
     prog.stage("simulating activation")
-    traj = simulate(layout, frames=frames, design=design, progress=prog.update)
+    traj = simulate(layout, frames=opts.get("frames", 25), final_fraction=opts.get("final_fraction", 0.999),
+                    design=design, progress=prog.update)
     protect = (design.source,) if design is not None and design.source else ()
     with staged_outputs(outdir, protect=protect) as out:
         prog.stage("writing trajectory")
         traj.save_npz(out.path(f"{name}.sim.npz"))
-        out.path(f"{name}.sim.json").write_text(json.dumps(traj.metrics, indent=2) + "\n")
+        out.path(f"{name}.sim.json").write_text(json.dumps(traj.metrics, indent=2, allow_nan=False) + "\n")
         prog.stage("rendering final state")
         render_final(traj, out.path(f"{name}.png"), design=design)
         prog.stage("rendering activation GIF")
@@ -58,7 +62,7 @@ def run_simulation_for(layout: Any, design: Any, outdir: "str | Path", *, frames
     return traj.metrics
 
 
-def run_simulation(design_path: Any, outdir: "str | Path", *, frames: int = 25, quiet: bool = False,
+def run_simulation(design_path: Any, outdir: "str | Path", *, frames: int | None = None, quiet: bool = False,
                    show: bool = False) -> dict[str, Any]:
     """``evocad simulate DESIGN -o DIR``: solve the layout, then simulate it."""
     from ..design import load_design

@@ -383,8 +383,18 @@ class SolveInfo:
     damping: float
 
     def to_dict(self) -> dict[str, Any]:
-        return {k: (bool(v) if isinstance(v, (bool, np.bool_)) else (int(v) if isinstance(v, int) else float(v)))
-                for k, v in self.__dict__.items()}
+        """JSON-ready (strict JSON: a quantity that was never measured, e.g. the step of a solve that
+        needed none, is ``None``)."""
+        out: dict[str, Any] = {}
+        for k, v in self.__dict__.items():
+            if isinstance(v, (bool, np.bool_)):
+                out[k] = bool(v)
+            elif isinstance(v, int):
+                out[k] = int(v)
+            else:
+                f = float(v)
+                out[k] = f if math.isfinite(f) else None
+        return out
 
 
 def _factor(A: sp.csc_matrix):

@@ -56,4 +56,4 @@ class Trajectory:
         )
 
     def summary_json(self) -> str:
-        return json.dumps(self.metrics, indent=2) + "\n"
+        return json.dumps(self.metrics, indent=2, allow_nan=False) + "\n"
