@@ -79,6 +79,11 @@ def solve_layout(design: Any, progress: Callable[[str], None] | None = None) -> 
                 al.info["joint_elongation_scale"] = k
                 layout = solve_curve(al, design.profile, stretch=o.stretch, shrink_tolerance=tol, column=o.column,
                                      name=design.name)
+                if k > 1.05:
+                    layout.issues.append(Issue(
+                        "warning", "alignment", "scale",
+                        f"the target was scaled up by {k:.3f} so no bar has to shrink: folded joints lengthen "
+                        "the chain; longer bars (fewer vertices) or gentler folds need less", float(k)))
     layout.design = design.raw
     t2 = time.perf_counter()
     say("predicting the shape")

@@ -30,6 +30,8 @@ from .quantize import Quantizer
 
 __all__ = ["solve_curve"]
 
+STRAIGHT_DEG = 1e-6  # a printed turn below this (coordinate round-off) prints straight
+
 
 def _tx(x: float) -> np.ndarray:
     m = np.eye(4)
@@ -109,7 +111,7 @@ def solve_curve(al: CurveAlignment, profile: Profile, *, stretch: str = "auto", 
         # in-plane check: printed-bent joints must fold in the print plane: psi = +-90
         bad = 0
         for k in range(n - 1):
-            if abs(tau0[k]) > 1e-9:
+            if abs(tau0[k]) > STRAIGHT_DEG:
                 s_in = math.sin(math.radians(psis[k]))
                 if abs(abs(s_in) - 1.0) > 1e-6 and folds[k] > 1e-9:
                     bad += 1  # the fold would leave the joint's printed plane
@@ -124,13 +126,13 @@ def solve_curve(al: CurveAlignment, profile: Profile, *, stretch: str = "auto", 
     for k in range(n - 1):
         s_in = math.sin(math.radians(psis[k]))
         in_plane = abs(abs(s_in) - 1.0) <= 1e-6 or folds[k] < 1e-9
-        if abs(tau0[k]) < 1e-9 or not in_plane:
+        if abs(tau0[k]) < STRAIGHT_DEG or not in_plane:
             # straight print (or out of plane: the print bend is dropped and reported)
             req_fold.append(folds[k])
             plane.append(psis[k])
             direc.append(1)
             prt_fold.append(0.0)
-            if abs(tau0[k]) >= 1e-9 and not in_plane:
+            if abs(tau0[k]) >= STRAIGHT_DEG and not in_plane:
                 issues.append(Issue("infeasible", f"v{k + 1}", "fold-plane",
                                     f"the joint is printed bent {tau0[k]:.2f} deg in the print plane but must fold "
                                     f"out of it (plane {psis[k]:.1f} deg); printed straight instead", float(tau0[k])))
