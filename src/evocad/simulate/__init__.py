@@ -129,14 +129,55 @@ class CompiledLayout:
         d = self.Ua[:, :, None, :] - Xv[:, None, :, :]  # (nj, 4(u), 3(v), 3)
         self.system.links.rest = np.linalg.norm(d, axis=-1).reshape(-1)
 
+    def _fk_plan(self) -> list[tuple[int, int, int, bool]]:
+        """Spanning-tree traversal (joint, from body, to body, forward?) from the fixed root, in the
+        layout's tree order; computed once."""
+        if getattr(self, "_plan", None) is None:
+            lay = self.layout
+            seq = list(lay.meta.get("tree") or [])
+            seen = set(seq)
+            seq += [j.id for j in lay.joints if j.id not in seen]
+            jidx = {j.id: k for k, j in enumerate(lay.joints)}
+            placed = {self.index[self.root]}
+            plan = []
+            pending = [jidx[k] for k in seq]
+            while pending:
+                rest = []
+                for k in pending:
+                    j = lay.joints[k]
+                    a, b = self.index[j.a], self.index[j.b]
+                    if a in placed and b not in placed:
+                        plan.append((k, a, b, True))
+                        placed.add(b)
+                    elif b in placed and a not in placed:
+                        plan.append((k, b, a, False))
+                        placed.add(a)
+                    elif a not in placed and b not in placed:
+                        rest.append(k)
+                if len(rest) == len(pending):
+                    break
+                pending = rest
+            self._plan = plan
+            self._anc_a = np.array([j.anchor_a for j in lay.joints])
+            self._anc_b_inv = np.linalg.inv(np.array([j.anchor_b for j in lay.joints]))
+        return self._plan
+
     def fk(self, fraction: float) -> np.ndarray:
-        """Poses (n, 4, 4) of the quantized layout's forward kinematics at ``fraction`` (cached)."""
+        """Poses (n, 4, 4) of the quantized layout's forward kinematics at ``fraction`` from the fixed
+        root's printed pose (vectorized joint transforms, one tree walk; cached)."""
         key = round(float(fraction), 15)
         hit = self._fk_cache.get(key)
         if hit is None:
-            poses = self.layout.pose(fraction, "realized", root_pose=self.layout.body(self.root).flat)
-            hit = np.array([poses[b.id] for b in self.layout.bodies])
-            if len(self._fk_cache) > 64:
+            plan = self._fk_plan()
+            X = self.transforms(fraction)
+            out = np.broadcast_to(np.eye(4), (self.system.n, 4, 4)).copy()
+            out[self.index[self.root]] = self.layout.body(self.root).flat
+            A, Binv = self._anc_a, self._anc_b_inv
+            for k, src, dst, fwd in plan:
+                step = A[k] @ X[k] @ Binv[k]
+                out[dst] = out[src] @ step if fwd else out[src] @ np.linalg.inv(step)
+            hit = out
+            if len(self._fk_cache) > 8:
                 self._fk_cache.clear()
             self._fk_cache[key] = hit
         return hit
@@ -165,8 +206,11 @@ class CompiledLayout:
             new = cur @ step
             candidates = [new, cur]
         else:
-            a, b = self.fk(f0), self.fk(f1)
-            candidates = [cur @ (np.linalg.inv(a) @ b), cur]
+            candidates = [cur]
+        # the forward-kinematics increment: exact for chains, and a safe fallback when extrapolating
+        # overshoots into another basin
+        a, b = self.fk(f0), self.fk(f1)
+        candidates.append(cur @ (np.linalg.inv(a) @ b))
         # keep the candidate the links like best at the new activation
         self.set_rest(f1)
         best, best_cost = None, np.inf
