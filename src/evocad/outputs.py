@@ -61,10 +61,13 @@ def staged_outputs(target: "str | os.PathLike[str]", protect: tuple["str | os.Pa
     tgt = Path(target)
     if tgt.exists() and not tgt.is_dir():
         raise ExportError(f"output {tgt} exists and is not a folder")
-    anchor = tgt.parent if str(tgt.parent) else Path(".")
-    anchor = anchor.resolve()
+    # stage beside the nearest folder that exists; the output folder (and missing parents) appear only
+    # when the job has succeeded
+    anchor = (tgt.parent if str(tgt.parent) else Path(".")).resolve()
+    while not anchor.exists():
+        anchor = anchor.parent
     if not anchor.is_dir():
-        raise ExportError(f"cannot create output folder {tgt}: {anchor} does not exist")
+        raise ExportError(f"cannot create output folder {tgt}: {anchor} is not a folder")
     staging = Path(tempfile.mkdtemp(prefix=f".{tgt.name or 'out'}.staging.", dir=anchor))
     outs = StagedOutputs(tgt, staging)
     try:
@@ -74,7 +77,7 @@ def staged_outputs(target: "str | os.PathLike[str]", protect: tuple["str | os.Pa
         for f in files:
             if (tgt.resolve() / f.name) in protected:
                 raise ExportError(f"refusing to overwrite input file {tgt / f.name}")
-        tgt.mkdir(parents=False, exist_ok=True)
+        tgt.mkdir(parents=True, exist_ok=True)
         for f in files:
             os.replace(f, tgt / f.name)
             outs.committed.append(tgt / f.name)
