@@ -1,10 +1,8 @@
 """The evocad command line: outputs on success, one-line errors and nothing written on bad input."""
 
 import json
-import os
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 

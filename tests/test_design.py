@@ -1,8 +1,5 @@
 """Design files are data: validated with clear errors; expressions cannot run code."""
 
-import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest

@@ -3,10 +3,7 @@ atomic writes, and PrusaSlicer 2.5 as a real client."""
 
 from __future__ import annotations
 
-import os
 import re
-import shutil
-import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -21,20 +18,9 @@ from evocad.export import clear_mesh_cache, export_3mf, read_3mf
 from evocad.export import threemf as threemf_module
 from evocad.model import location_matrix
 
+from _helpers import hand_assembly
 
-def hand_assembly() -> Assembly:
-    """One fold-joint prototype placed 3 times, plus a sub-assembly (fold + linear stretch) placed twice."""
-    j = FoldJoint.for_angle(109)
-    proto = j.prototype()
-    sub = Assembly("sub")
-    sub.add(proto, Location((0.0, 20.0, 0.0)) * j.placement, "sub_fold")
-    sub.add(LinearStretch.for_extension(2.6).part(), Location((0.0, 30.0, 1.0)), "sub_linear")
-    top = Assembly("top")
-    for i in range(3):
-        top.add(proto, Location((15.0 * i, 0.0, 2.0 * i), (0.0, 0.0, 1.0), 30.0 * i) * j.placement, f"fold_{i}")
-    top.add(sub, Location((0.0, 0.0, 5.0)), "sub_a")
-    top.add(sub, Location((60.0, 0.0, 5.0), (1.0, 0.0, 0.0), 90.0), "sub_b")
-    return top
+
 
 
 OBJECTS = {
@@ -228,16 +214,7 @@ def test_read_3mf_reports_a_broken_file(tmp_path: Path) -> None:
 # PrusaSlicer 2.5 as a client
 # --------------------------------------------------------------------------------------------------
 
-PRUSA = shutil.which("prusa-slicer")
-needs_prusa = pytest.mark.skipif(PRUSA is None, reason="prusa-slicer is not on PATH")
-
-
-def run_prusa(args: list[str], home: Path, timeout: float = 120.0) -> subprocess.CompletedProcess:
-    home.mkdir(parents=True, exist_ok=True)
-    env = dict(os.environ, HOME=str(home), XDG_CONFIG_HOME=str(home / ".config"), XDG_DATA_HOME=str(home / ".local"))
-    env.pop("DISPLAY", None)
-    env.pop("WAYLAND_DISPLAY", None)
-    return subprocess.run([PRUSA, *args], capture_output=True, text=True, timeout=timeout, env=env, cwd=home)
+from _helpers import needs_prusa, run_prusa
 
 
 @pytest.mark.slicer

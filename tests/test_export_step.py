@@ -18,24 +18,13 @@ from evocad.export import export_step, read_step
 from evocad.export import step as step_module
 from evocad.model import location_matrix
 
+from _helpers import hand_assembly
+
 # --------------------------------------------------------------------------------------------------
 # Test objects
 # --------------------------------------------------------------------------------------------------
 
 
-def hand_assembly() -> Assembly:
-    """One fold-joint prototype placed 3 times, plus a sub-assembly (fold + linear stretch) placed twice."""
-    j = FoldJoint.for_angle(109)
-    proto = j.prototype()
-    sub = Assembly("sub")
-    sub.add(proto, Location((0.0, 20.0, 0.0)) * j.placement, "sub_fold")
-    sub.add(LinearStretch.for_extension(2.6).part(), Location((0.0, 30.0, 1.0)), "sub_linear")
-    top = Assembly("top")
-    for i in range(3):
-        top.add(proto, Location((15.0 * i, 0.0, 2.0 * i), (0.0, 0.0, 1.0), 30.0 * i) * j.placement, f"fold_{i}")
-    top.add(sub, Location((0.0, 0.0, 5.0)), "sub_a")
-    top.add(sub, Location((60.0, 0.0, 5.0), (1.0, 0.0, 0.0), 90.0), "sub_b")
-    return top
 
 
 OBJECTS = {

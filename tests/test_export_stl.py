@@ -7,29 +7,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
-from build123d import Location
 
 import evocad
-from evocad import Assembly, FoldJoint, LinearStretch, RingStretch
+from evocad import FoldJoint, LinearStretch, RingStretch
 from evocad.errors import ExportError, ParameterError
 from evocad.export import export_stl_per_material, mesh_solid
 from evocad.export import stl as stl_module
 from evocad.export.mesh import closed_edges
 
+from _helpers import hand_assembly
 
-def hand_assembly() -> Assembly:
-    """One fold-joint prototype placed 3 times, plus a sub-assembly (fold + linear stretch) placed twice."""
-    j = FoldJoint.for_angle(109)
-    proto = j.prototype()
-    sub = Assembly("sub")
-    sub.add(proto, Location((0.0, 20.0, 0.0)) * j.placement, "sub_fold")
-    sub.add(LinearStretch.for_extension(2.6).part(), Location((0.0, 30.0, 1.0)), "sub_linear")
-    top = Assembly("top")
-    for i in range(3):
-        top.add(proto, Location((15.0 * i, 0.0, 2.0 * i), (0.0, 0.0, 1.0), 30.0 * i) * j.placement, f"fold_{i}")
-    top.add(sub, Location((0.0, 0.0, 5.0)), "sub_a")
-    top.add(sub, Location((60.0, 0.0, 5.0), (1.0, 0.0, 0.0), 90.0), "sub_b")
-    return top
+
 
 
 OBJECTS = {

@@ -14,10 +14,7 @@ One build per model (module-scoped cache).
 from __future__ import annotations
 
 import math
-import os
 import re
-import shutil
-import subprocess
 from collections import Counter
 from dataclasses import replace
 from pathlib import Path
@@ -34,7 +31,7 @@ from evocad.primitives import LinearStretch
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
 MODELS = sorted(p.stem for p in MODELS_DIR.glob("*.toml"))
 EXPECTED = {"hexagon", "mit_sal", "sine_grid", "hyperbolic_grid", "double_curvature"}
-PRUSA = shutil.which("prusa-slicer")
+from _helpers import PRUSA, run_prusa
 
 
 @pytest.fixture(scope="module")
@@ -92,12 +89,6 @@ def test_3mf_reads_strict(name: str, built) -> None:
     assert len(info["placements"]) == len(list(res.assembly.placements()))
 
 
-def run_prusa(args: list[str], home: Path, timeout: float = 180.0) -> subprocess.CompletedProcess:
-    home.mkdir(parents=True, exist_ok=True)
-    env = dict(os.environ, HOME=str(home), XDG_CONFIG_HOME=str(home / ".config"), XDG_DATA_HOME=str(home / ".local"))
-    env.pop("DISPLAY", None)
-    env.pop("WAYLAND_DISPLAY", None)
-    return subprocess.run([PRUSA, *args], capture_output=True, text=True, timeout=timeout, env=env, cwd=home)
 
 
 @pytest.mark.slicer

@@ -1,7 +1,6 @@
 """The bundled models simulated end to end, and the simulate command's outputs."""
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 from typing import Any, Callable
 
-import numpy as np
 
 from .model import Assembly, IDENTITY, Part, location_from_matrix
 from .primitives import Bar, CrossNode, FoldJoint, LinearStretch, RingStretch

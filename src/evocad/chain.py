@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Iterable, Sequence, Union
+from typing import Sequence, Union
 
 import numpy as np
 from build123d import Location
@@ -18,18 +18,11 @@ from build123d import Location
 from .errors import ParameterError
 from .model import IDENTITY, Assembly, Body, Part, location_from_matrix, location_matrix
 from .primitives import Bar, CrossNode, FoldJoint, LinearStretch, RingStretch
+from .layout.kinematics import rx4 as rot_x, rz4 as rot_z, tx4 as _tx
 from .primitives.fold import JointKinematics
 
 __all__ = ["Chain", "Elbow", "IdealJoint", "element_transform", "rot_x", "rot_z"]
 
-
-def rot_z(deg: float) -> np.ndarray:
-    """4x4 rotation about +Z by ``deg`` (right-handed)."""
-    a = math.radians(deg)
-    c, s = math.cos(a), math.sin(a)
-    m = np.eye(4)
-    m[:2, :2] = [[c, -s], [s, c]]
-    return m
 
 
 class Elbow:
@@ -110,19 +103,6 @@ class IdealJoint:
 Element = Union[Bar, FoldJoint, LinearStretch, RingStretch, Elbow, IdealJoint]
 
 
-def rot_x(deg: float) -> np.ndarray:
-    """4x4 rotation about +X by ``deg`` (right-handed)."""
-    a = math.radians(deg)
-    c, s = math.cos(a), math.sin(a)
-    m = np.eye(4)
-    m[1:3, 1:3] = [[c, -s], [s, c]]
-    return m
-
-
-def _tx(x: float) -> np.ndarray:
-    m = np.eye(4)
-    m[0, 3] = x
-    return m
 
 
 @dataclass(frozen=True)

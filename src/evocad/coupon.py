@@ -12,7 +12,6 @@ Both print flat and lie on the bed (joints fold in the print plane: ``plane_rota
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 

@@ -5,8 +5,7 @@ All lengths are millimetres.  Prototype solids are built along +X (the bar axis)
 
 from __future__ import annotations
 
-import math
-from typing import Iterable, Sequence
+from typing import Sequence
 
 import numpy as np
 from build123d import Location, Plane, Shape, Solid

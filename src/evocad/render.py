@@ -25,7 +25,6 @@ import contextlib
 import io
 import math
 import os
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
@@ -967,13 +966,10 @@ def animate_in_viewer(traj: Any, port: int | None = None, timeout: float = 15.0,
     the port (argument, ``$OCP_PORT``, else 3939), it did not answer within ``timeout`` seconds, or it
     refused the model.
     """
-    from .viewer import _run_bounded, viewer_listening, viewer_port
+    from .viewer import _run_bounded, viewer_ready
 
-    p = viewer_port(port)
-    say = (lambda msg: None) if quiet else (lambda msg: print(f"evocad.animate: {msg}", file=sys.stderr))
-    if not viewer_listening(p):
-        say(f"no OCP CAD Viewer is listening on port {p}; nothing animated "
-            "(open it in VS Code with 'OCP CAD Viewer: Open Viewer', or pass port=)")
+    p, say = viewer_ready(port, "animated", quiet)
+    if p is None:
         return False
     try:
         from .assembly import build_assembly

@@ -14,7 +14,7 @@ import sys
 import threading
 from typing import Any, Callable
 
-__all__ = ["show", "viewer_port", "viewer_listening"]
+__all__ = ["show", "viewer_port", "viewer_listening", "viewer_ready"]
 
 DEFAULT_PORT = 3939
 
@@ -36,6 +36,18 @@ def viewer_listening(port: int, host: str = "127.0.0.1", timeout: float = 0.5) -
             return True
     except OSError:
         return False
+
+
+def viewer_ready(port: int | None, verb: str, quiet: bool = False) -> tuple[int | None, "Callable[[str], None]"]:
+    """Resolve the port and check that a viewer listens; returns ``(port, say)`` or ``(None, say)`` after
+    saying in one line on stderr that nothing was ``verb`` (e.g. "shown")."""
+    p = viewer_port(port)
+    say = (lambda msg: None) if quiet else (lambda msg: print(f"evocad: {msg}", file=sys.stderr))
+    if not viewer_listening(p):
+        say(f"no OCP CAD Viewer is listening on port {p}; nothing {verb} "
+            "(open it in VS Code with 'OCP CAD Viewer: Open Viewer', or pass port=)")
+        return None, say
+    return p, say
 
 
 def _run_bounded(fn: Callable[[], Any], timeout: float) -> tuple[bool, BaseException | None]:
@@ -64,11 +76,8 @@ def show(obj: Any, port: int | None = None, timeout: float = 15.0, name: str | N
     """
     from .model import as_assembly
 
-    p = viewer_port(port)
-    say = (lambda msg: None) if quiet else (lambda msg: print(f"evocad.show: {msg}", file=sys.stderr))
-    if not viewer_listening(p):
-        say(f"no OCP CAD Viewer is listening on port {p}; nothing shown "
-            "(open it in VS Code with 'OCP CAD Viewer: Open Viewer', or pass port=)")
+    p, say = viewer_ready(port, "shown", quiet)
+    if p is None:
         return False
     assembly = as_assembly(obj)
     tree = assembly.to_build123d()

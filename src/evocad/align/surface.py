@@ -149,7 +149,6 @@ def _similarity_to(uv: np.ndarray, xy: np.ndarray) -> tuple[float, np.ndarray, n
 
 def conformal(target: SurfaceTarget, grid: FlatGrid, mesh_resolution: int = 64, no_shrink: bool = True, **_: Any) -> SurfaceAlignment:
     from scipy.interpolate import LinearNDInterpolator
-    from scipy.optimize import brentq
 
     W, H = grid.size
     if target.mesh_source is not None:

@@ -18,13 +18,12 @@ any plane, so 3D targets from straight prints are exact.
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numpy as np
 
 from ..align.curve import CurveAlignment
 from ..profile import Profile
-from .kinematics import fold_and_plane, hinge_rotation, ideal_gap, ideal_offset, vertex_distances
+from .kinematics import fold_and_plane, hinge_rotation, ideal_gap, ideal_offset, tx4 as _tx, vertex_distances
 from .model import Issue, Joint, Layout, LayoutBody
 from .quantize import Quantizer
 
@@ -32,11 +31,6 @@ __all__ = ["solve_curve"]
 
 STRAIGHT_DEG = 1e-6  # a printed turn below this (coordinate round-off) prints straight
 
-
-def _tx(x: float) -> np.ndarray:
-    m = np.eye(4)
-    m[0, 3] = x
-    return m
 
 
 def _frame(x: np.ndarray, z_hint: np.ndarray) -> np.ndarray:

@@ -18,13 +18,13 @@ carried as ``twist_deg`` (a residual, and a warning above ``twist_warning``).
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numpy as np
 
 from ..align.grid import SurfaceAlignment
 from ..profile import Profile
-from .kinematics import fold_and_plane, hinge_rotation, ideal_gap, ideal_offset, rz, vertex_distances
+from .kinematics import fold_and_plane, hinge_rotation, ideal_gap, ideal_offset, pose4 as _m4, rx4 as _rx4, rz, rz4 as _rz4
+from .kinematics import tx4 as _tx, vertex_distances
 from .model import Issue, Joint, Layout, LayoutBody
 from .quantize import Quantizer
 
@@ -33,31 +33,8 @@ __all__ = ["solve_grid"]
 _ARM = {(1, 0): 0.0, (0, 1): 90.0, (-1, 0): 180.0, (0, -1): 270.0}
 
 
-def _m4(r: np.ndarray, t: np.ndarray) -> np.ndarray:
-    m = np.eye(4)
-    m[:3, :3] = r
-    m[:3, 3] = t
-    return m
 
 
-def _tx(x: float) -> np.ndarray:
-    m = np.eye(4)
-    m[0, 3] = x
-    return m
-
-
-def _rz4(deg: float) -> np.ndarray:
-    m = np.eye(4)
-    m[:3, :3] = rz(deg)
-    return m
-
-
-def _rx4(deg: float) -> np.ndarray:
-    from .kinematics import rx
-
-    m = np.eye(4)
-    m[:3, :3] = rx(deg)
-    return m
 
 
 def default_node_arm(p: Profile) -> float:

@@ -9,13 +9,16 @@ frame to its far flange frame by ``Rx(-psi) T_end(phi) Rx(psi) Trans(l)`` (see
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 
 from ..profile import Profile
 
 __all__ = [
+    "tx4",
+    "rx4",
+    "rz4",
+    "pose4",
     "ideal_gap",
     "joint_transforms",
     "vertex_distances",
@@ -25,6 +28,35 @@ __all__ = [
     "rx",
     "rz",
 ]
+
+
+def tx4(x: float) -> np.ndarray:
+    """4x4 translation by ``x`` mm along +X."""
+    m = np.eye(4)
+    m[0, 3] = x
+    return m
+
+
+def rx4(deg: float) -> np.ndarray:
+    """4x4 rotation about +X by ``deg``."""
+    m = np.eye(4)
+    m[:3, :3] = rx(deg)
+    return m
+
+
+def rz4(deg: float) -> np.ndarray:
+    """4x4 rotation about +Z by ``deg``."""
+    m = np.eye(4)
+    m[:3, :3] = rz(deg)
+    return m
+
+
+def pose4(r: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """4x4 pose from a rotation matrix and a translation (mm)."""
+    m = np.eye(4)
+    m[:3, :3] = r
+    m[:3, 3] = t
+    return m
 
 
 def rx(deg: "float | np.ndarray") -> np.ndarray:

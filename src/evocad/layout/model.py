@@ -22,15 +22,14 @@ so :meth:`Layout.from_json` gives back an equivalent layout without the design f
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass, field
-from typing import Any, Iterable, Literal
+from typing import Any, Literal
 
 import numpy as np
 
 from ..errors import DesignError
 from ..profile import Profile, load_profile
-from .kinematics import joint_transforms, rx, vertex_distances
+from .kinematics import joint_transforms, rx4 as _rx4, tx4 as _tx, vertex_distances
 
 __all__ = ["LayoutBody", "Joint", "Issue", "Layout", "FORMAT", "VERSION"]
 
@@ -42,16 +41,6 @@ def _m(a: Any) -> list:
     return np.asarray(a, float).round(12).tolist()
 
 
-def _tx(x: float) -> np.ndarray:
-    m = np.eye(4)
-    m[0, 3] = x
-    return m
-
-
-def _rx4(deg: float) -> np.ndarray:
-    m = np.eye(4)
-    m[:3, :3] = rx(deg)
-    return m
 
 
 @dataclass

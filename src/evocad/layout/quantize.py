@@ -4,10 +4,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import lru_cache
 from typing import Any
 
-import numpy as np
 
 from ..errors import EvocadError, ParameterError
 from ..primitives import FoldJoint, LinearStretch, RingStretch

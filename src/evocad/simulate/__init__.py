@@ -16,7 +16,6 @@ the gradient and step size; a step that does not converge is split.  Units: mm, 
 
 from __future__ import annotations
 
-import math
 import time
 from typing import Any, Callable, Sequence
 

@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -31,31 +31,19 @@ __all__ = ["RigidSystem", "Links", "Shear", "Twist", "solve_state", "SolveInfo",
 
 
 def rodrigues(w: np.ndarray) -> np.ndarray:
-    """Rotation matrices exp([w]x) for rotation vectors w (n, 3)."""
+    """Rotation matrices exp([w]x) for rotation vectors w (n, 3); first order below 1e-12 rad."""
+    from ..layout.kinematics import rot_axis
+
     w = np.asarray(w, float)
     th = np.linalg.norm(w, axis=-1)
     small = th < 1e-12
-    k = np.where(small[..., None], 0.0, w / np.where(small, 1.0, th)[..., None])
-    c, s = np.cos(th), np.sin(th)
-    v = 1 - c
-    kx, ky, kz = k[..., 0], k[..., 1], k[..., 2]
-    out = np.empty(w.shape[:-1] + (3, 3))
-    out[..., 0, 0] = c + kx * kx * v
-    out[..., 0, 1] = kx * ky * v - kz * s
-    out[..., 0, 2] = kx * kz * v + ky * s
-    out[..., 1, 0] = ky * kx * v + kz * s
-    out[..., 1, 1] = c + ky * ky * v
-    out[..., 1, 2] = ky * kz * v - kx * s
-    out[..., 2, 0] = kz * kx * v - ky * s
-    out[..., 2, 1] = kz * ky * v + kx * s
-    out[..., 2, 2] = c + kz * kz * v
-    # first-order for tiny rotations (keeps the derivative exact at 0)
+    axis = np.where(small[..., None], np.array([1.0, 0.0, 0.0]), w / np.where(small, 1.0, th)[..., None])
+    out = rot_axis(axis, np.where(small, 0.0, th))
     if np.any(small):
-        wx, wy, wz = w[small][:, 0], w[small][:, 1], w[small][:, 2]
-        m = np.zeros((int(small.sum()), 3, 3))
-        m[:, 0, 0] = m[:, 1, 1] = m[:, 2, 2] = 1.0
-        m[:, 0, 1], m[:, 0, 2], m[:, 1, 2] = -wz, wy, -wx
-        m[:, 1, 0], m[:, 2, 0], m[:, 2, 1] = wz, -wy, wx
+        ws = w[small]
+        m = np.broadcast_to(np.eye(3), (len(ws), 3, 3)).copy()
+        m[:, 0, 1], m[:, 0, 2], m[:, 1, 2] = -ws[:, 2], ws[:, 1], -ws[:, 0]
+        m[:, 1, 0], m[:, 2, 0], m[:, 2, 1] = ws[:, 2], -ws[:, 1], ws[:, 0]
         out[small] = m
     return out
 
