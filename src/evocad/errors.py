@@ -27,18 +27,22 @@ class EvocadError(Exception):
     """Base class of every error evocad raises on purpose."""
 
 
-class ProfileError(EvocadError):
-    """A material/printer profile is unknown, unreadable or holds an invalid value."""
+class _LocatedError(EvocadError):
+    """An error in a data file: the message starts with the file (``source``) and the key."""
+
+    key_format = "{key}: "
 
     def __init__(self, message: str, *, key: str | None = None, source: str | None = None):
-        where = ""
-        if source:
-            where += f"{source}: "
+        where = f"{source}: " if source else ""
         if key:
-            where += f"{key}: "
+            where += self.key_format.format(key=key)
         super().__init__(where + message)
         self.key = key
         self.source = source
+
+
+class ProfileError(_LocatedError):
+    """A material/printer profile is unknown, unreadable or holds an invalid value."""
 
 
 class ParameterError(EvocadError, ValueError):
@@ -79,18 +83,10 @@ class ExportError(EvocadError):
     """An export could not be written; no partial file is left behind."""
 
 
-class DesignError(EvocadError):
+class DesignError(_LocatedError):
     """A design file (or dict) is malformed; the message names the key."""
 
-    def __init__(self, message: str, *, key: str | None = None, source: str | None = None):
-        where = ""
-        if source:
-            where += f"{source}: "
-        if key:
-            where += f"[{key}] "
-        super().__init__(where + message)
-        self.key = key
-        self.source = source
+    key_format = "[{key}] "
 
 
 class InfeasibleDesignError(EvocadError):
