@@ -1,6 +1,9 @@
 """Shared test helpers: PrusaSlicer runner and the small assemblies the export tests write."""
 
+import contextlib
 import os
+import socket
+import threading
 import shutil
 import subprocess
 from pathlib import Path
@@ -36,3 +39,32 @@ def hand_assembly() -> Assembly:
     top.add(sub, Location((0.0, 0.0, 5.0)), "sub_a")
     top.add(sub, Location((60.0, 0.0, 5.0), (1.0, 0.0, 0.0), 90.0), "sub_b")
     return top
+
+
+@contextlib.contextmanager
+def silent_server():
+    """A local TCP port that accepts connections and never answers (a hung 'viewer'); yields the port."""
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(8)
+    conns, stop = [], threading.Event()
+
+    def accept() -> None:
+        srv.settimeout(0.2)
+        while not stop.is_set():
+            try:
+                c, _ = srv.accept()
+                conns.append(c)
+            except OSError:
+                pass
+
+    th = threading.Thread(target=accept, daemon=True)
+    th.start()
+    try:
+        yield srv.getsockname()[1]
+    finally:
+        stop.set()
+        th.join(2)
+        for c in conns:
+            c.close()
+        srv.close()

@@ -5,7 +5,6 @@ result looks like), so these tests do not depend on the simulator.
 """
 
 import socket
-import threading
 import time
 
 import numpy as np
@@ -20,6 +19,7 @@ from evocad.design import load_design  # noqa: E402
 from evocad.errors import ExportError  # noqa: E402
 from evocad.layout import solve_layout  # noqa: E402
 from evocad.metrics import rigid_register, shape_error  # noqa: E402
+from _helpers import silent_server  # noqa: E402
 from evocad.render import (  # noqa: E402
     DISTANCE_TITLE,
     ViewerTracks,
@@ -347,35 +347,12 @@ def test_animate_in_viewer_without_viewer_returns_quickly(curve, capsys):
 
 def test_animate_in_viewer_on_silent_port_times_out(curve, capsys):
     _, traj = curve
-    srv = socket.socket()
-    srv.bind(("127.0.0.1", 0))
-    srv.listen(8)
-    port = srv.getsockname()[1]
-    conns, stop = [], threading.Event()
-
-    def accept():  # accept and never answer
-        srv.settimeout(0.2)
-        while not stop.is_set():
-            try:
-                c, _ = srv.accept()
-                conns.append(c)
-            except OSError:
-                pass
-
-    th = threading.Thread(target=accept, daemon=True)
-    th.start()
-    try:
+    with silent_server() as port:
         t0 = time.perf_counter()
         assert animate_in_viewer(traj, port=port, timeout=2.0) is False
         assert time.perf_counter() - t0 < 10
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and f"port {port}" in err[0]
-    finally:
-        stop.set()
-        th.join(2)
-        for c in conns:
-            c.close()
-        srv.close()
 
 
 def test_distance_title_is_the_documented_label():

@@ -1,10 +1,11 @@
 """evocad.show never hangs and says in one line why nothing was shown."""
 
 import socket
-import threading
 import time
 
 from evocad import FoldJoint, show
+
+from _helpers import silent_server
 from evocad.viewer import viewer_listening
 
 
@@ -24,25 +25,7 @@ def test_show_without_viewer_returns_quickly(capsys):
 
 
 def test_show_on_silent_port_times_out(capsys):
-    srv = socket.socket()
-    srv.bind(("127.0.0.1", 0))
-    srv.listen(8)
-    port = srv.getsockname()[1]
-    conns = []
-    stop = threading.Event()
-
-    def accept():  # accept and never answer
-        srv.settimeout(0.2)
-        while not stop.is_set():
-            try:
-                c, _ = srv.accept()
-                conns.append(c)
-            except OSError:
-                pass
-
-    th = threading.Thread(target=accept, daemon=True)
-    th.start()
-    try:
+    with silent_server() as port:
         assert viewer_listening(port)
         t0 = time.perf_counter()
         ok = show(FoldJoint.for_angle(110), port=port, timeout=2.0)
@@ -51,12 +34,6 @@ def test_show_on_silent_port_times_out(capsys):
         assert dt < 10
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and f"port {port}" in err[0]
-    finally:
-        stop.set()
-        th.join(2)
-        for c in conns:
-            c.close()
-        srv.close()
 
 
 def test_to_build123d_and_cadquery_interop():

@@ -179,13 +179,15 @@ def translation(x: float, y: float = 0.0, z: float = 0.0) -> Location:
 def revolve_face_y(face: Shape, center: Sequence[float], angle_rad: float) -> Solid:
     """Revolve a planar face about the axis through ``center`` along -Y by ``angle_rad``.
 
-    Rotation about -Y turns +X toward +Z: the sense in which evocad's fold joints bend.
+    Rotation about -Y turns +X toward +Z: the sense in which evocad's fold joints bend.  A negative angle
+    revolves the other way (about +Y).
     """
     from OCP.BRepPrimAPI import BRepPrimAPI_MakeRevol
     from OCP.gp import gp_Ax1, gp_Dir, gp_Pnt
 
-    ax = gp_Ax1(gp_Pnt(*map(float, center)), gp_Dir(0.0, -1.0, 0.0))
-    mk = BRepPrimAPI_MakeRevol(face.wrapped, ax, float(angle_rad), True)
+    sense = -1.0 if angle_rad >= 0 else 1.0
+    ax = gp_Ax1(gp_Pnt(*map(float, center)), gp_Dir(0.0, sense, 0.0))
+    mk = BRepPrimAPI_MakeRevol(face.wrapped, ax, abs(float(angle_rad)), True)
     mk.Build()
     if not mk.IsDone():
         raise GeometryError("revolve failed")

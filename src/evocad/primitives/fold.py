@@ -469,15 +469,7 @@ class FoldJoint(Primitive):
             face = Face.make_rect(w, z1 - z0, Plane(origin=(s, 0.0, (z0 + z1) / 2), x_dir=(0, 1, 0), z_dir=(1, 0, 0)))
             rho = self.gap / theta
             center = (s, 0.0, self.offset + rho)
-            if theta > 0:
-                return check_solid(revolve_face_y(face, center, theta), nm)
-            # negative fold: revolve about +Y through the centre below
-            from OCP.BRepPrimAPI import BRepPrimAPI_MakeRevol
-            from OCP.gp import gp_Ax1, gp_Dir, gp_Pnt
-            from build123d import Shape
-
-            mk = BRepPrimAPI_MakeRevol(face.wrapped, gp_Ax1(gp_Pnt(*center), gp_Dir(0, 1, 0)), -theta, True)
-            return check_solid(Shape.cast(mk.Shape()).solids()[0], nm)
+            return check_solid(revolve_face_y(face, center, theta), nm)
 
         return _cached_solid(key, build)
 

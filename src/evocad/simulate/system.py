@@ -138,14 +138,22 @@ class RigidSystem:
 
     # ---- residuals and Jacobian ----------------------------------------------------------------------
 
-    def residual(self, R: np.ndarray | None = None, t: np.ndarray | None = None) -> np.ndarray:
-        R = self.R if R is None else R
-        t = self.t if t is None else t
+    def _link_geometry(self, R: np.ndarray, t: np.ndarray):
+        """Rotated link points (qa, qb), separation d, length |d| and unit direction u of every link."""
         L = self.links
         qa = np.einsum("nij,nj->ni", R[L.a], L.pa)
         qb = np.einsum("nij,nj->ni", R[L.b], L.pb)
         d = (qa + t[L.a]) - (qb + t[L.b])
-        r = [L.weight * (np.linalg.norm(d, axis=1) - L.rest)]
+        ln = np.linalg.norm(d, axis=1)
+        u = d / np.where(ln > 1e-300, ln, 1.0)[:, None]
+        return qa, qb, d, ln, u
+
+    def residual(self, R: np.ndarray | None = None, t: np.ndarray | None = None) -> np.ndarray:
+        R = self.R if R is None else R
+        t = self.t if t is None else t
+        L = self.links
+        _, _, _, ln, _ = self._link_geometry(R, t)
+        r = [L.weight * (ln - L.rest)]
         if self.shear is not None and self.shear.size:
             S = self.shear
             xa = np.einsum("nij,nj->ni", R[S.a], S.qa) + t[S.a]
@@ -191,11 +199,7 @@ class RigidSystem:
             return self.jacobian()[:, fi]
         R, t = self.R, self.t
         L = self.links
-        qa = np.einsum("nij,nj->ni", R[L.a], L.pa)
-        qb = np.einsum("nij,nj->ni", R[L.b], L.pb)
-        d = (qa + t[L.a]) - (qb + t[L.b])
-        ln = np.linalg.norm(d, axis=1)
-        u = d / np.where(ln > 1e-300, ln, 1.0)[:, None]
+        qa, qb, d, ln, u = self._link_geometry(R, t)
         w = L.weight[:, None]
         vals = np.concatenate([u * w, _cross(qa, u) * w, -u * w, -_cross(qb, u) * w], axis=1)  # (m, 12)
         indptr, indices, order, keep = self._link_pattern(free_map)
@@ -214,12 +218,8 @@ class RigidSystem:
         R, t = self.R, self.t
         L = self.links
         m = L.size
-        qa = np.einsum("nij,nj->ni", R[L.a], L.pa)
-        qb = np.einsum("nij,nj->ni", R[L.b], L.pb)
-        d = (qa + t[L.a]) - (qb + t[L.b])
-        ln = np.linalg.norm(d, axis=1)
+        qa, qb, d, ln, u = self._link_geometry(R, t)
         lsafe = np.where(ln > 1e-300, ln, 1.0)
-        u = d / lsafe[:, None]
         w = L.weight
         rho = w * (ln - L.rest)
         uu = u[:, :, None] * u[:, None, :]
@@ -289,11 +289,7 @@ class RigidSystem:
         R, t = self.R, self.t
         rows, cols, vals = [], [], []
         L = self.links
-        qa = np.einsum("nij,nj->ni", R[L.a], L.pa)
-        qb = np.einsum("nij,nj->ni", R[L.b], L.pb)
-        d = (qa + t[L.a]) - (qb + t[L.b])
-        ln = np.linalg.norm(d, axis=1)
-        u = d / np.where(ln > 1e-300, ln, 1.0)[:, None]
+        qa, qb, d, ln, u = self._link_geometry(R, t)
         w = L.weight[:, None]
         ra = np.cross(qa, u) * w
         rb = -np.cross(qb, u) * w
