@@ -311,15 +311,7 @@ def _load_design(path_or_dict: "str | os.PathLike[str] | Mapping[str, Any]", *, 
     if "surface" in tgt:
         expr = compile_expression(tgt["surface"], key="target.surface")
         target = SurfaceTarget.from_expression(expr, (W, H))
-        import numpy as np
-
-        xs = np.linspace(-W / 2, W / 2, 41)
-        ys = np.linspace(-H / 2, H / 2, 41)
-        Xg, Yg = np.meshgrid(xs, ys)
-        z = target.height(Xg, Yg)
-        if not np.all(np.isfinite(z)):
-            k = int(np.flatnonzero(~np.isfinite(z.ravel()))[0])
-            raise _err(f"is not finite at ({Xg.ravel()[k]:.4g}, {Yg.ravel()[k]:.4g}) mm inside the grid", "target.surface", src)
+        target.check_over((W, H), key="target.surface")
     else:
         mref = tgt["mesh"]
         if not isinstance(mref, str) or not mref:

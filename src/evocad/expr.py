@@ -79,6 +79,18 @@ def _eval(node: ast.AST, env: Mapping[str, object]):
     raise AssertionError(f"unvalidated node {type(node).__name__}")  # pragma: no cover
 
 
+def _check_number(value: "int | float", key: str) -> None:
+    """A literal must be a finite double: a 1000-digit integer or ``1e999`` is refused here, not later."""
+    try:
+        f = float(value)
+    except OverflowError:
+        digits = int(abs(int(value)).bit_length() * math.log10(2)) + 1
+        raise DesignError(f"holds a number of about {digits} digits, beyond the largest double (1.8e308)",
+                          key=key) from None
+    if not math.isfinite(f):
+        raise DesignError("holds a number beyond the largest double (1.8e308)", key=key)
+
+
 def compile_expression(source: object, key: str = "target.surface") -> Expression:
     """Parse and validate ``source``; raise :class:`DesignError` naming ``key`` if it is not allowed."""
     if not isinstance(source, str):
@@ -103,6 +115,7 @@ def compile_expression(source: object, key: str = "target.surface") -> Expressio
         if isinstance(node, ast.Constant):
             if isinstance(node.value, bool) or not isinstance(node.value, (int, float)):
                 raise DesignError(f"may contain only numbers, not {node.value!r}", key=key)
+            _check_number(node.value, key)
             continue
         if isinstance(node, ast.Name):
             if node.id not in allowed_names and node.id not in FUNCTIONS:

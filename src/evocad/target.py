@@ -20,29 +20,116 @@ import numpy as np
 from .errors import DesignError
 from .expr import Expression
 
-__all__ = ["SurfaceTarget", "CurveTarget", "load_mesh"]
+__all__ = ["SurfaceTarget", "CurveTarget", "load_mesh", "count_mesh_faces", "MAX_COORDINATE_MM", "MAX_MESH_FACES"]
 
 
-def load_mesh(path: "str | os.PathLike[str]", key: str = "target.mesh"):
-    """Read a triangle mesh with trimesh; any failure is a :class:`DesignError` naming the file."""
+#: Largest coordinate (mm) a target may have: 100 m.  Beyond this no printable part exists, and squares
+#: of coordinates near the double limit (1e154) would overflow inside the alignment.
+MAX_COORDINATE_MM = 1e5
+#: Largest target mesh accepted without ``force`` (triangles).  Reading, interpolating and aligning a
+#: mesh cost about 230 us per triangle here (180,000 triangles: 7 s to read, 34 s for the sectional
+#: alignment; docs/reliability.md), so 100,000 stay under ~25 s.  A grid samples only its nodes of the
+#: surface: decimate bigger scans first.
+MAX_MESH_FACES = 100_000
+SECONDS_PER_MESH_FACE = 230e-6
+_MESH_SUFFIXES = (".obj", ".stl", ".ply", ".off", ".glb", ".gltf")
+
+
+def count_mesh_faces(path: "str | os.PathLike[str]") -> int:
+    """Triangles in a mesh file, read cheaply from its header or by counting face records (no parsing)."""
+    p = Path(path)
+    suffix = p.suffix.lower()
+    with open(p, "rb") as fh:
+        head = fh.read(84)
+        if suffix == ".stl":
+            size = p.stat().st_size
+            if len(head) == 84 and not head[:5].lower() == b"solid":
+                n = int.from_bytes(head[80:84], "little")
+                if size == 84 + 50 * n:
+                    return n
+            fh.seek(0)
+            return _count_records(fh, b"endfacet")
+        fh.seek(0)
+        if suffix == ".ply":
+            header = fh.read(4096)
+            for line in header.split(b"\n"):
+                parts = line.split()
+                if len(parts) == 3 and parts[0] == b"element" and parts[1] == b"face" and parts[2].isdigit():
+                    return int(parts[2])
+                if line.strip() == b"end_header":
+                    break
+            return 0
+        if suffix == ".off":
+            for line in fh:
+                parts = line.split(b"#")[0].split()
+                if parts and parts[0].upper() != b"OFF" and len(parts) >= 2 and parts[1].isdigit():
+                    return int(parts[1])
+            return 0
+        if suffix == ".obj":
+            return _count_records(fh, b"\nf ")
+        return -1  # glTF: counted after reading
+
+
+def _count_records(fh: Any, pattern: bytes) -> int:
+    """Occurrences of ``pattern`` in the rest of ``fh``, read in 4 MiB blocks."""
+    n, carry = 0, b"\n"
+    while block := fh.read(1 << 22):
+        chunk = carry + block
+        n += chunk.count(pattern)
+        carry = chunk[-(len(pattern) - 1):]
+    return n
+
+
+def load_mesh(path: "str | os.PathLike[str]", key: str = "target.mesh", *, max_faces: int | None = MAX_MESH_FACES):
+    """Read a triangle mesh with trimesh; any failure is a :class:`DesignError` naming the file.
+
+    Refused before parsing: more than ``max_faces`` triangles (``None``: no limit).  Refused after:
+    non-finite or huge (> :data:`MAX_COORDINATE_MM`) vertex coordinates, no triangles, zero area.
+    """
     import trimesh
 
     p = Path(path)
     if not p.is_file():
         raise DesignError(f"mesh file not found: {p}", key=key)
-    if p.suffix.lower() not in (".obj", ".stl", ".ply", ".off", ".glb", ".gltf"):
-        raise DesignError(f"mesh {p.name}: unsupported format {p.suffix!r}; use OBJ, STL or PLY", key=key)
+    if p.suffix.lower() not in _MESH_SUFFIXES:
+        raise DesignError(f"mesh {p.name}: unsupported format {p.suffix!r}; use OBJ, STL, PLY or OFF", key=key)
     try:
-        m = trimesh.load(str(p), force="mesh", process=True)
+        faces = count_mesh_faces(p)
+    except OSError as exc:
+        raise DesignError(f"cannot read mesh {p.name}: {exc.strerror or exc}", key=key) from None
+    if max_faces is not None and faces > max_faces:
+        raise DesignError(
+            f"mesh {p.name} has {faces:,} triangles, more than the limit of {max_faces:,} (reading and aligning it "
+            f"would take about {faces * SECONDS_PER_MESH_FACE:.0f} s); decimate it to under {max_faces:,} "
+            "triangles, or pass --force", key=key)
+    try:
+        m = trimesh.load(str(p), force="mesh", process=False)
     except Exception as exc:  # trimesh raises many kinds on corrupt files
-        raise DesignError(f"cannot read mesh {p.name}: {type(exc).__name__}: {exc}", key=key) from None
+        raise DesignError(f"cannot read mesh {p.name}: {type(exc).__name__}: {_first_line(exc)}", key=key) from None
     if not isinstance(m, trimesh.Trimesh) or len(m.faces) == 0 or len(m.vertices) < 3:
         raise DesignError(f"mesh {p.name} holds no triangles", key=key)
-    if not np.all(np.isfinite(m.vertices)):
-        raise DesignError(f"mesh {p.name} has non-finite vertex coordinates", key=key)
-    if m.area <= 0:
+    v = np.asarray(m.vertices, float)
+    bad = ~np.all(np.isfinite(v), axis=1)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise DesignError(f"mesh {p.name} has {int(bad.sum())} vertex(es) with non-finite coordinates "
+                          f"(first: vertex {i}); every coordinate must be a finite number in mm", key=key)
+    big = float(np.abs(v).max())
+    if big > MAX_COORDINATE_MM:
+        raise DesignError(f"mesh {p.name} has a coordinate of {big:.3g} mm, beyond the limit of "
+                          f"{MAX_COORDINATE_MM:g} mm; give the mesh in millimetres", key=key)
+    if max_faces is not None and len(m.faces) > max_faces:
+        raise DesignError(f"mesh {p.name} has {len(m.faces):,} triangles, more than the limit of {max_faces:,}; "
+                          "decimate it, or pass --force", key=key)
+    m = trimesh.Trimesh(v, np.asarray(m.faces), process=True)
+    if len(m.faces) == 0 or m.area <= 0:
         raise DesignError(f"mesh {p.name} has zero area", key=key)
     return m
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return text[0][:200] if text else ""
 
 
 @dataclass
@@ -74,6 +161,7 @@ class SurfaceTarget:
 
         v = np.asarray(mesh.vertices, float)
         f = np.asarray(mesh.faces)
+        _check_manifold(f, name, key)
         fn = np.asarray(mesh.face_normals, float)
         areas = np.asarray(mesh.area_faces, float)
         n = (fn * areas[:, None]).sum(0)
@@ -99,6 +187,7 @@ class SurfaceTarget:
             raise DesignError(
                 f"mesh {name}: not a height field over its mean plane ({bad} of {len(f)} faces face sideways or down); "
                 "give a surface patch that can be seen whole from one side", key=key)
+        _check_height_field(local, f, name, key)
         interp = CloughTocher2DInterpolator(local[:, :2], local[:, 2])
         frame = np.eye(4)
         frame[:3, :3] = rot
@@ -164,12 +253,32 @@ class SurfaceTarget:
         return c, np.linalg.norm(c - q, axis=1)
 
     def check_defined(self, x: np.ndarray, y: np.ndarray, what: str, key: str = "target") -> None:
-        z = self.height(x, y)
-        if not np.all(np.isfinite(z)):
-            i = int(np.flatnonzero(~np.isfinite(np.ravel(z)))[0])
-            xi, yi = float(np.ravel(x)[i]), float(np.ravel(y)[i])
+        """Refuse (naming ``key`` and the first bad point) heights that are not finite or beyond
+        :data:`MAX_COORDINATE_MM` at the points (x, y) mm."""
+        z = np.ravel(self.height(x, y))
+        bad = ~np.isfinite(z) | (np.abs(np.nan_to_num(z)) > MAX_COORDINATE_MM)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            xi, yi = float(np.ravel(np.broadcast_to(x, np.shape(z) or (1,)))[i]), float(np.ravel(np.broadcast_to(y, np.shape(z) or (1,)))[i])
+            if np.isfinite(z[i]):
+                raise DesignError(f"the surface height {z[i]:.3g} mm at ({xi:.4g}, {yi:.4g}) mm is beyond the limit of "
+                                  f"+-{MAX_COORDINATE_MM:g} mm, {what}", key=key)
             where = "outside the mesh" if self.domain is not None else "not finite"
             raise DesignError(f"the surface is {where} at ({xi:.4g}, {yi:.4g}) mm, needed for {what}", key=key)
+
+    def check_over(self, size: tuple[float, float], key: str = "target.surface", samples: int = 41) -> None:
+        """Sample ``samples`` x ``samples`` points over the grid (``size`` mm, centred) and refuse a surface
+        that is not finite or beyond :data:`MAX_COORDINATE_MM` at any of them."""
+        W, H = size
+        Xg, Yg = np.meshgrid(np.linspace(-W / 2, W / 2, samples), np.linspace(-H / 2, H / 2, samples))
+        z = np.ravel(self.height(Xg, Yg))
+        bad = ~np.isfinite(z) | (np.abs(np.nan_to_num(z)) > MAX_COORDINATE_MM)
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            at = f"({Xg.ravel()[k]:.4g}, {Yg.ravel()[k]:.4g}) mm inside the grid"
+            if np.isfinite(z[k]):
+                raise DesignError(f"is {z[k]:.3g} mm at {at}, beyond the limit of +-{MAX_COORDINATE_MM:g} mm", key=key)
+            raise DesignError(f"is not finite at {at}", key=key)
 
     def triangulate(self, extent: tuple[float, float, float, float], n: int = 80):
         """A trimesh of the surface over ``extent`` (xmin, xmax, ymin, ymax) with about n x n vertices."""
@@ -224,16 +333,23 @@ def _polyline(pts: Any, key: str) -> np.ndarray:
     dim = None
     for i, p in enumerate(pts):
         if not isinstance(p, (list, tuple)) or len(p) not in (2, 3):
-            raise DesignError(f"point {i} must be [x, y] or [x, y, z], got {p!r}", key=key)
+            raise DesignError(f"point {i} must be [x, y] or [x, y, z], got {_short(p)}", key=key)
         if dim is None:
             dim = len(p)
         elif len(p) != dim:
             raise DesignError(f"point {i} has {len(p)} coordinates but point 0 has {dim}", key=key)
         vals = []
         for v in p:
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise DesignError(f"point {i} has a non-numeric or non-finite coordinate {v!r}", key=key)
-            vals.append(float(v))
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise DesignError(f"point {i} has a non-numeric coordinate {_short(v)}", key=key)
+            try:
+                fv = float(v)
+            except OverflowError:
+                fv = math.inf
+            if not math.isfinite(fv) or abs(fv) > MAX_COORDINATE_MM:
+                raise DesignError(f"point {i} has coordinate {_short(v)}: coordinates must be finite and within "
+                                  f"+-{MAX_COORDINATE_MM:g} mm", key=key)
+            vals.append(fv)
         rows.append(vals + [0.0] * (3 - len(vals)))
     a = np.array(rows)
     seg = np.linalg.norm(np.diff(a, axis=0), axis=1)
@@ -241,3 +357,85 @@ def _polyline(pts: Any, key: str) -> np.ndarray:
         i = int(np.flatnonzero(seg <= 1e-9)[0])
         raise DesignError(f"points {i} and {i + 1} coincide", key=key)
     return a
+
+
+def _short(v: Any, limit: int = 40) -> str:
+    """``repr`` of a value cut to ``limit`` characters (a 1000-digit number stays one readable line)."""
+    try:
+        r = repr(v)
+    except ValueError:  # an int too long for str()
+        r = f"<integer of {int(v.bit_length() * math.log10(2)) + 1} digits>"
+    return r if len(r) <= limit else r[: limit - 3] + "..."
+
+
+def _check_manifold(faces: np.ndarray, name: str, key: str) -> None:
+    """Refuse edges shared by more than two triangles (a fin or a T-junction) and edges two triangles
+    run the same way (inconsistent orientation)."""
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    es = np.sort(e, axis=1)
+    _, inv, counts = np.unique(es, axis=0, return_inverse=True, return_counts=True)
+    inv = np.ravel(inv)
+    over = int(np.sum(counts > 2))
+    if over:
+        raise DesignError(f"mesh {name} is not manifold: {over} edge(s) are shared by more than two triangles "
+                          "(a fin or a flap); give a single sheet where every edge has at most two triangles", key=key)
+    _, dcounts = np.unique(e, axis=0, return_counts=True)
+    same = int(np.sum(dcounts > 1))
+    if same:
+        raise DesignError(f"mesh {name} is inconsistently oriented: {same} edge(s) are walked the same way by both "
+                          "their triangles; fix the winding (e.g. trimesh.repair.fix_winding)", key=key)
+
+
+def _check_height_field(local: np.ndarray, faces: np.ndarray, name: str, key: str) -> None:
+    """Refuse a mesh whose triangles overlap when seen from above (two stacked sheets, a fold-over):
+    the centroid of every triangle must lie inside no other triangle's shadow."""
+    tri = local[faces][:, :, :2]  # (n, 3, 2)
+    n = len(tri)
+    lo, hi = tri.min(axis=1), tri.max(axis=1)
+    cen = tri.mean(axis=1)
+    ext = float(np.median(np.max(hi - lo, axis=1)))
+    span = float(np.max(hi.max(0) - lo.min(0)))
+    cell = max(ext, span / 2048, 1e-9)
+    # every triangle registers in the buckets its bounding box touches; grow the cell while that is too many
+    while True:
+        b0 = np.floor((lo - lo.min(0)) / cell).astype(np.int64)
+        b1 = np.floor((hi - lo.min(0)) / cell).astype(np.int64)
+        per = (b1[:, 0] - b0[:, 0] + 1) * (b1[:, 1] - b0[:, 1] + 1)
+        if per.sum() <= 16 * n + 64:
+            break
+        cell *= 2
+    ncol = int(b1[:, 1].max()) + 1
+    reps = np.repeat(np.arange(n), per)
+    off = np.arange(per.sum()) - np.repeat(np.cumsum(per) - per, per)
+    wy = (b1[:, 1] - b0[:, 1] + 1)[reps]
+    bx = b0[reps, 0] + off // wy
+    by = b0[reps, 1] + off % wy
+    bucket_tri = bx * ncol + by
+    pc = np.floor((cen - lo.min(0)) / cell).astype(np.int64)
+    bucket_pt = pc[:, 0] * ncol + pc[:, 1]
+    order = np.argsort(bucket_tri, kind="stable")
+    bt, tt = bucket_tri[order], reps[order]
+    start = np.searchsorted(bt, bucket_pt, side="left")
+    stop = np.searchsorted(bt, bucket_pt, side="right")
+    cnt = stop - start
+    pts = np.repeat(np.arange(n), cnt)
+    cand = tt[np.repeat(start, cnt) + (np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt))]
+    keep = cand != pts
+    pts, cand = pts[keep], cand[keep]
+    a, b, c = tri[cand, 0], tri[cand, 1], tri[cand, 2]
+    p = cen[pts]
+
+    def cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        return u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
+
+    area = cross(b - a, c - a)
+    tol = 1e-9 * np.abs(area)
+    inside = (cross(b - a, p - a) * np.sign(area) > tol) & (cross(c - b, p - b) * np.sign(area) > tol) & \
+             (cross(a - c, p - c) * np.sign(area) > tol)
+    if inside.any():
+        k = int(np.flatnonzero(inside)[0])
+        over = len(np.unique(pts[inside]))
+        raise DesignError(
+            f"mesh {name}: not a height field over its mean plane ({over} of {n} triangles lie above or below others, "
+            f"e.g. triangles {int(pts[k])} and {int(cand[k])}: stacked sheets or a fold-over); give a single sheet "
+            "that can be seen whole from one side", key=key)

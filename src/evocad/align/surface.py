@@ -27,10 +27,10 @@ from typing import Any, Callable
 import numpy as np
 
 from ..errors import DesignError
-from ..target import SurfaceTarget
+from ..target import MAX_COORDINATE_MM, SurfaceTarget
 from .grid import FlatGrid, SurfaceAlignment
 
-__all__ = ["align_surface", "METHODS", "sectional", "conformal", "length_preserving"]
+__all__ = ["align_surface", "METHODS", "sectional", "conformal", "length_preserving", "check_coverage", "MIN_COVERAGE"]
 
 METHODS = ("sectional", "conformal", "length")
 
@@ -40,7 +40,37 @@ def align_surface(target: SurfaceTarget, grid: FlatGrid, method: str = "sectiona
     if method not in METHODS:
         raise DesignError(f"unknown alignment method {method!r}; use one of {', '.join(METHODS)}", key="alignment.method")
     fn: Callable[..., SurfaceAlignment] = {"sectional": sectional, "conformal": conformal, "length": length_preserving}[method]
-    return fn(target, grid, **options)
+    try:
+        with np.errstate(over="raise"):
+            al = fn(target, grid, **options)
+    except FloatingPointError:
+        raise DesignError(f"the {method} alignment overflows on this surface (values beyond 1.8e308): the surface "
+                          "is too steep or too large for the grid", key="target") from None
+    check_coverage(al)
+    return al
+
+
+#: Smallest share of the grid's flat extent that its alignment may cover on the target, per direction.
+#: Below it the grid sits on a sliver of the target (e.g. ``1000*sin(x)`` under an 80 mm grid covers
+#: 0.13 mm of x): the bars are far longer than the target's features and the fit is meaningless.
+MIN_COVERAGE = 0.2
+
+
+def check_coverage(al: SurfaceAlignment, key: str = "target") -> None:
+    """Refuse an alignment whose nodes cover less than :data:`MIN_COVERAGE` of the flat grid's extent
+    along x or y on the target (stating both extents in mm); record the coverage in ``al.info``."""
+    W, H = al.grid.size
+    xy = al.domain
+    cover = (float(np.ptp(xy[..., 0])) / W, float(np.ptp(xy[..., 1])) / H)
+    al.info["coverage_x"], al.info["coverage_y"] = cover
+    for axis, c, flat in (("x", cover[0], W), ("y", cover[1], H)):
+        if c < MIN_COVERAGE:
+            z = al.points[..., 2]
+            raise DesignError(
+                f"the {flat:g} mm grid covers only {c * flat:.3g} mm of the target along {axis} ({c:.2%}, limit "
+                f"{MIN_COVERAGE:.0%}): the surface rises {float(np.ptp(z)):.4g} mm across it, far steeper than bars "
+                f"{flat / (al.grid.cells[0] if axis == 'x' else al.grid.cells[1]):.3g} mm long can follow; scale the "
+                "surface down or use a smaller grid", key=key)
 
 
 def _finish(target: SurfaceTarget, grid: FlatGrid, method: str, xy: np.ndarray, info: dict[str, Any]) -> SurfaceAlignment:
@@ -49,6 +79,9 @@ def _finish(target: SurfaceTarget, grid: FlatGrid, method: str, xy: np.ndarray, 
     nrm = target.normal(xy[..., 0], xy[..., 1])
     if not (np.all(np.isfinite(pts)) and np.all(np.isfinite(nrm))):
         raise DesignError("the target surface is not finite over the grid", key="target")
+    if np.abs(pts).max() > MAX_COORDINATE_MM:
+        raise DesignError(f"the aligned grid reaches {np.abs(pts).max():.3g} mm, beyond the limit of "
+                          f"+-{MAX_COORDINATE_MM:g} mm", key="target")
     return SurfaceAlignment(grid, method, xy, pts, nrm, info)
 
 
