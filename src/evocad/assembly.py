@@ -11,6 +11,7 @@ from __future__ import annotations
 from typing import Any, Callable
 
 
+from .errors import ParameterError
 from .model import Assembly, IDENTITY, Part, location_from_matrix
 from .primitives import Bar, CrossNode, FoldJoint, LinearStretch, RingStretch
 
@@ -35,6 +36,8 @@ def stretch_primitive(pr: dict[str, Any], profile) -> LinearStretch | RingStretc
 
 def build_assembly(layout: Any, progress: Callable[[int, int], None] | None = None) -> Assembly:
     """Build the printable assembly of a layout (flat, as printed)."""
+    if not all(hasattr(layout, a) for a in ("bodies", "joints", "profile", "name")):
+        raise ParameterError("layout", layout, "a Layout (from evocad.solve_layout or Layout.from_json)")
     p = layout.profile
     root = Assembly(layout.name, dict(p.materials), meta={"layout": layout.name, "kind": layout.kind})
     groups = {k: Assembly(k, dict(p.materials)) for k in ("nodes", "bars", "joints", "stretch")}

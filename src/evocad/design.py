@@ -140,24 +140,31 @@ def _pair(v: Any, key: str, src: str | None, kind: str) -> tuple[Any, Any]:
     return v[0], v[1]
 
 
-def load_design(path_or_dict: "str | os.PathLike[str] | Mapping[str, Any]", *, base_dir: "str | os.PathLike[str] | None" = None) -> Design:
+def load_design(path_or_dict: "str | os.PathLike[str] | Mapping[str, Any]", *, base_dir: "str | os.PathLike[str] | None" = None,
+                force: bool = False) -> Design:
     """Read and validate a design file (TOML) or an equivalent dict.
 
     Relative paths inside (profile, mesh) resolve against the design file's folder (or ``base_dir`` for
     dicts, default the current folder).  Every error is a :class:`DesignError` naming the file and key.
+    ``force`` lifts the size limits (:data:`evocad.target.MAX_MESH_FACES`).
     """
+    if isinstance(path_or_dict, bool) or not isinstance(path_or_dict, (str, os.PathLike, Mapping)):
+        raise DesignError(f"load_design takes a design file path or a dict, got {type(path_or_dict).__name__}")
+    if isinstance(path_or_dict, str) and not path_or_dict.strip():
+        raise DesignError("load_design takes a design file path or a dict, got an empty string")
     try:
-        return _load_design(path_or_dict, base_dir=base_dir)
+        return _load_design(path_or_dict, base_dir=base_dir, force=force)
     except DesignError as exc:
         if exc.source is None and not isinstance(path_or_dict, Mapping):
             raise DesignError(str(exc), source=str(path_or_dict)) from None
         raise
 
 
-def _load_design(path_or_dict: "str | os.PathLike[str] | Mapping[str, Any]", *, base_dir: "str | os.PathLike[str] | None" = None) -> Design:
+def _load_design(path_or_dict: "str | os.PathLike[str] | Mapping[str, Any]", *, base_dir: "str | os.PathLike[str] | None" = None,
+                 force: bool = False) -> Design:
     from .align import METHODS, FlatGrid
     from .expr import compile_expression
-    from .target import CurveTarget, SurfaceTarget, load_mesh
+    from .target import MAX_MESH_FACES, CurveTarget, SurfaceTarget, load_mesh
 
     src: str | None
     if isinstance(path_or_dict, Mapping):
@@ -318,7 +325,7 @@ def _load_design(path_or_dict: "str | os.PathLike[str] | Mapping[str, Any]", *, 
             raise _err(f"must be a file path, got {mref!r}", "target.mesh", src)
         mp = Path(mref)
         mp = mp if mp.is_absolute() else base / mp
-        mesh = load_mesh(mp, key="target.mesh")
+        mesh = load_mesh(mp, key="target.mesh", max_faces=None if force else MAX_MESH_FACES)
         target = SurfaceTarget.from_mesh(mesh, mp.name, key="target.mesh")
     return Design(name, "surface", profile, target, method, grid=grid, regularization=reg, layout=opts,
                   simulation=dict(sim), description=description, source=src, raw=_normalized(raw, src))
