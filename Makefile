@@ -6,7 +6,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.evocad-installed
 OUT    ?= out
 
-.PHONY: all venv demo test test-fast bench clean distclean
+.PHONY: all venv demo test test-fast fuzz bench clean distclean
 
 all: test
 
@@ -23,6 +23,9 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
+
+fuzz: $(STAMP)
+	$(BIN)/python -m pytest -q tests/fuzz
 
 test-fast: $(STAMP)
 	$(BIN)/python -m pytest -q -m "not slow"

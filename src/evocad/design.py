@@ -49,9 +49,9 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-__all__ = ["Design", "LayoutOptions", "load_design"]
+__all__ = ["Design", "LayoutOptions", "load_design", "check_name"]
 
-_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
+_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")  # always fullmatch: '$' would let "small\n" through
 _TOP_KEYS = {"name", "profile", "description", "target", "grid", "alignment", "layout", "simulation"}
 _SECTION_KEYS = {
     "target": {"surface", "mesh", "curve", "initial"},
@@ -107,6 +107,17 @@ class Design:
         raw = dict(self.raw)
         raw["alignment"] = {**raw.get("alignment", {}), "method": method}
         return replace(self, method=method, raw=raw)
+
+
+def check_name(name: Any, key: str = "name", src: str | None = None) -> str:
+    """``name`` if it is a valid output name (1-64 ASCII letters, digits, '_', '.', '-', starting with a
+    letter or digit, matched in full); else a :class:`DesignError` naming ``key``.  Every output file name
+    derives from it, so it is checked here once, never cleaned later."""
+    if not isinstance(name, str) or not _NAME.fullmatch(name):
+        shown = repr(name) if len(repr(name)) <= 70 else repr(name)[:67] + "..."
+        raise _err(f"must be 1-64 letters, digits, '_', '.' or '-' starting with a letter or digit (it names the "
+                   f"output files), got {shown}", key, src)
+    return name
 
 
 def _err(msg: str, key: str, src: str | None) -> DesignError:
@@ -198,8 +209,7 @@ def _load_design(path_or_dict: "str | os.PathLike[str] | Mapping[str, Any]", *, 
     if "name" not in raw:
         raise _err("missing: every design needs a name (letters, digits, _ . -)", "name", src)
     name = raw["name"]
-    if not isinstance(name, str) or not _NAME.match(name):
-        raise _err(f"must be 1-64 letters, digits, '_', '.' or '-' (it names the output files), got {name!r}", "name", src)
+    check_name(name, "name", src)
     description = raw.get("description", "")
     if not isinstance(description, str):
         raise _err("must be a string", "description", src)
@@ -210,7 +220,10 @@ def _load_design(path_or_dict: "str | os.PathLike[str] | Mapping[str, Any]", *, 
             profile = load_profile()
         elif isinstance(prof_ref, str):
             cand = Path(prof_ref)
-            if prof_ref.endswith(".toml") or "/" in prof_ref or os.sep in prof_ref:
+            if prof_ref.endswith(".toml") or "/" in prof_ref or os.sep in prof_ref or "." in prof_ref:
+                if cand.suffix.lower() != ".toml":
+                    raise _err(f"must be a bundled profile name or a path to a .toml profile file, got {prof_ref[:80]!r}",
+                               "profile", src)
                 cand = cand if cand.is_absolute() else base / cand
                 profile = load_profile(cand)
             else:

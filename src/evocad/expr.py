@@ -84,7 +84,8 @@ def _check_number(value: "int | float", key: str) -> None:
     try:
         f = float(value)
     except OverflowError:
-        digits = int(abs(int(value)).bit_length() * math.log10(2)) + 1
+        big = abs(int(value))
+        digits = len(str(big)) if big.bit_length() < 13000 else math.floor(math.log10(big)) + 1  # str(): <= 4300 digits
         raise DesignError(f"holds a number of about {digits} digits, beyond the largest double (1.8e308)",
                           key=key) from None
     if not math.isfinite(f):

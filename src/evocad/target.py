@@ -392,7 +392,11 @@ def _check_height_field(local: np.ndarray, faces: np.ndarray, name: str, key: st
     tri = local[faces][:, :, :2]  # (n, 3, 2)
     n = len(tri)
     lo, hi = tri.min(axis=1), tri.max(axis=1)
-    cen = tri.mean(axis=1)
+    # probes inside every triangle: its centroid and a point near each corner (a centroid alone can sit
+    # exactly on another sheet's edges when two sheets are offset by a fraction of a cell)
+    weights = np.array([[1 / 3, 1 / 3, 1 / 3], [0.6, 0.2, 0.2], [0.2, 0.6, 0.2], [0.2, 0.2, 0.6]])
+    cen = np.einsum("pk,nkd->npd", weights, tri).reshape(-1, 2)
+    owner = np.repeat(np.arange(n), len(weights))
     ext = float(np.median(np.max(hi - lo, axis=1)))
     span = float(np.max(hi.max(0) - lo.min(0)))
     cell = max(ext, span / 2048, 1e-9)
@@ -418,12 +422,13 @@ def _check_height_field(local: np.ndarray, faces: np.ndarray, name: str, key: st
     start = np.searchsorted(bt, bucket_pt, side="left")
     stop = np.searchsorted(bt, bucket_pt, side="right")
     cnt = stop - start
-    pts = np.repeat(np.arange(n), cnt)
+    probe = np.repeat(np.arange(len(cen)), cnt)
     cand = tt[np.repeat(start, cnt) + (np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt))]
+    pts = owner[probe]
     keep = cand != pts
-    pts, cand = pts[keep], cand[keep]
+    pts, cand, probe = pts[keep], cand[keep], probe[keep]
     a, b, c = tri[cand, 0], tri[cand, 1], tri[cand, 2]
-    p = cen[pts]
+    p = cen[probe]
 
     def cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
         return u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
