@@ -24,13 +24,25 @@ from .errors import (
     RingCannotOpenError,
     StretchLimitError,
 )
-from .model import Assembly, Body, Instance, Part, as_assembly
-from .primitives import Bar, CrossNode, FoldJoint, LinearStretch, RingStretch
-from .profile import Profile, bundled_profiles, load_profile
 
 __version__ = "0.1.0"
 
+# Everything but the errors loads on first use: ``python -m evocad`` must be able to refuse a bad
+# command line before it spends seconds importing OCP, scipy or pyvista (docs/reliability.md).
 _LAZY = {
+    "Assembly": ("evocad.model", "Assembly"),
+    "Body": ("evocad.model", "Body"),
+    "Instance": ("evocad.model", "Instance"),
+    "Part": ("evocad.model", "Part"),
+    "as_assembly": ("evocad.model", "as_assembly"),
+    "Bar": ("evocad.primitives", "Bar"),
+    "CrossNode": ("evocad.primitives", "CrossNode"),
+    "FoldJoint": ("evocad.primitives", "FoldJoint"),
+    "LinearStretch": ("evocad.primitives", "LinearStretch"),
+    "RingStretch": ("evocad.primitives", "RingStretch"),
+    "Profile": ("evocad.profile", "Profile"),
+    "bundled_profiles": ("evocad.profile", "bundled_profiles"),
+    "load_profile": ("evocad.profile", "load_profile"),
     "export_step": ("evocad.export", "export_step"),
     "export_3mf": ("evocad.export", "export_3mf"),
     "export_stl_per_material": ("evocad.export", "export_stl_per_material"),
@@ -96,7 +108,11 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str) -> Any:  # lazy: exporters and the viewer pull in lib3mf / ocp-vscode
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))
+
+
+def __getattr__(name: str) -> Any:  # lazy: the B-rep kernel, exporters and the viewer are heavy
     if name in _LAZY:
         import importlib
 

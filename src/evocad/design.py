@@ -93,6 +93,7 @@ class Design:
     description: str = ""
     source: str | None = None
     raw: dict[str, Any] = field(default_factory=dict)
+    inputs: tuple[str, ...] = ()  # every file read: design, profile, mesh (outputs must never replace them)
 
     def with_method(self, method: str) -> "Design":
         """The same design aligned with another method."""
@@ -303,7 +304,7 @@ def _load_design(path_or_dict: "str | os.PathLike[str] | Mapping[str, Any]", *, 
             bars = max(1, int(round(total / bl)))
         return Design(name, "curve", profile, curve, "chord-length", curve_bars=bars, curve_scale=scale,
                       curve_resample=resample, layout=opts, simulation=dict(sim), description=description, source=src,
-                      raw=_normalized(raw, src))
+                      raw=_normalized(raw, src), inputs=_inputs(src, profile))
 
     # surfaces
     if "initial" in tgt:
@@ -340,8 +341,19 @@ def _load_design(path_or_dict: "str | os.PathLike[str] | Mapping[str, Any]", *, 
         mp = mp if mp.is_absolute() else base / mp
         mesh = load_mesh(mp, key="target.mesh", max_faces=None if force else MAX_MESH_FACES)
         target = SurfaceTarget.from_mesh(mesh, mp.name, key="target.mesh")
+    mesh_path = str(mp) if "mesh" in tgt else None
     return Design(name, "surface", profile, target, method, grid=grid, regularization=reg, layout=opts,
-                  simulation=dict(sim), description=description, source=src, raw=_normalized(raw, src))
+                  simulation=dict(sim), description=description, source=src, raw=_normalized(raw, src),
+                  inputs=_inputs(src, profile, mesh_path))
+
+
+def _inputs(*paths: Any) -> tuple[str, ...]:
+    out = []
+    for p in paths:
+        p = getattr(p, "source", p)  # a Profile: its file
+        if isinstance(p, (str, os.PathLike)) and os.path.isfile(p):
+            out.append(os.path.abspath(p))
+    return tuple(out)
 
 
 def _normalized(raw: Mapping[str, Any], src: str | None) -> dict[str, Any]:
