@@ -14,7 +14,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from evocad.build import build_design
+from evocad.app.build import build_design
 
 CELL = 20.0
 SURFACE = "0.25*W*exp(-(u*u+v*v)*7) - 0.07*W*exp(-((u-0.33)**2+(v+0.3)**2)*30)"

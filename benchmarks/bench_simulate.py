@@ -13,8 +13,8 @@ import time
 import numpy as np
 
 from evocad.design import load_design
-from evocad.layout import solve_layout
-from evocad.simulate import simulate
+from evocad import solve_layout
+from evocad.simulation import simulate
 
 CELL = 15.0
 SURFACE = "0.14*W*exp(-(u*u+v*v)*7) - 0.04*W*exp(-((u-0.3)**2+(v+0.28)**2)*30)"

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from evocad import build_assembly, export_3mf, export_step, load_design, solve_layout
-from evocad.build import format_summary, report
+from evocad.app.build import format_summary, report
 
 
 def helix_design() -> dict:

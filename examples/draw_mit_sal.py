@@ -232,7 +232,7 @@ def feasible(t0: np.ndarray, t1: np.ndarray, back: float = 0.72) -> list[int]:
 def compensate(P0: np.ndarray, t1: np.ndarray, bars: np.ndarray, heading: float, iters: int = 3):
     """SAL bar lengths at which no bar has to stretch or shrink (the joints' own elongation included)."""
     from evocad.design import load_design
-    from evocad.layout import solve_layout
+    from evocad import solve_layout
 
     L1 = np.array(bars, float)
     for _ in range(iters):
@@ -302,7 +302,7 @@ def plot(P0: np.ndarray, P1: np.ndarray, png: Path) -> None:
     import matplotlib.pyplot as plt
 
     from evocad.design import load_design
-    from evocad.layout import solve_layout
+    from evocad import solve_layout
     from evocad.metrics import rigid_register
 
     d = load_design({"name": "mit_sal", "target": {"curve": P1.tolist(), "initial": P0.tolist()},

@@ -17,7 +17,7 @@ import sys
 from pathlib import Path
 
 from evocad import build_assembly, export_3mf, export_step, export_stl_per_material, load_design, solve_layout
-from evocad.build import format_summary, report
+from evocad.app.build import format_summary, report
 
 # A dome: positive Gaussian curvature, so a grid of rigid bars cannot fold onto it without stretching.
 # Sectional mapping keeps each grid line in a plane and lets the bars stretch (never shrink); the layout

@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from evocad.cli import main
+from evocad.app.cli import main
 from evocad.export import read_3mf, read_step
 
 SINE = 'name = "sine"\n[target]\nsurface = "4*sin(2*pi*x/40)"\n[grid]\nsize = [40.0, 40.0]\ncells = [4, 4]\n[alignment]\nmethod = "length"\n'

@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from evocad.cli import main
+from evocad.app.cli import main
 from evocad.export import read_3mf, read_step
 
 PY = [sys.executable, "-m", "evocad"]

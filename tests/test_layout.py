@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from evocad import DesignError, InfeasibleDesignError
+from evocad import DesignError, InfeasibleDesignError, solve_layout
 from evocad.design import load_design
-from evocad.layout import Layout, solve_layout
+from evocad.layout import Layout
 
 
 def _surface(expr, size=60.0, cells=6, method="sectional", **layout):

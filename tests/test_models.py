@@ -21,11 +21,11 @@ from pathlib import Path
 
 import pytest
 
-from evocad.build import build_design
+from evocad.app.build import build_design
 from evocad.design import load_design
 from evocad.errors import EvocadError
 from evocad.export import read_3mf, read_step
-from evocad.layout import solve_layout
+from evocad import solve_layout
 from evocad.primitives import LinearStretch
 
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"

@@ -17,7 +17,7 @@ from scipy.spatial.transform import Rotation  # noqa: E402
 
 from evocad.design import load_design  # noqa: E402
 from evocad.errors import ExportError  # noqa: E402
-from evocad.layout import solve_layout  # noqa: E402
+from evocad import solve_layout  # noqa: E402
 from evocad.metrics import rigid_register, shape_error  # noqa: E402
 from _helpers import silent_server  # noqa: E402
 from evocad.render import (  # noqa: E402
@@ -43,7 +43,7 @@ CURVE = {"name": "c", "target": {"curve": [[0, 0], [30, 10], [60, 0]], "initial"
 def fk_trajectory(layout, n=24):
     """A stand-in simulation: forward kinematics at evenly spaced activation fractions, the root body
     held at its printed pose, registered onto the target with Kabsch."""
-    from evocad.simulate.trajectory import Trajectory
+    from evocad.simulation.trajectory import Trajectory
 
     kin = layout.profile.kinetics
     fr = np.linspace(0.0, 1.0, n)

@@ -7,9 +7,9 @@ import pytest
 
 from evocad import ParameterError
 from evocad.design import load_design
-from evocad.layout import solve_layout
-from evocad.simulate import simulate
-from evocad.simulate.system import Links, RigidSystem, Shear, Twist, solve_state
+from evocad import solve_layout
+from evocad.simulation import simulate
+from evocad.simulation.system import Links, RigidSystem, Shear, Twist, solve_state
 
 
 def _ladder(n, a, d):
@@ -52,7 +52,7 @@ def test_system_jacobian_matches_finite_differences():
     s = _ladder(5, 4.0, 3.0)
     rng = np.random.default_rng(3)
     s.t = s.t + rng.normal(0, 0.3, s.t.shape)
-    from evocad.simulate.system import rodrigues
+    from evocad.simulation.system import rodrigues
 
     s.R = rodrigues(rng.normal(0, 0.2, (5, 3))) @ s.R
     s.links.rest = np.full(s.links.size, 3.5)

@@ -5,10 +5,10 @@ import json
 import numpy as np
 import pytest
 
-from evocad.demo import models_dir
+from evocad.app.demo import models_dir
 from evocad.design import load_design
-from evocad.layout import solve_layout
-from evocad.simulate import simulate
+from evocad import solve_layout
+from evocad.simulation import simulate
 
 MODELS = models_dir()
 
@@ -39,7 +39,7 @@ def test_hyperbolic_folding_only_error_is_reported():
 def test_simulate_cli_writes_trajectory_summary_and_pictures(tmp_path):
     import imageio.v3 as iio
 
-    from evocad.cli import main
+    from evocad.app.cli import main
 
     out = tmp_path / "sim"
     assert main(["simulate", str(MODELS / "hexagon.toml"), "-o", str(out), "--frames", "8", "--quiet"]) == 0
@@ -59,7 +59,7 @@ def test_simulate_cli_writes_trajectory_summary_and_pictures(tmp_path):
 
 
 def test_build_simulate_does_both(tmp_path):
-    from evocad.cli import main
+    from evocad.app.cli import main
 
     out = tmp_path / "b"
     assert main(["build", str(MODELS / "hexagon.toml"), "-o", str(out), "--simulate", "--frames", "5", "--quiet"]) == 0

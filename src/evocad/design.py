@@ -100,7 +100,7 @@ class Design:
 
         if self.kind != "surface":
             raise DesignError("only surface designs have alternative alignment methods", key="alignment.method")
-        from .align import METHODS
+        from .target import METHODS
 
         if method not in METHODS:
             raise DesignError(f"unknown alignment method {method!r}; use one of {', '.join(METHODS)}", key="alignment.method")
@@ -155,28 +155,46 @@ def load_design(path_or_dict: "str | os.PathLike[str] | Mapping[str, Any]", *, b
 
 
 def _load_design(path_or_dict: "str | os.PathLike[str] | Mapping[str, Any]", *, base_dir: "str | os.PathLike[str] | None" = None) -> Design:
-    from .align import METHODS, FlatGrid
-    from .expr import compile_expression
-    from .target import CurveTarget, SurfaceTarget, load_mesh
+    raw, src, base = _read_raw(path_or_dict, base_dir)
+    _check_keys(raw, src)
+    name, description = _name_and_description(raw, src)
+    profile = _profile(raw.get("profile"), base, src)
+    if "target" not in raw:
+        raise _err("missing table: give surface, mesh, or curve + initial", "target", src)
+    tgt = raw["target"]
+    given = [k for k in ("surface", "mesh", "curve") if k in tgt]
+    if len(given) != 1:
+        raise _err(f"give exactly one of surface, mesh or curve (got {', '.join(given) or 'none'})", "target", src)
+    opts = _layout_options(raw.get("layout", {}), profile, src)
+    sim = _simulation_options(raw.get("simulation", {}), src)
+    common = dict(layout=opts, simulation=dict(sim), description=description, source=src, raw=_normalized(raw, src))
+    if "curve" in tgt:
+        return _curve_design(raw, name, profile, src, common)
+    return _surface_design(raw, name, profile, base, src, common)
 
-    src: str | None
+
+def _read_raw(path_or_dict: "str | os.PathLike[str] | Mapping[str, Any]",
+              base_dir: "str | os.PathLike[str] | None") -> tuple[dict[str, Any], str | None, Path]:
+    """The design as a dict, its source file (None for dicts) and the folder relative paths resolve in."""
     if isinstance(path_or_dict, Mapping):
-        raw = dict(path_or_dict)
-        src = None
         base = Path(base_dir) if base_dir is not None else Path.cwd()
-    else:
-        p = Path(path_or_dict)
-        src = str(p)
-        if not p.is_file():
-            raise DesignError(f"design file not found: {p}")
-        try:
-            raw = tomllib.loads(p.read_text(encoding="utf-8"))
-        except tomllib.TOMLDecodeError as exc:
-            raise DesignError(f"not valid TOML: {exc}", source=src) from None
-        except (OSError, UnicodeDecodeError) as exc:
-            raise DesignError(f"cannot read design file: {exc}", source=src) from None
-        base = p.resolve().parent if base_dir is None else Path(base_dir)
+        return dict(path_or_dict), None, base
+    p = Path(path_or_dict)
+    src = str(p)
+    if not p.is_file():
+        raise DesignError(f"design file not found: {p}")
+    try:
+        raw = tomllib.loads(p.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise DesignError(f"not valid TOML: {exc}", source=src) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DesignError(f"cannot read design file: {exc}", source=src) from None
+    base = p.resolve().parent if base_dir is None else Path(base_dir)
+    return raw, src, base
 
+
+def _check_keys(raw: Mapping[str, Any], src: str | None) -> None:
+    """Every top-level key and every key of a known table must be one the format defines."""
     unknown = set(raw) - _TOP_KEYS
     if unknown:
         raise _err(f"unknown key(s) {', '.join(sorted(unknown))}; valid: {', '.join(sorted(_TOP_KEYS))}", sorted(unknown)[0], src)
@@ -188,6 +206,8 @@ def _load_design(path_or_dict: "str | os.PathLike[str] | Mapping[str, Any]", *, 
             if extra:
                 raise _err(f"unknown key(s) {', '.join(sorted(extra))}; valid: {', '.join(sorted(keys))}", f"{sec}.{sorted(extra)[0]}", src)
 
+
+def _name_and_description(raw: Mapping[str, Any], src: str | None) -> tuple[str, str]:
     if "name" not in raw:
         raise _err("missing: every design needs a name (letters, digits, _ . -)", "name", src)
     name = raw["name"]
@@ -196,34 +216,29 @@ def _load_design(path_or_dict: "str | os.PathLike[str] | Mapping[str, Any]", *, 
     description = raw.get("description", "")
     if not isinstance(description, str):
         raise _err("must be a string", "description", src)
+    return name, description
 
-    prof_ref = raw.get("profile")
+
+def _profile(prof_ref: Any, base: Path, src: str | None) -> Profile:
+    """The design's profile: the default, a bundled name, or a .toml path relative to ``base``."""
     try:
         if prof_ref is None:
-            profile = load_profile()
-        elif isinstance(prof_ref, str):
+            return load_profile()
+        if isinstance(prof_ref, str):
             cand = Path(prof_ref)
             if prof_ref.endswith(".toml") or "/" in prof_ref or os.sep in prof_ref:
                 cand = cand if cand.is_absolute() else base / cand
-                profile = load_profile(cand)
-            else:
-                profile = load_profile(prof_ref)
-        else:
-            raise _err(f"must be a profile name or a path, got {prof_ref!r}", "profile", src)
+                return load_profile(cand)
+            return load_profile(prof_ref)
+        raise _err(f"must be a profile name or a path, got {prof_ref!r}", "profile", src)
     except DesignError:
         raise
     except EvocadError as exc:
         raise _err(str(exc), "profile", src) from None
 
-    if "target" not in raw:
-        raise _err("missing table: give surface, mesh, or curve + initial", "target", src)
-    tgt = raw["target"]
-    given = [k for k in ("surface", "mesh", "curve") if k in tgt]
-    if len(given) != 1:
-        raise _err(f"give exactly one of surface, mesh or curve (got {', '.join(given) or 'none'})", "target", src)
 
-    al = raw.get("alignment", {})
-    lay = raw.get("layout", {})
+def _layout_options(lay: Mapping[str, Any], profile: Profile, src: str | None) -> LayoutOptions:
+    """The ``[layout]`` table, validated."""
     opts = LayoutOptions()
     if "node_arm" in lay:
         opts.node_arm = _num(lay["node_arm"], "layout.node_arm", src, profile.bar.node_diameter / 2, 1000.0)
@@ -243,49 +258,65 @@ def _load_design(path_or_dict: "str | os.PathLike[str] | Mapping[str, Any]", *, 
         opts.column = lay["column"]
     if "twist_warning" in lay:
         opts.twist_warning = _num(lay["twist_warning"], "layout.twist_warning", src, 0.0, 180.0)
-    sim_raw = raw.get("simulation", {})
+    return opts
+
+
+def _simulation_options(sim_raw: Mapping[str, Any], src: str | None) -> dict[str, Any]:
+    """The ``[simulation]`` table, validated."""
     sim: dict[str, Any] = {}
     if "frames" in sim_raw:
         sim["frames"] = _int(sim_raw["frames"], "simulation.frames", src, 2, 10000)
     if "final_fraction" in sim_raw:
         ff = _num(sim_raw["final_fraction"], "simulation.final_fraction", src, 0.0, 0.999999)
         sim["final_fraction"] = ff
+    return sim
 
-    if "curve" in tgt:
-        if "grid" in raw:
-            raise _err("a curve design has no grid (its bars come from [alignment] bars or bar_length)", "grid", src)
-        if "initial" not in tgt:
-            raise _err("a curve target needs the printed curve: initial = [[x, y], ...]", "target.initial", src)
-        curve = CurveTarget.from_points(tgt["curve"], tgt["initial"])
-        method = al.get("method", "chord-length")
-        if method not in ("chord-length", "arc-length"):
-            raise _err(f"curves align by 'chord-length' normalization, got {method!r}", "alignment.method", src)
-        resample = al.get("resample", True)
-        if not isinstance(resample, bool):
-            raise _err(f"must be true or false, got {resample!r}", "alignment.resample", src)
-        scale = al.get("scale", "as-given")
-        if scale not in ("as-given", "match-length"):
-            raise _err(f"must be 'as-given' or 'match-length', got {scale!r}", "alignment.scale", src)
-        import numpy as np
 
-        if not resample:
-            if len(curve.target) != len(curve.initial):
-                raise _err(f"with resample = false the curve and the initial curve need the same number of points "
-                           f"({len(curve.target)} vs {len(curve.initial)})", "target.initial", src)
-            bars = len(curve.initial) - 1
-        elif "bars" in al and "bar_length" in al:
-            raise _err("give bars or bar_length, not both", "alignment.bars", src)
-        elif "bars" in al:
-            bars = _int(al["bars"], "alignment.bars", src, 1, 10000)
-        else:
-            bl = _num(al.get("bar_length", 8.0), "alignment.bar_length", src, profile.resolution, 10000.0)
-            total = float(np.linalg.norm(np.diff(curve.initial, axis=0), axis=1).sum())
-            bars = max(1, int(round(total / bl)))
-        return Design(name, "curve", profile, curve, "chord-length", curve_bars=bars, curve_scale=scale,
-                      curve_resample=resample, layout=opts, simulation=dict(sim), description=description, source=src,
-                      raw=_normalized(raw, src))
+def _curve_design(raw: Mapping[str, Any], name: str, profile: Profile, src: str | None,
+                  common: dict[str, Any]) -> Design:
+    """A curve design: the target and initial polylines and how many bars the chain gets."""
+    import numpy as np
 
-    # surfaces
+    from .target import CurveTarget
+
+    tgt, al = raw["target"], raw.get("alignment", {})
+    if "grid" in raw:
+        raise _err("a curve design has no grid (its bars come from [alignment] bars or bar_length)", "grid", src)
+    if "initial" not in tgt:
+        raise _err("a curve target needs the printed curve: initial = [[x, y], ...]", "target.initial", src)
+    curve = CurveTarget.from_points(tgt["curve"], tgt["initial"])
+    method = al.get("method", "chord-length")
+    if method not in ("chord-length", "arc-length"):
+        raise _err(f"curves align by 'chord-length' normalization, got {method!r}", "alignment.method", src)
+    resample = al.get("resample", True)
+    if not isinstance(resample, bool):
+        raise _err(f"must be true or false, got {resample!r}", "alignment.resample", src)
+    scale = al.get("scale", "as-given")
+    if scale not in ("as-given", "match-length"):
+        raise _err(f"must be 'as-given' or 'match-length', got {scale!r}", "alignment.scale", src)
+    if not resample:
+        if len(curve.target) != len(curve.initial):
+            raise _err(f"with resample = false the curve and the initial curve need the same number of points "
+                       f"({len(curve.target)} vs {len(curve.initial)})", "target.initial", src)
+        bars = len(curve.initial) - 1
+    elif "bars" in al and "bar_length" in al:
+        raise _err("give bars or bar_length, not both", "alignment.bars", src)
+    elif "bars" in al:
+        bars = _int(al["bars"], "alignment.bars", src, 1, 10000)
+    else:
+        bl = _num(al.get("bar_length", 8.0), "alignment.bar_length", src, profile.resolution, 10000.0)
+        total = float(np.linalg.norm(np.diff(curve.initial, axis=0), axis=1).sum())
+        bars = max(1, int(round(total / bl)))
+    return Design(name, "curve", profile, curve, "chord-length", curve_bars=bars, curve_scale=scale,
+                  curve_resample=resample, **common)
+
+
+def _surface_design(raw: Mapping[str, Any], name: str, profile: Profile, base: Path, src: str | None,
+                    common: dict[str, Any]) -> Design:
+    """A surface design: the flat grid, the alignment method and the target surface."""
+    from .target import METHODS, FlatGrid
+
+    tgt, al = raw["target"], raw.get("alignment", {})
     if "initial" in tgt:
         raise _err("initial belongs to curve targets only", "target.initial", src)
     if "grid" not in raw:
@@ -308,11 +339,21 @@ def _load_design(path_or_dict: "str | os.PathLike[str] | Mapping[str, Any]", *, 
     for k in ("bars", "bar_length", "scale", "resample"):
         if k in al:
             raise _err("applies to curve designs only", f"alignment.{k}", src)
+    target = _surface_target(tgt, (W, H), base, src)
+    return Design(name, "surface", profile, target, method, grid=grid, regularization=reg, **common)
+
+
+def _surface_target(tgt: Mapping[str, Any], size: tuple[float, float], base: Path, src: str | None) -> Any:
+    """The target surface: a whitelisted expression (checked finite over the grid) or a mesh file."""
+    import numpy as np
+
+    from .expr import compile_expression
+    from .target import SurfaceTarget, load_mesh
+
+    W, H = size
     if "surface" in tgt:
         expr = compile_expression(tgt["surface"], key="target.surface")
         target = SurfaceTarget.from_expression(expr, (W, H))
-        import numpy as np
-
         xs = np.linspace(-W / 2, W / 2, 41)
         ys = np.linspace(-H / 2, H / 2, 41)
         Xg, Yg = np.meshgrid(xs, ys)
@@ -320,16 +361,14 @@ def _load_design(path_or_dict: "str | os.PathLike[str] | Mapping[str, Any]", *, 
         if not np.all(np.isfinite(z)):
             k = int(np.flatnonzero(~np.isfinite(z.ravel()))[0])
             raise _err(f"is not finite at ({Xg.ravel()[k]:.4g}, {Yg.ravel()[k]:.4g}) mm inside the grid", "target.surface", src)
-    else:
-        mref = tgt["mesh"]
-        if not isinstance(mref, str) or not mref:
-            raise _err(f"must be a file path, got {mref!r}", "target.mesh", src)
-        mp = Path(mref)
-        mp = mp if mp.is_absolute() else base / mp
-        mesh = load_mesh(mp, key="target.mesh")
-        target = SurfaceTarget.from_mesh(mesh, mp.name, key="target.mesh")
-    return Design(name, "surface", profile, target, method, grid=grid, regularization=reg, layout=opts,
-                  simulation=dict(sim), description=description, source=src, raw=_normalized(raw, src))
+        return target
+    mref = tgt["mesh"]
+    if not isinstance(mref, str) or not mref:
+        raise _err(f"must be a file path, got {mref!r}", "target.mesh", src)
+    mp = Path(mref)
+    mp = mp if mp.is_absolute() else base / mp
+    mesh = load_mesh(mp, key="target.mesh")
+    return SurfaceTarget.from_mesh(mesh, mp.name, key="target.mesh")
 
 
 def _normalized(raw: Mapping[str, Any], src: str | None) -> dict[str, Any]:

@@ -5,6 +5,8 @@
   (centroid at the origin, mean normal along +Z) and interpolated with a C1 Clough-Tocher surface; it must
   be a height field over its mean plane (every face seen from above).
 * :class:`CurveTarget` - a target polyline (2D or 3D) and the initial (printed) polyline, flat in XY.
+* :class:`FlatGrid` - the flat (printed) grid a surface target is made from, and :data:`METHODS`, the
+  names of the alignment methods that map it onto the surface (implemented in :mod:`evocad.align`).
 """
 
 from __future__ import annotations
@@ -20,7 +22,10 @@ import numpy as np
 from .errors import DesignError
 from .expr import Expression
 
-__all__ = ["SurfaceTarget", "CurveTarget", "load_mesh"]
+__all__ = ["SurfaceTarget", "CurveTarget", "FlatGrid", "METHODS", "load_mesh"]
+
+#: surface alignment methods (see :func:`evocad.align.align_surface`)
+METHODS = ("sectional", "conformal", "length")
 
 
 def load_mesh(path: "str | os.PathLike[str]", key: str = "target.mesh"):
@@ -241,3 +246,49 @@ def _polyline(pts: Any, key: str) -> np.ndarray:
         i = int(np.flatnonzero(seg <= 1e-9)[0])
         raise DesignError(f"points {i} and {i + 1} coincide", key=key)
     return a
+
+
+@dataclass(frozen=True)
+class FlatGrid:
+    """A rectangular grid of ``cells = (nx, ny)`` over ``size = (W, H)`` mm, centred on the origin.
+
+    Node ``(i, j)`` (``0 <= i <= nx``, ``0 <= j <= ny``) sits at ``(X[i], Y[j])``; arrays are indexed
+    ``[j, i]`` (rows along y).
+    """
+
+    size: tuple[float, float]
+    cells: tuple[int, int]
+
+    @property
+    def X(self) -> np.ndarray:
+        return np.linspace(-self.size[0] / 2, self.size[0] / 2, self.cells[0] + 1)
+
+    @property
+    def Y(self) -> np.ndarray:
+        return np.linspace(-self.size[1] / 2, self.size[1] / 2, self.cells[1] + 1)
+
+    @property
+    def spacing(self) -> tuple[float, float]:
+        return self.size[0] / self.cells[0], self.size[1] / self.cells[1]
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(rows, columns) = (ny + 1, nx + 1)."""
+        return self.cells[1] + 1, self.cells[0] + 1
+
+    def flat_points(self) -> np.ndarray:
+        """(ny+1, nx+1, 2) flat node positions."""
+        Xg, Yg = np.meshgrid(self.X, self.Y)
+        return np.stack([Xg, Yg], -1)
+
+    def bars(self) -> np.ndarray:
+        """(n_bars, 4) int array ``(j0, i0, j1, i1)``: x-bars first (row by row), then y-bars."""
+        ny, nx = self.cells[1], self.cells[0]
+        xb = [(j, i, j, i + 1) for j in range(ny + 1) for i in range(nx)]
+        yb = [(j, i, j + 1, i) for j in range(ny) for i in range(nx + 1)]
+        return np.array(xb + yb, dtype=int)
+
+    def flat_lengths(self) -> np.ndarray:
+        sx, sy = self.spacing
+        b = self.bars()
+        return np.where(b[:, 0] == b[:, 2], sx, sy).astype(float)

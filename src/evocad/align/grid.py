@@ -1,4 +1,5 @@
-"""The flat grid and the result of a surface alignment."""
+"""The result of a surface alignment (the flat grid itself, :class:`FlatGrid`, is part of the design:
+:mod:`evocad.target`)."""
 
 from __future__ import annotations
 
@@ -7,53 +8,9 @@ from typing import Any
 
 import numpy as np
 
+from ..target import FlatGrid
+
 __all__ = ["FlatGrid", "SurfaceAlignment"]
-
-
-@dataclass(frozen=True)
-class FlatGrid:
-    """A rectangular grid of ``cells = (nx, ny)`` over ``size = (W, H)`` mm, centred on the origin.
-
-    Node ``(i, j)`` (``0 <= i <= nx``, ``0 <= j <= ny``) sits at ``(X[i], Y[j])``; arrays are indexed
-    ``[j, i]`` (rows along y).
-    """
-
-    size: tuple[float, float]
-    cells: tuple[int, int]
-
-    @property
-    def X(self) -> np.ndarray:
-        return np.linspace(-self.size[0] / 2, self.size[0] / 2, self.cells[0] + 1)
-
-    @property
-    def Y(self) -> np.ndarray:
-        return np.linspace(-self.size[1] / 2, self.size[1] / 2, self.cells[1] + 1)
-
-    @property
-    def spacing(self) -> tuple[float, float]:
-        return self.size[0] / self.cells[0], self.size[1] / self.cells[1]
-
-    @property
-    def shape(self) -> tuple[int, int]:
-        """(rows, columns) = (ny + 1, nx + 1)."""
-        return self.cells[1] + 1, self.cells[0] + 1
-
-    def flat_points(self) -> np.ndarray:
-        """(ny+1, nx+1, 2) flat node positions."""
-        Xg, Yg = np.meshgrid(self.X, self.Y)
-        return np.stack([Xg, Yg], -1)
-
-    def bars(self) -> np.ndarray:
-        """(n_bars, 4) int array ``(j0, i0, j1, i1)``: x-bars first (row by row), then y-bars."""
-        ny, nx = self.cells[1], self.cells[0]
-        xb = [(j, i, j, i + 1) for j in range(ny + 1) for i in range(nx)]
-        yb = [(j, i, j + 1, i) for j in range(ny) for i in range(nx + 1)]
-        return np.array(xb + yb, dtype=int)
-
-    def flat_lengths(self) -> np.ndarray:
-        sx, sy = self.spacing
-        b = self.bars()
-        return np.where(b[:, 0] == b[:, 2], sx, sy).astype(float)
 
 
 @dataclass

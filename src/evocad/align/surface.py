@@ -27,12 +27,11 @@ from typing import Any, Callable
 import numpy as np
 
 from ..errors import DesignError
-from ..target import SurfaceTarget
+from ..target import METHODS, SurfaceTarget
 from .grid import FlatGrid, SurfaceAlignment
 
 __all__ = ["align_surface", "METHODS", "sectional", "conformal", "length_preserving"]
 
-METHODS = ("sectional", "conformal", "length")
 
 
 def align_surface(target: SurfaceTarget, grid: FlatGrid, method: str = "sectional", **options: Any) -> SurfaceAlignment:

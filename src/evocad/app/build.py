@@ -81,11 +81,11 @@ def build_design(design_path: Any, outdir: "str | Path", *, method: str | None =
     """Run the whole job for one design and write its outputs into ``outdir``."""
     from dataclasses import replace
 
-    from .assembly import build_assembly
-    from .design import Design, load_design
-    from .export import export_3mf, export_step, export_stl_per_material
-    from .layout import solve_layout
+    from ..assembly import build_assembly
+    from ..design import Design, load_design
+    from ..export import export_3mf, export_step, export_stl_per_material
     from .outputs import staged_outputs
+    from .pipeline import solve_layout
 
     design = design_path if isinstance(design_path, Design) else load_design(design_path)
     if method is not None and method != design.method:
@@ -134,11 +134,11 @@ def build_design(design_path: Any, outdir: "str | Path", *, method: str | None =
 def compare_methods(design_path: Any, outdir: "str | Path | None" = None, quiet: bool = False) -> dict[str, Any]:
     """Solve a surface design with every alignment method; returns ``{method: report}`` (and writes
     ``NAME.methods.json`` plus each method's layout and report into ``outdir`` if given)."""
-    from .align import METHODS
-    from .design import Design, load_design
-    from .errors import DesignError
-    from .layout import solve_layout
+    from ..design import Design, load_design
+    from ..errors import DesignError
+    from ..target import METHODS
     from .outputs import staged_outputs
+    from .pipeline import solve_layout
 
     design = design_path if isinstance(design_path, Design) else load_design(design_path)
     if design.kind != "surface":

@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from ..progress import Progress
+from .progress import Progress
 
 __all__ = ["run_simulation", "run_simulation_for", "format_metrics"]
 
@@ -30,9 +30,9 @@ def run_simulation_for(layout: Any, design: Any, outdir: "str | Path", *, frames
                        show: bool = False) -> dict[str, Any]:
     """Simulate an already solved layout and write NAME.sim.npz / .sim.json / .png / .gif into ``outdir``."""
     from ..design import Design, load_design
-    from ..outputs import staged_outputs
     from ..render import animate_in_viewer, render_final, render_gif
-    from . import simulate
+    from ..simulation import simulate
+    from .outputs import staged_outputs
 
     if design is not None and not isinstance(design, Design):
         design = load_design(design)
@@ -66,7 +66,7 @@ def run_simulation(design_path: Any, outdir: "str | Path", *, frames: int | None
                    show: bool = False) -> dict[str, Any]:
     """``evocad simulate DESIGN -o DIR``: solve the layout, then simulate it."""
     from ..design import load_design
-    from ..layout import solve_layout
+    from .pipeline import solve_layout
 
     design = load_design(design_path)
     layout = solve_layout(design)

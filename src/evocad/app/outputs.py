@@ -8,21 +8,22 @@ same folder, then :func:`os.replace`).
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import shutil
 import tempfile
 from pathlib import Path
-from typing import Callable, Iterator
+from typing import Any, Callable, Iterator, Sequence
 
-from .errors import ExportError
+from ..errors import ExportError
 
-__all__ = ["staged_outputs", "atomic_write", "atomic_write_text", "StagedOutputs"]
+__all__ = ["staged_outputs", "atomic_write", "atomic_write_text", "StagedOutputs", "write_outputs"]
 
 
 def atomic_write(path: "str | os.PathLike[str]", write: Callable[[Path], None]) -> Path:
     """Call ``write(tmp_path)`` then move the result to ``path``; on failure no file is left behind
     (see :func:`evocad.export._atomic.atomic_output`)."""
-    from .export._atomic import atomic_output
+    from ..export._atomic import atomic_output
 
     with atomic_output(path) as tmp:
         write(tmp)
@@ -83,3 +84,34 @@ def staged_outputs(target: "str | os.PathLike[str]", protect: tuple["str | os.Pa
             outs.committed.append(tgt / f.name)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
+
+
+def write_outputs(obj: Any, outdir: str, stem: str, extra: dict[str, Any] | None = None,
+                  formats: Sequence[str] = ("step", "3mf", "stl"), protect: Sequence[str] = ()) -> list[Path]:
+    """Write ``obj`` as STEP, 3MF and per-material STL (and ``stem.json`` if ``extra``) into ``outdir``."""
+    from ..export import export_3mf, export_step, export_stl_per_material
+    from ..model import as_assembly
+
+    asm = as_assembly(obj)
+    with staged_outputs(outdir, protect=tuple(protect)) as out:
+        if "step" in formats:
+            export_step(asm, out.path(f"{stem}.step"))
+        if "3mf" in formats:
+            export_3mf(asm, out.path(f"{stem}.3mf"))
+        if "stl" in formats:
+            export_stl_per_material(asm, out.staging, stem=stem)
+        if extra is not None:
+            out.path(f"{stem}.json").write_text(json.dumps(extra, indent=2, default=_json_default) + "\n")
+    return out.committed
+
+
+def _json_default(o: Any) -> Any:
+    import numpy as np
+
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")

@@ -20,8 +20,8 @@ __all__ = ["run_demo", "models_dir", "bundled_models"]
 
 def models_dir() -> Path:
     """The bundled models: the wheel's copy, else the source checkout's ``models/``."""
-    here = Path(__file__).resolve().parent
-    for d in (here / "_models", here.parents[1] / "models"):
+    pkg = Path(__file__).resolve().parents[1]  # src/evocad (or site-packages/evocad)
+    for d in (pkg / "_models", pkg.parents[1] / "models"):
         if d.is_dir():
             return d
     raise FileNotFoundError("no bundled models found (expected evocad/_models or models/ beside src/)")
@@ -32,12 +32,12 @@ def bundled_models() -> list[Path]:
 
 
 def run_demo(outdir: str = "out", profile: Any = None, model: str = "sine_grid") -> int:
+    from ..coupon import fold_strip_coupon, hexagon_coupon
+    from ..primitives import FoldJoint, LinearStretch, RingStretch
+    from ..profile import load_profile
     from .build import build_design, format_summary
-    from .cli import write_outputs
-    from .coupon import fold_strip_coupon, hexagon_coupon
-    from .primitives import FoldJoint, LinearStretch, RingStretch
-    from .profile import load_profile
-    from .simulate.cli import run_simulation_for
+    from .outputs import write_outputs
+    from .simulate_job import run_simulation_for
 
     prof = load_profile(profile)
     root = Path(outdir)

@@ -11,9 +11,10 @@ import json
 import os
 import sys
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Sequence
 
-from .errors import EvocadError
+from ..errors import EvocadError
+from .outputs import write_outputs
 
 __all__ = ["main", "build_parser"]
 
@@ -29,43 +30,6 @@ class UsageError(EvocadError):
     """A bad command line that argparse itself cannot see."""
 
 
-# --------------------------------------------------------------------------------------------------
-# writing a set of outputs
-# --------------------------------------------------------------------------------------------------
-
-
-def write_outputs(obj: Any, outdir: str, stem: str, extra: dict[str, Any] | None = None,
-                  formats: Sequence[str] = ("step", "3mf", "stl"), protect: Sequence[str] = ()) -> list[Path]:
-    """Write ``obj`` as STEP, 3MF and per-material STL (and ``stem.json`` if ``extra``) into ``outdir``."""
-    from .export import export_3mf, export_step, export_stl_per_material
-    from .model import as_assembly
-    from .outputs import staged_outputs
-
-    asm = as_assembly(obj)
-    with staged_outputs(outdir, protect=tuple(protect)) as out:
-        if "step" in formats:
-            export_step(asm, out.path(f"{stem}.step"))
-        if "3mf" in formats:
-            export_3mf(asm, out.path(f"{stem}.3mf"))
-        if "stl" in formats:
-            export_stl_per_material(asm, out.staging, stem=stem)
-        if extra is not None:
-            out.path(f"{stem}.json").write_text(json.dumps(extra, indent=2, default=_json_default) + "\n")
-    return out.committed
-
-
-def _json_default(o: Any) -> Any:
-    import numpy as np
-
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
-
-
 def _print_paths(paths: Sequence[Path]) -> None:
     for p in paths:
         print(f"  {p}")
@@ -77,7 +41,7 @@ def _print_paths(paths: Sequence[Path]) -> None:
 
 
 def _cmd_primitive(args: argparse.Namespace) -> int:
-    from . import FoldJoint, LinearStretch, RingStretch, load_profile
+    from .. import FoldJoint, LinearStretch, RingStretch, load_profile
 
     prof = load_profile(args.profile)
     if args.kind == "linear":
@@ -109,8 +73,8 @@ def _describe_lines(d: dict[str, Any]) -> None:
 
 
 def _cmd_coupon(args: argparse.Namespace) -> int:
-    from .coupon import fold_strip_coupon, hexagon_coupon
-    from .profile import load_profile
+    from ..coupon import fold_strip_coupon, hexagon_coupon
+    from ..profile import load_profile
 
     prof = load_profile(args.profile)
     if args.kind == "hexagon":
@@ -131,7 +95,7 @@ def _cmd_coupon(args: argparse.Namespace) -> int:
 
 
 def _cmd_profile(args: argparse.Namespace) -> int:
-    from .profile import bundled_profiles, load_profile
+    from ..profile import bundled_profiles, load_profile
 
     if args.action == "list":
         for n in bundled_profiles():
@@ -175,14 +139,14 @@ def _cmd_build(args: argparse.Namespace) -> int:
     print(f"wrote {len(res.files)} files into {Path(args.output).resolve()}:")
     _print_paths(res.files)
     if getattr(args, "simulate", False):
-        from .simulate.cli import run_simulation_for
+        from .simulate_job import run_simulation_for
 
         run_simulation_for(res.layout, args.design, args.output, frames=args.frames, quiet=args.quiet, show=args.show)
     return 0
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from .simulate.cli import run_simulation
+    from .simulate_job import run_simulation
 
     run_simulation(args.design, args.output, frames=args.frames, quiet=args.quiet, show=args.show)
     return 0
@@ -207,17 +171,8 @@ def _inputs(args: argparse.Namespace) -> list[str]:
 # parser
 # --------------------------------------------------------------------------------------------------
 
-_EXTRA_COMMANDS: list[Callable[[Any], None]] = []
-
-
-def register_command(add: Callable[[Any], None]) -> Callable[[Any], None]:
-    """Let other modules add sub-commands (``add(subparsers)``)."""
-    _EXTRA_COMMANDS.append(add)
-    return add
-
-
 def build_parser() -> argparse.ArgumentParser:
-    from . import __version__
+    from .. import __version__
 
     ap = _Parser(prog="evocad", description="Design 4D-printed self-evolving structures (mm, degrees).")
     ap.add_argument("--version", action="version", version=f"evocad {__version__}")
@@ -285,8 +240,6 @@ def build_parser() -> argparse.ArgumentParser:
     pd.add_argument("--profile", default=None)
     pd.set_defaults(func=_cmd_demo)
 
-    for add in _EXTRA_COMMANDS:
-        add(sub)
     return ap
 
 

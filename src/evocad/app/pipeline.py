@@ -1,0 +1,137 @@
+"""The design-to-layout pipeline: load, align, solve the layout, predict, check feasibility.
+
+:func:`solve_layout` aligns the design, solves the grid or curve layout (ideal and quantized), measures
+the predicted (as-quantized) shape against the target and, in strict mode, refuses infeasible designs.
+For length-preserving surface alignments it feeds the solved bar extensions back into
+:func:`evocad.align.surface.length_preserving` (at most six passes); for curves scaled to ``match-length``
+it scales the target up until no bar has to shrink (:func:`_no_shrink_scale`).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, Callable
+
+from ..errors import InfeasibleDesignError
+from ..layout import Issue, Layout, predict
+
+__all__ = ["solve_layout"]
+
+
+def solve_layout(design: Any, progress: Callable[[str], None] | None = None) -> Layout:
+    """Solve a :class:`~evocad.design.Design` (or a design file path / dict) into a :class:`Layout`."""
+    from ..design import Design, load_design
+
+    if not isinstance(design, Design):
+        design = load_design(design)
+    say = progress or (lambda _msg: None)
+    t0 = time.perf_counter()
+    solve = _solve_surface if design.kind == "surface" else _solve_curve
+    layout, t1 = solve(design, say)
+    layout.design = design.raw
+    t2 = time.perf_counter()
+    say("predicting the shape")
+    layout.predicted = predict(layout, design)
+    layout.meta["timing_s"] = {"align": t1 - t0, "layout": t2 - t1, "predict": time.perf_counter() - t2}
+    if design.layout.strict and layout.infeasible:
+        raise InfeasibleDesignError(layout.infeasible)
+    return layout
+
+
+def _shrink_tolerance(design: Any) -> float:
+    """The design's shrink tolerance (mm); default half the profile's linear stretch step."""
+    o = design.layout
+    return o.shrink_tolerance if o.shrink_tolerance is not None else design.profile.linear.step / 2
+
+
+def _solve_surface(design: Any, say: Callable[[str], None]) -> tuple[Layout, float]:
+    """Align a surface design and solve its grid layout; returns the layout and the time alignment ended."""
+    from ..align import align_surface
+    from ..layout.grid import solve_grid
+
+    o = design.layout
+    say("aligning")
+    al = align_surface(design.target, design.grid, design.method, regularization=design.regularization)
+    t1 = time.perf_counter()
+    say("solving layout")
+    tol = _shrink_tolerance(design)
+
+    def grid(al: Any) -> Layout:
+        return solve_grid(al, design.profile, node_arm=o.node_arm, stretch=o.stretch, shrink_tolerance=tol,
+                          column=o.column, twist_warning=o.twist_warning, name=design.name)
+
+    layout = grid(al)
+    if design.method == "length":
+        layout = _preserve_built_lengths(design, al, layout, grid)
+    return layout, t1
+
+
+def _preserve_built_lengths(design: Any, al: Any, layout: Layout, grid: Callable[[Any], Layout]) -> Layout:
+    """Length-preserving alignment, fed back: the bars run between the joints' virtual vertices on the node
+    arms, not between node centres, so re-solve the node chords until no bar needs to stretch (at most six
+    passes; the count goes into ``layout.alignment["bar_length_iterations"]``)."""
+    import numpy as np
+
+    from ..align.surface import length_preserving
+
+    target = design.grid.flat_lengths().copy()
+    for passes in range(6):
+        ext = np.array([b["extension_ideal_mm"] for b in layout.meta["bars"]])
+        if np.abs(ext).max() < 1e-6:
+            break
+        target = target - ext
+        al = length_preserving(design.target, design.grid, regularization=design.regularization,
+                               chord_lengths=target, start=al)
+        layout = grid(al)
+    layout.alignment["bar_length_iterations"] = passes + 1
+    return layout
+
+
+def _solve_curve(design: Any, say: Callable[[str], None]) -> tuple[Layout, float]:
+    """Align a curve design and solve its chain layout; returns the layout and the time alignment ended."""
+    from ..align import align_curve
+    from ..align.curve import CurveAlignment
+    from ..layout.curve import solve_curve
+
+    o = design.layout
+    say("aligning")
+    if design.curve_resample:
+        al = align_curve(design.target, design.curve_bars, design.curve_scale)
+    else:
+        al = CurveAlignment(design.target.initial.copy(), design.target.target.copy(), "given")
+    t1 = time.perf_counter()
+    say("solving layout")
+    tol = _shrink_tolerance(design)
+    layout = solve_curve(al, design.profile, stretch=o.stretch, shrink_tolerance=tol, column=o.column, name=design.name)
+    if design.curve_scale != "match-length":
+        return layout, t1
+    # folded joints lengthen the chain a little: scale the target up until no bar must shrink
+    k = _no_shrink_scale(layout)
+    if k > 1.0 + 1e-12:
+        c = al.points.mean(axis=0)
+        al.points = c + (al.points - c) * k
+        al.info["target_scale"] = al.info.get("target_scale", 1.0) * k
+        al.info["joint_elongation_scale"] = k
+        layout = solve_curve(al, design.profile, stretch=o.stretch, shrink_tolerance=tol, column=o.column,
+                             name=design.name)
+        if k > 1.05:
+            layout.issues.append(Issue(
+                "warning", "alignment", "scale",
+                f"the target was scaled up by {k:.3f} so no bar has to shrink: folded joints lengthen "
+                "the chain; longer bars (fewer vertices) or gentler folds need less", float(k)))
+    return layout, t1
+
+
+def _no_shrink_scale(layout: Layout) -> float:
+    """Smallest uniform target scale at which every bar's required extension is >= 0 (curves)."""
+    import numpy as np
+
+    P = layout.target_points
+    chord = np.linalg.norm(np.diff(P, axis=0), axis=1)
+    k = 1.0
+    for b, c in zip(layout.meta["bars"], chord):
+        need = b["extension_required_mm"]
+        if need < 0:
+            # required = k * chord - (printed length + joint vertex distances): grows with k at rate chord
+            k = max(k, 1.0 + (-need) / c)
+    return k
