@@ -1,5 +1,4 @@
 import os
-import shutil
 
 import pytest
 from hypothesis import HealthCheck, settings
@@ -19,11 +18,3 @@ def profile():
     from evocad import load_profile
 
     return load_profile()
-
-
-@pytest.fixture
-def prusa(tmp_path):
-    exe = shutil.which("prusa-slicer")
-    if exe is None:
-        pytest.skip("prusa-slicer is not installed (CI installs it: apt-get install prusa-slicer)")
-    return exe
