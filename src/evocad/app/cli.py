@@ -26,10 +26,6 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
-class UsageError(EvocadError):
-    """A bad command line that argparse itself cannot see."""
-
-
 def _print_paths(paths: Sequence[Path]) -> None:
     for p in paths:
         print(f"  {p}")

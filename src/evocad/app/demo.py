@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-__all__ = ["run_demo", "models_dir", "bundled_models"]
+__all__ = ["run_demo", "models_dir"]
 
 
 def models_dir() -> Path:
@@ -25,10 +25,6 @@ def models_dir() -> Path:
         if d.is_dir():
             return d
     raise FileNotFoundError("no bundled models found (expected evocad/_models or models/ beside src/)")
-
-
-def bundled_models() -> list[Path]:
-    return sorted(models_dir().glob("*.toml"))
 
 
 def run_demo(outdir: str = "out", profile: Any = None, model: str = "sine_grid") -> int:

@@ -1,8 +1,8 @@
 """All-or-nothing output: files are written into a staging folder and moved into place only on success.
 
 A failed job leaves neither partial files nor an empty output folder behind, and never touches a file
-it was not asked to write.  Single files are written with :func:`atomic_write` (temporary file in the
-same folder, then :func:`os.replace`).
+it was not asked to write.  (Single files are written atomically by the exporters themselves:
+:mod:`evocad.export._atomic`.)  :func:`write_outputs` writes an object as STEP, 3MF, STL and JSON this way.
 """
 
 from __future__ import annotations
@@ -13,25 +13,11 @@ import os
 import shutil
 import tempfile
 from pathlib import Path
-from typing import Any, Callable, Iterator, Sequence
+from typing import Any, Iterator, Sequence
 
 from ..errors import ExportError
 
-__all__ = ["staged_outputs", "atomic_write", "atomic_write_text", "StagedOutputs", "write_outputs"]
-
-
-def atomic_write(path: "str | os.PathLike[str]", write: Callable[[Path], None]) -> Path:
-    """Call ``write(tmp_path)`` then move the result to ``path``; on failure no file is left behind
-    (see :func:`evocad.export._atomic.atomic_output`)."""
-    from ..export._atomic import atomic_output
-
-    with atomic_output(path) as tmp:
-        write(tmp)
-    return Path(path)
-
-
-def atomic_write_text(path: "str | os.PathLike[str]", text: str) -> Path:
-    return atomic_write(path, lambda p: p.write_text(text, encoding="utf-8"))
+__all__ = ["staged_outputs", "StagedOutputs", "write_outputs"]
 
 
 class StagedOutputs:
@@ -47,10 +33,6 @@ class StagedOutputs:
         if os.sep in name or name.startswith("."):
             raise ExportError(f"output name {name!r} must be a plain file name")
         return self.staging / name
-
-    def final(self, name: str) -> Path:
-        """Where file ``name`` will be after commit."""
-        return self.target / name
 
 
 @contextlib.contextmanager
