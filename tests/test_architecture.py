@@ -298,3 +298,18 @@ def test_readme_simulate_layout():
 def test_no_module_is_named_like_the_simulate_function():
     """A module ``evocad.simulate`` would replace the function ``evocad.simulate`` once imported."""
     assert "evocad.simulate" not in module_names()
+
+
+def test_console_script_points_at_the_app_cli():
+    """``[project.scripts] evocad`` names a callable that exists (the CLI moved to evocad.app.cli)."""
+    import importlib
+
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # pragma: no cover - Python 3.10
+        import tomli as tomllib
+    meta = tomllib.loads((SRC.parent / "pyproject.toml").read_text(encoding="utf-8"))
+    target = meta["project"]["scripts"]["evocad"]
+    mod, _, attr = target.partition(":")
+    assert mod.startswith("evocad.app."), target
+    assert callable(getattr(importlib.import_module(mod), attr)), target
