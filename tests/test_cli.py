@@ -79,6 +79,7 @@ def test_bad_input_one_line_exit_2_nothing_written(tmp_path, args, pattern):
     assert not any(p.name.startswith(".out") for p in tmp_path.iterdir()), "staging folder left behind"
 
 
+@pytest.mark.slow  # ~10 s
 def test_malformed_profile_file(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text("format = 1\nname = 'x'\n")

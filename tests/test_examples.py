@@ -59,6 +59,7 @@ def test_every_example_is_covered():
     assert set(_scripts()) == set(EXPECTED), "add the new example's files to EXPECTED"
 
 
+@pytest.mark.slow  # each example is a fresh interpreter: 7-15 s apiece
 @pytest.mark.parametrize("script", sorted(EXPECTED))
 def test_example_runs_and_writes_what_it_says(script, tmp_path):
     out = tmp_path / "out"

@@ -233,6 +233,7 @@ def test_prusaslicer_reads_every_object_manifold(kind: str, written, tmp_path: P
     np.testing.assert_allclose(volumes, want, rtol=0.01)
 
 
+@pytest.mark.slow  # slicing the hand takes ~30 s
 @pytest.mark.slicer
 @needs_prusa
 @pytest.mark.parametrize("kind", ["fold", "hand"])

@@ -124,6 +124,7 @@ def test_grid_ideal_reproduces_alignment(method):
     assert L.kind == "grid" and len(L.point_bodies) == 49
 
 
+@pytest.mark.slow  # eight random surfaces through every alignment method, ~20 s
 @settings(max_examples=8)
 @given(
     a=st.floats(-8, 8), b=st.floats(-8, 8), c=st.floats(-0.004, 0.004),

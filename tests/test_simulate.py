@@ -141,6 +141,7 @@ def test_grid_with_loops_compromises_and_is_deterministic():
     assert len(a.log) >= m["steps"] - 1 and all("iterations" in e for e in a.log)
 
 
+@pytest.mark.slow  # a hundred simulations, ~12 s
 def test_hundred_random_designs_no_nan_no_divergence():
     rng = np.random.default_rng(7)
     for k in range(100):

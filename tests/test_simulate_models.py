@@ -68,6 +68,7 @@ def test_build_simulate_does_both(tmp_path):
             "hexagon.sim.json", "hexagon.png", "hexagon.gif"} <= names
 
 
+@pytest.mark.slow  # two CLI subprocesses, ~6 s
 def test_malformed_design_cli_exit_2_nothing_written(tmp_path):
     import subprocess
     import sys
