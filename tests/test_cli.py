@@ -53,15 +53,18 @@ def test_coupon_and_profile(tmp_path, capsys):
     assert main(["profile", "list"]) == 0
 
 
+_SLOW = pytest.mark.slow  # every case is a fresh interpreter (~4 s); make test-fast keeps one of each kind
+
+
 @pytest.mark.parametrize(
     "args,pattern",
     [
         (["primitive", "fold", "--angle", "150"], "angle=150.*95..120"),
-        (["primitive", "fold", "--angle", "nan"], "angle"),
-        (["primitive", "fold", "--angle", "0", "--extrapolate"], "angle"),
-        (["primitive", "linear", "--extension", "-1"], "extension"),
-        (["primitive", "linear", "--extension", "3", "--strain", "0.5"], "strain=0.5.*RingStretch"),
-        (["primitive", "ring", "--extension", "1"], "extension=1.*at least"),
+        pytest.param(["primitive", "fold", "--angle", "nan"], "angle", marks=_SLOW),
+        pytest.param(["primitive", "fold", "--angle", "0", "--extrapolate"], "angle", marks=_SLOW),
+        pytest.param(["primitive", "linear", "--extension", "-1"], "extension", marks=_SLOW),
+        pytest.param(["primitive", "linear", "--extension", "3", "--strain", "0.5"], "strain=0.5.*RingStretch", marks=_SLOW),
+        pytest.param(["primitive", "ring", "--extension", "1"], "extension=1.*at least", marks=_SLOW),
         (["primitive", "fold", "--angle", "110", "--profile", "nope"], "unknown profile"),
         (["primitive", "fold", "--angle", "abc"], "invalid float"),
     ],
