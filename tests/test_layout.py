@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from evocad import DesignError, InfeasibleDesignError
+from evocad import DesignError, InfeasibleDesignError, solve_layout
 from evocad.design import load_design
-from evocad.layout import Layout, solve_layout
+from evocad.layout import Layout
 
 
 def _surface(expr, size=60.0, cells=6, method="sectional", **layout):
@@ -124,6 +124,7 @@ def test_grid_ideal_reproduces_alignment(method):
     assert L.kind == "grid" and len(L.point_bodies) == 49
 
 
+@pytest.mark.slow  # eight random surfaces through every alignment method, ~20 s
 @settings(max_examples=8)
 @given(
     a=st.floats(-8, 8), b=st.floats(-8, 8), c=st.floats(-0.004, 0.004),

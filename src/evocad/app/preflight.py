@@ -134,3 +134,28 @@ def check_estimate(est: JobEstimate, force: bool = False) -> JobEstimate:
 def input_files(design: Any) -> list[str]:
     """Every file a loaded design read (design, profile, mesh): outputs must never replace them."""
     return list(getattr(design, "inputs", ()) or ())
+
+
+def output_names(name: str, materials: "Any" = ("rigid", "expanding"), *, build: bool = True, simulate: bool = False,
+                 methods: "tuple[str, ...]" = ()) -> set[str]:
+    """The file names a job for design ``name`` writes (STL per material, simulation files, ...)."""
+    names: set[str] = set()
+    if build:
+        names |= {f"{name}.step", f"{name}.3mf", f"{name}.layout.json", f"{name}.report.json"}
+        names |= {f"{name}_{m}.stl" for m in materials}
+    if simulate:
+        names |= {f"{name}.sim.npz", f"{name}.sim.json", f"{name}.png", f"{name}.gif"}
+    for m in methods:
+        names |= {f"{name}.{m}.layout.json", f"{name}.{m}.report.json", f"{name}.methods.json"}
+    return names
+
+
+def check_inputs_spared(target: Path, names: "set[str]", inputs: "Any") -> None:
+    """Refuse, before any work, a job whose outputs (``names`` in folder ``target``) would replace one
+    of the files it reads (``inputs``)."""
+    would = {os.path.realpath(os.path.join(target, n)): n for n in names}
+    for f in inputs:
+        hit = would.get(os.path.realpath(f))
+        if hit is not None:
+            raise PreflightError(f"refusing to overwrite input file {f}: the output {hit} has its name; choose "
+                                 "another output folder or rename the design")

@@ -11,9 +11,11 @@ import json
 import os
 import sys
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Sequence
 
-from .errors import EvocadError
+from ..errors import EvocadError
+from .folder import check_output_path
+from .outputs import last_commit, output_job, write_outputs
 
 __all__ = ["main", "build_parser"]
 
@@ -23,47 +25,6 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message: str) -> None:  # type: ignore[override]
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
-
-
-class UsageError(EvocadError):
-    """A bad command line that argparse itself cannot see."""
-
-
-# --------------------------------------------------------------------------------------------------
-# writing a set of outputs
-# --------------------------------------------------------------------------------------------------
-
-
-def write_outputs(obj: Any, outdir: str, stem: str, extra: dict[str, Any] | None = None,
-                  formats: Sequence[str] = ("step", "3mf", "stl"), protect: Sequence[str] = ()) -> list[Path]:
-    """Write ``obj`` as STEP, 3MF and per-material STL (and ``stem.json`` if ``extra``) into ``outdir``."""
-    from .export import export_3mf, export_step, export_stl_per_material
-    from .model import as_assembly
-    from .outputs import staged_outputs
-
-    asm = as_assembly(obj)
-    with staged_outputs(outdir, protect=tuple(protect)) as out:
-        if "step" in formats:
-            export_step(asm, out.path(f"{stem}.step"))
-        if "3mf" in formats:
-            export_3mf(asm, out.path(f"{stem}.3mf"))
-        if "stl" in formats:
-            export_stl_per_material(asm, out.staging, stem=stem)
-        if extra is not None:
-            out.path(f"{stem}.json").write_text(json.dumps(extra, indent=2, default=_json_default) + "\n")
-    return out.committed
-
-
-def _json_default(o: Any) -> Any:
-    import numpy as np
-
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
 def _print_paths(paths: Sequence[Path]) -> None:
@@ -77,7 +38,7 @@ def _print_paths(paths: Sequence[Path]) -> None:
 
 
 def _cmd_primitive(args: argparse.Namespace) -> int:
-    from . import FoldJoint, LinearStretch, RingStretch, load_profile
+    from .. import FoldJoint, LinearStretch, RingStretch, load_profile
 
     prof = load_profile(args.profile)
     if args.kind == "linear":
@@ -109,8 +70,8 @@ def _describe_lines(d: dict[str, Any]) -> None:
 
 
 def _cmd_coupon(args: argparse.Namespace) -> int:
-    from .coupon import fold_strip_coupon, hexagon_coupon
-    from .profile import load_profile
+    from ..coupon import fold_strip_coupon, hexagon_coupon
+    from ..profile import load_profile
 
     prof = load_profile(args.profile)
     if args.kind == "hexagon":
@@ -131,7 +92,7 @@ def _cmd_coupon(args: argparse.Namespace) -> int:
 
 
 def _cmd_profile(args: argparse.Namespace) -> int:
-    from .profile import bundled_profiles, load_profile
+    from ..profile import bundled_profiles, load_profile
 
     if args.action == "list":
         for n in bundled_profiles():
@@ -163,29 +124,50 @@ def _cmd_profile(args: argparse.Namespace) -> int:
 
 
 def _cmd_build(args: argparse.Namespace) -> int:
+    design = _checked_design(args, simulate=bool(args.simulate), methods=METHODS_ALL if args.method == "all" else ())
     from .build import build_design, compare_methods, format_summary, methods_table
 
-    if args.method == "all":
-        results = compare_methods(args.design, args.output, quiet=args.quiet)
-        print(methods_table(results))
-        print(f"wrote layouts, reports and the comparison into {args.output}")
-        return 0
-    res = build_design(args.design, args.output, method=args.method, strict=True if args.strict else None, quiet=args.quiet)
-    print(format_summary(res.report))
-    print(f"wrote {len(res.files)} files into {Path(args.output).resolve()}:")
-    _print_paths(res.files)
-    if getattr(args, "simulate", False):
-        from .simulate.cli import run_simulation_for
+    with output_job(args.output, design.inputs):
+        if args.method == "all":
+            results = compare_methods(design, args.output, quiet=args.quiet)
+            print(methods_table(results))
+            print(f"wrote layouts, reports and the comparison into {args.output}")
+            return 0
+        res = build_design(design, args.output, method=args.method, strict=True if args.strict else None, quiet=args.quiet)
+        if args.simulate:
+            from .simulate_job import run_simulation_for
 
-        run_simulation_for(res.layout, args.design, args.output, frames=args.frames, quiet=args.quiet, show=args.show)
+            run_simulation_for(res.layout, design, args.output, frames=args.frames, quiet=args.quiet, show=args.show)
+    print(format_summary(res.report))
+    print(f"wrote {len(last_commit())} files into {Path(args.output).resolve()}:")
+    _print_paths(last_commit())
     return 0
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from .simulate.cli import run_simulation
+    design = _checked_design(args, simulate=True, build=False)
+    from .simulate_job import run_simulation
 
-    run_simulation(args.design, args.output, frames=args.frames, quiet=args.quiet, show=args.show)
+    with output_job(args.output, design.inputs):
+        run_simulation(design, args.output, frames=args.frames, quiet=args.quiet, show=args.show)
     return 0
+
+
+METHODS_ALL = ("sectional", "conformal", "length")
+
+
+def _checked_design(args: argparse.Namespace, *, simulate: bool, build: bool = True, methods: tuple[str, ...] = ()) -> Any:
+    """Load the design (numpy only, no B-rep), estimate the job and refuse it up front when it is too big
+    or when its outputs would replace one of its inputs."""
+    from ..design import load_design
+    from .preflight import check_estimate, check_inputs_spared, estimate_design, output_names
+
+    design = load_design(args.design, force=args.force)
+    check_estimate(estimate_design(design, args.frames, simulate), force=args.force)
+    names = output_names(design.name, tuple(design.profile.materials), build=build and not methods,
+                         simulate=simulate, methods=methods)
+    check_inputs_spared(check_output_path(args.output), names, design.inputs)
+    return design
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
@@ -207,17 +189,8 @@ def _inputs(args: argparse.Namespace) -> list[str]:
 # parser
 # --------------------------------------------------------------------------------------------------
 
-_EXTRA_COMMANDS: list[Callable[[Any], None]] = []
-
-
-def register_command(add: Callable[[Any], None]) -> Callable[[Any], None]:
-    """Let other modules add sub-commands (``add(subparsers)``)."""
-    _EXTRA_COMMANDS.append(add)
-    return add
-
-
 def build_parser() -> argparse.ArgumentParser:
-    from . import __version__
+    from .. import __version__
 
     ap = _Parser(prog="evocad", description="Design 4D-printed self-evolving structures (mm, degrees).")
     ap.add_argument("--version", action="version", version=f"evocad {__version__}")
@@ -270,6 +243,7 @@ def build_parser() -> argparse.ArgumentParser:
     pb.add_argument("--quiet", action="store_true", help="no progress display")
     pb.add_argument("--frames", type=int, default=None, help="with --simulate: trajectory frames")
     pb.add_argument("--show", action="store_true", help="with --simulate: animate in the OCP CAD Viewer if one is open")
+    pb.add_argument("--force", action="store_true", help="build even beyond the size limits of docs/reliability.md")
     pb.set_defaults(func=_cmd_build)
 
     ps = sub.add_parser("simulate", help="simulate the activation: NAME.sim.npz, NAME.sim.json, NAME.png, NAME.gif")
@@ -278,6 +252,7 @@ def build_parser() -> argparse.ArgumentParser:
     ps.add_argument("--frames", type=int, default=None, help="trajectory frames (>= 2; default: the design's, else 25)")
     ps.add_argument("--quiet", action="store_true", help="no progress display")
     ps.add_argument("--show", action="store_true", help="animate in the OCP CAD Viewer if one is open")
+    ps.add_argument("--force", action="store_true", help="simulate even beyond the size limits of docs/reliability.md")
     ps.set_defaults(func=_cmd_simulate)
 
     pd = sub.add_parser("demo", help="build the bundled demo outputs")
@@ -285,23 +260,64 @@ def build_parser() -> argparse.ArgumentParser:
     pd.add_argument("--profile", default=None)
     pd.set_defaults(func=_cmd_demo)
 
-    for add in _EXTRA_COMMANDS:
-        add(sub)
     return ap
 
 
+def _preflight(args: argparse.Namespace) -> None:
+    """Everything that can be checked with the standard library alone, before any heavy import."""
+    from .preflight import check_frames, check_input_file
+
+    if getattr(args, "output", None) is not None:
+        check_output_path(args.output)
+    if getattr(args, "design", None) is not None:
+        check_input_file(args.design, "design file")
+    check_frames(getattr(args, "frames", None))
+    prof = getattr(args, "profile", None)
+    if isinstance(prof, str) and any(c in prof for c in "/." + os.sep):
+        check_input_file(prof, "profile")
+    if getattr(args, "name", None) is not None:
+        from ..design import check_name
+
+        check_name(args.name, "--name")
+
+
+def _on_sigterm(signum: int, _frame: Any) -> None:
+    raise SystemExit(128 + signum)  # unwinds like an error: staging removed, nothing half-written
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    ap = build_parser()
-    args = ap.parse_args(argv)
+    import signal
+
+    if hasattr(signal, "SIGTERM"):
+        signal.signal(signal.SIGTERM, _on_sigterm)
     try:
-        return int(args.func(args) or 0)
-    except EvocadError as exc:
-        msg = " ".join(str(exc).split())
-        print(f"evocad: error: {msg}", file=sys.stderr)
-        return 2
+        ap = build_parser()
+        args = ap.parse_args(argv)
     except KeyboardInterrupt:
         print("evocad: interrupted; nothing written", file=sys.stderr)
         return 130
+    try:
+        _preflight(args)
+        if args.command in ("primitive", "coupon"):
+            with output_job(args.output, _inputs(args)):
+                return int(args.func(args) or 0)
+        return int(args.func(args) or 0)
+    except EvocadError as exc:
+        msg = " ".join(str(exc).split())
+        if last_commit():  # the outputs were written before this failed: not a refused input
+            print(f"evocad: error after writing the outputs: {msg}", file=sys.stderr)
+            return 1
+        print(f"evocad: error: {msg}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        done = "after writing the outputs" if last_commit() else "nothing written"
+        print(f"evocad: interrupted; {done}", file=sys.stderr)
+        return 130
+    except SystemExit as exc:
+        if isinstance(exc.code, int) and exc.code > 128:
+            done = "after writing the outputs" if last_commit() else "nothing written"
+            print(f"evocad: terminated; {done}", file=sys.stderr)
+        raise
     except BrokenPipeError:
         # the reader of our output went away (e.g. '| head'): not an error of ours
         try:
@@ -312,7 +328,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except Exception as exc:  # a bug: say so in one line, full traceback with EVOCAD_DEBUG=1
         if os.environ.get("EVOCAD_DEBUG"):
             raise
-        print(f"evocad: internal error: {type(exc).__name__}: {exc} (set EVOCAD_DEBUG=1 for a traceback)", file=sys.stderr)
+        text = " ".join(str(exc).split())[:300]
+        print(f"evocad: internal error: {type(exc).__name__}: {text} (set EVOCAD_DEBUG=1 for a traceback)", file=sys.stderr)
         return 1
 
 
