@@ -15,7 +15,7 @@ from typing import Any, Sequence
 
 from ..errors import EvocadError
 from .folder import check_output_path
-from .outputs import last_commit, output_job, write_outputs
+from .outputs import forget_commits, last_commit, output_job, write_outputs
 
 __all__ = ["main", "build_parser"]
 
@@ -286,10 +286,19 @@ def _on_sigterm(signum: int, _frame: Any) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; returns the exit status (2: refused, nothing written)."""
     import signal
 
-    if hasattr(signal, "SIGTERM"):
-        signal.signal(signal.SIGTERM, _on_sigterm)
+    forget_commits()
+    previous = signal.signal(signal.SIGTERM, _on_sigterm) if hasattr(signal, "SIGTERM") else None
+    try:
+        return _run(argv)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _run(argv: Sequence[str] | None) -> int:
     try:
         ap = build_parser()
         args = ap.parse_args(argv)

@@ -22,7 +22,7 @@ from typing import Any, Iterable, Iterator, Sequence
 from ..errors import ExportError
 from .folder import FolderLock, check_output_path, clean_stale, commit, new_staging
 
-__all__ = ["staged_outputs", "StagedOutputs", "write_outputs", "output_job", "last_commit"]
+__all__ = ["staged_outputs", "StagedOutputs", "write_outputs", "output_job", "last_commit", "forget_commits"]
 
 _ACTIVE: dict[Path, "StagedOutputs"] = {}
 _COMMITTED: list[Path] = []  # what the last job of this process committed (for the interrupt message)
@@ -31,6 +31,11 @@ _COMMITTED: list[Path] = []  # what the last job of this process committed (for 
 def last_commit() -> list[Path]:
     """The files the most recent job of this process committed (empty: nothing written yet)."""
     return list(_COMMITTED)
+
+
+def forget_commits() -> None:
+    """Start a new command: nothing written yet (see :func:`last_commit`)."""
+    _COMMITTED.clear()
 
 
 class StagedOutputs:
