@@ -97,6 +97,8 @@ def bundled_profiles() -> list[str]:
 def _resolve(name_or_path: str | os.PathLike[str] | None) -> Path:
     if name_or_path is None:
         name_or_path = DEFAULT_PROFILE
+    if not isinstance(name_or_path, (str, os.PathLike)):
+        raise ProfileError(f"load_profile takes a bundled profile name or a .toml path, got {type(name_or_path).__name__}")
     text = os.fspath(name_or_path)
     p = Path(text)
     looks_like_path = (
