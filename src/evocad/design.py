@@ -130,7 +130,10 @@ def _err(msg: str, key: str, src: str | None) -> DesignError:
 def _num(v: Any, key: str, src: str | None, lo: float | None = None, hi: float | None = None, lo_open: bool = True) -> float:
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         raise _err(f"must be a number, got {v!r}", key, src)
-    x = float(v)
+    try:
+        x = float(v)
+    except OverflowError:  # a 1000-digit integer
+        raise _err("is too large: must be a finite number (< 1.8e308)", key, src) from None
     if not math.isfinite(x):
         raise _err(f"must be finite, got {v!r}", key, src)
     if lo is not None and (x <= lo if lo_open else x < lo):
@@ -179,22 +182,25 @@ def _load_design(path_or_dict: "str | os.PathLike[str] | Mapping[str, Any]", *, 
     raw, src, base = _read_raw(path_or_dict, base_dir)
     _check_keys(raw, src)
     name, description = _name_and_description(raw, src)
-    profile = _profile(raw.get("profile"), base, src)
     if "target" not in raw:
         raise _err("missing table: give surface, mesh, or curve + initial", "target", src)
     tgt = raw["target"]
     given = [k for k in ("surface", "mesh", "curve") if k in tgt]
     if len(given) != 1:
         raise _err(f"give exactly one of surface, mesh or curve (got {', '.join(given) or 'none'})", "target", src)
+    # a surface target is checked before the profile is loaded (loading it fits its kinetics: scipy)
+    surface = None if "curve" in tgt else _surface_parts(raw, base, src, force)
+    profile = _profile(raw.get("profile"), base, src)
     opts = _layout_options(raw.get("layout", {}), profile, src)
     sim = _simulation_options(raw.get("simulation", {}), src)
     mesh = tgt.get("mesh")
     mesh_path = (mesh if os.path.isabs(mesh) else str(base / mesh)) if isinstance(mesh, str) and mesh else None
     common = dict(layout=opts, simulation=dict(sim), description=description, source=src, raw=_normalized(raw, src),
                   inputs=_inputs(src, profile, mesh_path))
-    if "curve" in tgt:
+    if surface is None:
         return _curve_design(raw, name, profile, src, common)
-    return _surface_design(raw, name, profile, base, src, common, force)
+    grid, method, reg, target = surface
+    return Design(name, "surface", profile, target, method, grid=grid, regularization=reg, **common)
 
 
 def _inputs(*paths: Any) -> tuple[str, ...]:
@@ -347,9 +353,8 @@ def _curve_design(raw: Mapping[str, Any], name: str, profile: Profile, src: str 
                   curve_resample=resample, **common)
 
 
-def _surface_design(raw: Mapping[str, Any], name: str, profile: Profile, base: Path, src: str | None,
-                    common: dict[str, Any], force: bool = False) -> Design:
-    """A surface design: the flat grid, the alignment method and the target surface."""
+def _surface_parts(raw: Mapping[str, Any], base: Path, src: str | None, force: bool = False) -> tuple[Any, str, float, Any]:
+    """A surface design's flat grid, alignment method, regularization and target surface."""
     from .target import METHODS, FlatGrid
 
     tgt, al = raw["target"], raw.get("alignment", {})
@@ -375,8 +380,7 @@ def _surface_design(raw: Mapping[str, Any], name: str, profile: Profile, base: P
     for k in ("bars", "bar_length", "scale", "resample"):
         if k in al:
             raise _err("applies to curve designs only", f"alignment.{k}", src)
-    target = _surface_target(tgt, (W, H), base, src, force)
-    return Design(name, "surface", profile, target, method, grid=grid, regularization=reg, **common)
+    return grid, method, reg, _surface_target(tgt, (W, H), base, src, force)
 
 
 def _surface_target(tgt: Mapping[str, Any], size: tuple[float, float], base: Path, src: str | None,

@@ -163,8 +163,6 @@ class SurfaceTarget:
 
     @classmethod
     def from_mesh(cls, mesh, name: str = "mesh", key: str = "target.mesh") -> "SurfaceTarget":
-        from scipy.interpolate import CloughTocher2DInterpolator
-
         v = np.asarray(mesh.vertices, float)
         f = np.asarray(mesh.faces)
         _check_manifold(f, name, key)
@@ -194,6 +192,8 @@ class SurfaceTarget:
                 f"mesh {name}: not a height field over its mean plane ({bad} of {len(f)} faces face sideways or down); "
                 "give a surface patch that can be seen whole from one side", key=key)
         _check_height_field(local, f, name, key)
+        from scipy.interpolate import CloughTocher2DInterpolator  # after the checks: scipy is slow to import
+
         interp = CloughTocher2DInterpolator(local[:, :2], local[:, 2])
         frame = np.eye(4)
         frame[:3, :3] = rot

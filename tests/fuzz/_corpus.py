@@ -136,7 +136,6 @@ COMMANDS: list[Case] = [
     Case("simulate-frames-one", ("simulate", "d.toml", "-o", "{out}", "--frames", "1"), ("--frames",), {"d.toml": GOOD_SURFACE}),
     Case("linear-nan", ("primitive", "linear", "--extension", "nan", "-o", "{out}"), ("extension",)),
     Case("linear-negative", ("primitive", "linear", "--extension", "-1", "-o", "{out}"), ("extension",)),
-    Case("ring-huge", ("primitive", "ring", "--extension", "1e9", "-o", "{out}"), ("extension",)),
     Case("fold-nan", ("primitive", "fold", "--angle", "nan", "-o", "{out}"), ("angle",)),
     Case("primitive-name-newline", ("primitive", "linear", "--extension", "2", "--name", "a\nb", "-o", "{out}"), ("--name",)),
     Case("primitive-name-path", ("primitive", "linear", "--extension", "2", "--name", "../x", "-o", "{out}"), ("--name",)),

@@ -307,7 +307,9 @@ def _run(argv: Sequence[str] | None) -> int:
         return 130
     try:
         _preflight(args)
-        if args.command in ("primitive", "coupon"):
+        if args.command in ("primitive", "coupon", "build", "simulate"):
+            # lock the folder and create the staging folder first: a second job or an unwritable place
+            # is refused before any design is loaded
             with output_job(args.output, _inputs(args)):
                 return int(args.func(args) or 0)
         return int(args.func(args) or 0)

@@ -181,20 +181,24 @@ def swappable(target: Path) -> bool:
     return True
 
 
-def commit(staging: Path, target: Path, protect: Iterable["str | os.PathLike[str]"] = ()) -> list[Path]:
+def commit(staging: Path, target: Path, protect: Iterable["str | os.PathLike[str]"] = (),
+           record: "list[Path] | None" = None) -> list[Path]:
     """Make the files in ``staging`` the new content of ``target`` (keeping its other entries); returns
-    the committed paths.  Refuses, before changing anything, to replace any ``protect``-ed input file."""
+    the committed paths, and puts them into ``record`` before any held signal is delivered.  Refuses,
+    before changing anything, to replace any ``protect``-ed input file."""
     files = sorted(p for p in staging.iterdir() if p.is_file())
     protected = {os.path.realpath(p) for p in protect}
     for f in files:
         if os.path.realpath(target / f.name) in protected:
             raise ExportError(f"refusing to overwrite input file {target / f.name}; choose another output folder")
     committed = [target / f.name for f in files]
+    record = record if record is not None else []
     if not swappable(target):
         target.mkdir(parents=True, exist_ok=True)
         with signals_deferred():
             for f in files:
                 os.replace(f, target / f.name)
+            record[:] = committed
         return committed
     with signals_deferred():
         if not target.exists():
@@ -206,6 +210,7 @@ def commit(staging: Path, target: Path, protect: Iterable["str | os.PathLike[str
                 staging = moved
             os.chmod(staging, 0o777 & ~_umask())
             os.rename(staging, target)
+            record[:] = committed
             return committed
         keep = {f.name for f in files}
         for e in os.scandir(target):
@@ -213,6 +218,7 @@ def commit(staging: Path, target: Path, protect: Iterable["str | os.PathLike[str
                 _link(Path(e.path), staging / e.name)
         shutil.copystat(target, staging, follow_symlinks=False)
         _exchange(staging, target)
+        record[:] = committed
     shutil.rmtree(staging, ignore_errors=True)  # the old set, now under the staging name
     return committed
 

@@ -77,8 +77,7 @@ def output_job(target: "str | os.PathLike[str]", protect: Iterable["str | os.Pat
         _ACTIVE[tgt] = outs
         try:
             yield outs
-            outs.committed = commit(staging, tgt, outs.protect)
-            _COMMITTED[:] = outs.committed
+            outs.committed = commit(staging, tgt, outs.protect, record=_COMMITTED)
         finally:
             _ACTIVE.pop(tgt, None)
             shutil.rmtree(staging, ignore_errors=True)
