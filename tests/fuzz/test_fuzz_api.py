@@ -27,7 +27,7 @@ def test_load_design_refuses_non_designs(arg):
 
 
 def test_solve_layout_none_is_a_design_error():
-    from evocad.layout import solve_layout
+    from evocad import solve_layout
 
     with pytest.raises(DesignError, match="design file path or a dict, got NoneType"):
         solve_layout(None)

@@ -113,3 +113,38 @@ def test_a_second_lock_on_the_same_folder_is_refused_across_processes(tmp_path):
         holder.communicate("\n", timeout=30)
     with FolderLock(target):  # released with its holder
         pass
+
+
+def test_swap_is_one_rename_not_one_per_file(tmp_path, monkeypatch):
+    """An existing folder gets the new set by a single exchange: no per-file rename a crash could split."""
+    import evocad.app.folder as folder
+
+    target = tmp_path / "out"
+    target.mkdir()
+    for n in ("a.step", "a.3mf", "a.json"):
+        (target / n).write_text("old")
+    s = _stage(target, {"a.step": "new", "a.3mf": "new", "a.json": "new"})
+    calls = []
+    real = folder._exchange
+    monkeypatch.setattr(folder.os, "replace", lambda *a: (_ for _ in ()).throw(AssertionError("per-file replace")))
+    monkeypatch.setattr(folder, "_exchange", lambda a, b: (calls.append((a, b)), real(a, b)))
+    commit(s, target)
+    assert len(calls) == 1 and {p.read_text() for p in target.iterdir()} == {"new"}
+
+
+def test_failed_swap_leaves_the_old_set_whole(tmp_path, monkeypatch):
+    import evocad.app.folder as folder
+
+    target = tmp_path / "out"
+    target.mkdir()
+    (target / "a.step").write_text("old")
+    (target / "a.json").write_text("old")
+    s = _stage(target, {"a.step": "new", "a.json": "new"})
+
+    def boom(a, b):
+        raise ExportError("disk gone")
+
+    monkeypatch.setattr(folder, "_exchange", boom)
+    with pytest.raises(ExportError, match="disk gone"):
+        commit(s, target)
+    assert {p.read_text() for p in target.iterdir()} == {"old"}

@@ -137,3 +137,21 @@ def test_old_output_is_kept_when_a_build_is_refused(tmp_path):
     before = snapshot(tmp_path)
     _one_line(run_cli(["build", "d.toml", "-o", "out"], cwd=tmp_path))
     assert snapshot(tmp_path) == before
+
+
+def test_item2_failed_simulation_after_the_build_writes_nothing(tmp_path, monkeypatch, capsys):
+    """build --simulate is one job: a simulation that fails after the B-rep files were staged leaves the
+    output folder absent and exits 2 (before: the six build files were already committed)."""
+    import evocad.simulation
+    from evocad.app.cli import main
+    from evocad.errors import ParameterError
+
+    def broken(*_a, **_k):
+        raise ParameterError("frames", 5, "a simulation that converges")
+
+    monkeypatch.setattr(evocad.simulation, "simulate", broken)
+    (tmp_path / "d.toml").write_text('name = "s"\n[target]\nsurface = "x"\n[grid]\nsize = [20.0, 20.0]\ncells = [2, 2]\n')
+    assert main(["build", str(tmp_path / "d.toml"), "--simulate", "-o", str(tmp_path / "out"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "frames=5" in err[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d.toml"]

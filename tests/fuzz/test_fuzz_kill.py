@@ -123,7 +123,7 @@ def test_signal_during_startup_is_one_line(tmp_path, sig):
     (tmp_path / "d.toml").write_text(DESIGN.format(amp="2"))
     proc = subprocess.Popen([sys.executable, "-m", "evocad", "build", "d.toml", "-o", "out"], cwd=tmp_path,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=cli_env())
-    time.sleep(0.25)  # inside the imports
+    time.sleep(0.6)  # inside the imports of the command
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=120)
     text = err.decode().strip()
