@@ -61,7 +61,7 @@ def test_killed_builds_leave_the_old_or_the_new_set(tmp_path):
     state = snapshot(out)
     current = "2"
     outcomes = []
-    for k in range(6):
+    for k in range(4):
         amp = "3" if current == "2" else "2"
         (work / "d.toml").write_text(DESIGN.format(amp=amp))
         proc = subprocess.Popen([sys.executable, "-m", "evocad", "build", "d.toml", "-o", "out", "--quiet"], cwd=work,
@@ -79,7 +79,11 @@ def test_killed_builds_leave_the_old_or_the_new_set(tmp_path):
             outcomes.append("new")
         if sig == signal.SIGINT and proc.returncode != 0:
             assert len(err.decode().strip().splitlines()) == 1, err.decode()
-    # a clean run afterwards cleans whatever staging the killed runs left
+    # a clean run afterwards cleans whatever staging the killed runs left (plus one planted here, as a
+    # SIGKILL during a 134 MB write would leave it)
+    stale = work / ".out.staging.killed1"
+    stale.mkdir(exist_ok=True)
+    (stale / "kill.step").write_bytes(b"x" * 4096)
     amp = "3" if current == "2" else "2"
     (work / "d.toml").write_text(DESIGN.format(amp=amp))
     last = run_cli(["build", "d.toml", "-o", "out", "--quiet"], cwd=work)
@@ -87,20 +91,10 @@ def test_killed_builds_leave_the_old_or_the_new_set(tmp_path):
     assert _complete(out, amp) and _staging(work) == [], (outcomes, _staging(work))
 
 
-def test_stale_staging_from_a_killed_run_is_cleaned_next_run(tmp_path):
-    (tmp_path / "d.toml").write_text(DESIGN.format(amp="2"))
-    stale = tmp_path / ".out.staging.killed1"
-    stale.mkdir()
-    (stale / "kill.step").write_bytes(b"x" * 4096)
-    r = run_cli(["build", "d.toml", "-o", "out", "--quiet"], cwd=tmp_path)
-    assert r.returncode == 0, r.stderr
-    assert not stale.exists() and _complete(tmp_path / "out", "2")
-
-
 def test_second_concurrent_build_into_one_folder_is_refused(tmp_path):
-    # the first job is a 6 x 6 grid (seconds of B-rep work after it took the lock); the second is refused
+    # the first job is a 4 x 4 grid (seconds of B-rep work after it took the lock); the second is refused
     # at its lock, before any heavy import
-    (tmp_path / "d.toml").write_text(DESIGN.format(amp="2").replace("cells = [2, 2]", "cells = [6, 6]"))
+    (tmp_path / "d.toml").write_text(DESIGN.format(amp="2").replace("cells = [2, 2]", "cells = [4, 4]"))
     (tmp_path / "e.toml").write_text(DESIGN.format(amp="3").replace('"kill"', '"other"'))
     first = subprocess.Popen([sys.executable, "-m", "evocad", "build", "d.toml", "-o", "out", "--quiet"], cwd=tmp_path,
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=cli_env())

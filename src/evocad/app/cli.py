@@ -27,6 +27,22 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
+def _finite(text: str) -> float:
+    """argparse type: a finite number (NaN and infinities are refused before any primitive is built)."""
+    v = float(text)
+    if v != v or v in (float("inf"), float("-inf")):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
+    return v
+
+
+def _positive(text: str) -> float:
+    """argparse type: a finite number > 0 (mm)."""
+    v = _finite(text)
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"must be > 0 mm, got {text!r}")
+    return v
+
+
 def _print_paths(paths: Sequence[Path]) -> None:
     for p in paths:
         print(f"  {p}")
@@ -204,27 +220,27 @@ def build_parser() -> argparse.ArgumentParser:
         q.add_argument("--profile", default=None, help="bundled profile name or .toml path")
         q.add_argument("--name", default=None, help="file name stem")
         if kind in ("linear", "ring"):
-            q.add_argument("--extension", type=float, required=True, help="lengthening on activation (mm)")
+            q.add_argument("--extension", type=_positive, required=True, help="lengthening on activation (mm)")
         if kind == "linear":
-            q.add_argument("--strain", type=float, default=None, help="design strain (default: the profile's limit)")
-            q.add_argument("--max-length", type=float, default=None, help="printed length available (mm)")
+            q.add_argument("--strain", type=_finite, default=None, help="design strain (default: the profile's limit)")
+            q.add_argument("--max-length", type=_positive, default=None, help="printed length available (mm)")
         if kind == "fold":
-            q.add_argument("--angle", type=float, required=True, help="angle between the bars after activation (deg)")
-            q.add_argument("--plane-rotation", type=float, default=0.0, help="fold plane rotation about the bar axis (deg)")
+            q.add_argument("--angle", type=_finite, required=True, help="angle between the bars after activation (deg)")
+            q.add_argument("--plane-rotation", type=_finite, default=0.0, help="fold plane rotation about the bar axis (deg)")
             q.add_argument("--direction", type=int, choices=(1, -1), default=1, help="material order: +1 or -1")
             q.add_argument("--column", choices=("real", "expected"), default="real", help="Table 1 column")
             q.add_argument("--extrapolate", action="store_true", help="allow angles outside the calibrated range")
-            q.add_argument("--bar-length", type=float, default=None, help="bar stubs each side (mm; 0 for none)")
+            q.add_argument("--bar-length", type=_finite, default=None, help="bar stubs each side (mm; 0 for none)")
         q.set_defaults(func=_cmd_primitive)
 
     pc = sub.add_parser("coupon", help="build a calibration coupon")
     pc.add_argument("kind", nargs="?", choices=("hexagon", "strip"), default="hexagon")
     pc.add_argument("-o", "--output", required=True, help="output folder")
     pc.add_argument("--profile", default=None)
-    pc.add_argument("--side", type=float, default=20.0, help="hexagon side (mm)")
-    pc.add_argument("--angle", type=float, default=120.0, help="hexagon joint angle between bars (deg)")
-    pc.add_argument("--distances", type=float, nargs="+", default=None, help="strip: stopper distances (mm)")
-    pc.add_argument("--bar-length", type=float, default=12.0, help="strip: bar length between joints (mm)")
+    pc.add_argument("--side", type=_positive, default=20.0, help="hexagon side (mm)")
+    pc.add_argument("--angle", type=_finite, default=120.0, help="hexagon joint angle between bars (deg)")
+    pc.add_argument("--distances", type=_positive, nargs="+", default=None, help="strip: stopper distances (mm)")
+    pc.add_argument("--bar-length", type=_positive, default=12.0, help="strip: bar length between joints (mm)")
     pc.set_defaults(func=_cmd_coupon)
 
     pr = sub.add_parser("profile", help="inspect material/printer profiles")
