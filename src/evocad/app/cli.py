@@ -29,7 +29,10 @@ class _Parser(argparse.ArgumentParser):
 
 def _finite(text: str) -> float:
     """argparse type: a finite number (NaN and infinities are refused before any primitive is built)."""
-    v = float(text)
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"invalid float value: {text!r}") from None
     if v != v or v in (float("inf"), float("-inf")):
         raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
     return v
@@ -143,21 +146,25 @@ def _cmd_build(args: argparse.Namespace) -> int:
     design = _checked_design(args, simulate=bool(args.simulate), methods=METHODS_ALL if args.method == "all" else ())
     from .build import build_design, compare_methods, format_summary, methods_table
 
-    with output_job(args.output, design.inputs):
+    with output_job(args.output, design.inputs) as job:
         if args.method == "all":
             results = compare_methods(design, args.output, quiet=args.quiet)
             print(methods_table(results))
-            print(f"wrote layouts, reports and the comparison into {args.output}")
+            job.on_commit.append(lambda files: print(f"wrote layouts, reports and the comparison into {args.output}"))
             return 0
         res = build_design(design, args.output, method=args.method, strict=True if args.strict else None, quiet=args.quiet)
+        print(format_summary(res.report))
         if args.simulate:
             from .simulate_job import run_simulation_for
 
             run_simulation_for(res.layout, design, args.output, frames=args.frames, quiet=args.quiet, show=args.show)
-    print(format_summary(res.report))
-    print(f"wrote {len(last_commit())} files into {Path(args.output).resolve()}:")
-    _print_paths(last_commit())
+        job.on_commit.append(_say_written)
     return 0
+
+
+def _say_written(files: list[Path]) -> None:
+    print(f"wrote {len(files)} files into {files[0].parent if files else '?'}:")
+    _print_paths(files)
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:

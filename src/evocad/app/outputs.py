@@ -17,7 +17,7 @@ import json
 import os
 import shutil
 from pathlib import Path
-from typing import Any, Iterable, Iterator, Sequence
+from typing import Any, Callable, Iterable, Iterator, Sequence
 
 from ..errors import ExportError
 from .folder import FolderLock, check_output_path, clean_stale, commit, new_staging
@@ -46,6 +46,7 @@ class StagedOutputs:
         self.staging = staging
         self.committed: list[Path] = []
         self.protect: set[str] = set()
+        self.on_commit: list[Callable[[list[Path]], None]] = []  # run with the committed paths, after commit
 
     def path(self, name: str) -> Path:
         """Where to write output file ``name`` for now (inside the staging folder)."""
@@ -78,6 +79,8 @@ def output_job(target: "str | os.PathLike[str]", protect: Iterable["str | os.Pat
         try:
             yield outs
             outs.committed = commit(staging, tgt, outs.protect, record=_COMMITTED)
+            for fn in outs.on_commit:
+                fn(outs.committed)
         finally:
             _ACTIVE.pop(tgt, None)
             shutil.rmtree(staging, ignore_errors=True)
