@@ -77,8 +77,10 @@ def test_killed_builds_leave_the_old_or_the_new_set(tmp_path):
             assert _complete(out, amp), f"kill {k} ({sig.name}) left a mixed folder: {sorted(now)}; {err.decode()}"
             state, current = now, amp
             outcomes.append("new")
-        if sig == signal.SIGINT and proc.returncode != 0:
-            assert len(err.decode().strip().splitlines()) == 1, err.decode()
+        if sig == signal.SIGINT and proc.returncode not in (0, -signal.SIGINT):
+            # caught by evocad: one line (-SIGINT: the signal came before Python's handler existed or
+            # after it was removed at exit, and the default action ended the process silently)
+            assert proc.returncode == 130 and len(err.decode().strip().splitlines()) == 1, (proc.returncode, err.decode())
     # a clean run afterwards cleans whatever staging the killed runs left (plus one planted here, as a
     # SIGKILL during a 134 MB write would leave it)
     stale = work / ".out.staging.killed1"
