@@ -24,6 +24,9 @@ SRC = Path(importlib.util.find_spec("evocad").submodule_search_locations[0]).par
 #: The file every case's output folder holds before the run: an earlier job's output that must survive.
 OLD_OUTPUT = ("old.report.json", b'{"an": "earlier output"}\n')
 
+#: A bad input must be refused long before this (most take well under a second).
+CASE_TIMEOUT_S = 120.0
+
 FileContent = Union[str, bytes, Callable[[Path], None]]
 
 
@@ -99,7 +102,11 @@ def run_case(case: Case, work: Path) -> Outcome:
     out = prepare(case, work)
     argv = [a.replace("{out}", str(out)).replace("{work}", str(work)) for a in case.argv]
     before = snapshot(work)
-    proc = run_cli(argv, cwd=work)
+    try:
+        proc = run_cli(argv, cwd=work, timeout=CASE_TIMEOUT_S)
+    except subprocess.TimeoutExpired as exc:  # a case that hangs fails alone, not the whole corpus
+        return Outcome(case, work, -9, str(exc.stdout or ""), f"timed out after {CASE_TIMEOUT_S:g} s", before,
+                       snapshot(work))
     return Outcome(case, work, proc.returncode, proc.stdout, proc.stderr, before, snapshot(work))
 
 
