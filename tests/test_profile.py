@@ -203,3 +203,132 @@ def test_summary_is_json_ready(profile):
     s = json.loads(json.dumps(profile.summary()))
     assert s["fold"]["real_angle_range_deg"] == [95.0, 120.0]
     assert len(s["fold"]["table_mm"]) == 7
+
+
+# ---- issue 12 items 6 and 7: strict keys, units, dpi, paths ------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "old,new,key,valid",
+    [
+        ("max_strain = 0.30", "max_strian = 0.30", "linear.max_strian", "max_strain"),
+        ("dpi = 300 ", "dpi = 300\ndpj = 1 ", "printer.dpj", "xy_resolution_mm"),
+        ("format = 1", "format = 1\ncolour = 2", "colour", "description"),
+        ("poisson_ratio = 0.4 ", "poisson_ratio = 0.4\npoison_ratio = 0.4 ", "materials.rigid.poison_ratio",
+         "poisson_ratio"),
+    ],
+)
+def test_unknown_key_is_refused_naming_it_and_the_valid_keys(tmp_path, old, new, key, valid):
+    with pytest.raises(ProfileError, match=rf"{re.escape(key)}: unknown key.*valid keys.*{valid}"):
+        load_profile(_broken(tmp_path, old, new))
+
+
+def test_unknown_key_suggests_the_nearest():
+    from evocad.profile import Profile
+    import tomllib
+
+    raw = tomllib.loads(SRC.read_text())
+    raw["linear"]["max_strian"] = raw["linear"].pop("max_strain")
+    with pytest.raises(ProfileError, match=r"did you mean 'max_strain'"):
+        Profile.from_dict(raw)
+
+
+def test_inch_table_holding_millimetres_is_refused(tmp_path):
+    text = SRC.read_text()
+    rows = "\n".join(f"  [{d * INCH_MM:.4f}, {e}, {r}]," for d, e, r in TABLE1)
+    start, end = text.index("table = [\n  [0.082"), text.index("]\n\n[kinetics]")
+    p = tmp_path / "mm_as_inch.toml"
+    p.write_text(text[:start] + "table = [\n" + rows + "\n" + text[end:])
+    with pytest.raises(ProfileError, match=r"fold\.table.*look like millimetres.*table_units = \"mm\""):
+        load_profile(p)
+    # the same numbers marked as millimetres load, and give the same calibration as the inch table
+    p.write_text(p.read_text().replace('table_units = "inch"', 'table_units = "mm"'))
+    prof = load_profile(p)
+    assert prof.fold_distance_range() == pytest.approx(load_profile().fold_distance_range(), abs=1e-4)
+
+
+@pytest.mark.parametrize("dpi", ["600", "290"])
+def test_dpi_inconsistent_with_resolution_is_refused(tmp_path, dpi):
+    with pytest.raises(ProfileError, match=r"printer\.dpi.*xy_resolution_mm"):
+        load_profile(_broken(tmp_path, "dpi = 300 ", f"dpi = {dpi} "))
+
+
+def test_dpi_within_two_percent_is_accepted(tmp_path):
+    assert load_profile(_broken(tmp_path, "dpi = 300 ", "dpi = 302 ")).printer.dpi == 302
+
+
+def test_non_toml_path_refused_without_reading(tmp_path, monkeypatch):
+    import pathlib
+
+    reads = []
+    real = pathlib.Path.read_text
+    monkeypatch.setattr(pathlib.Path, "read_text", lambda self, *a, **k: reads.append(self) or real(self, *a, **k))
+    with pytest.raises(ProfileError, match=r"end in '\.toml'") as exc:
+        load_profile("/etc/passwd")
+    assert reads == []
+    assert "root" not in str(exc.value)
+    secret = tmp_path / "notes.txt"
+    secret.write_text("password = hunter2\n")
+    with pytest.raises(ProfileError, match=r"end in '\.toml'"):
+        load_profile(secret)
+    assert reads == []
+
+
+def test_errors_never_echo_file_content(tmp_path):
+    passwd = tmp_path / "passwd.toml"
+    lines = ["root:x:0:0:root:/root:/bin/bash", "daemon:x:1:1:daemon:/usr/sbin:/usr/sbin/nologin",
+             "alice:secret-hash:1000:1000::/home/alice:/bin/sh"]
+    passwd.write_text("\n".join(lines) + "\n")
+    with pytest.raises(ProfileError) as exc:
+        load_profile(passwd)
+    msg = str(exc.value)
+    for line in lines:
+        for field in line.split(":"):
+            if len(field) > 3:
+                assert field not in msg.replace(str(tmp_path), ""), (field, msg)
+    binary = tmp_path / "bin.toml"
+    binary.write_bytes(b"\xff\xfe secret-bytes")
+    with pytest.raises(ProfileError) as exc:
+        load_profile(binary)
+    assert "secret" not in str(exc.value).replace(str(tmp_path), "")
+
+
+def test_design_path_not_toml_refused_without_reading(tmp_path):
+    from evocad import DesignError, load_design
+
+    with pytest.raises(DesignError, match=r"end in '\.toml'") as exc:
+        load_design("/etc/passwd")
+    assert "root" not in str(exc.value)
+
+
+# ---- public, vectorized calibration methods ---------------------------------------------------------
+
+
+@pytest.mark.parametrize("column", ["real", "expected"])
+def test_calibration_methods_are_vectorized_and_match_scalars(profile, column):
+    lo, hi = profile.fold_distance_range()
+    g = np.concatenate([np.linspace(lo, hi, 37), [0.3 * lo, 0.9 * lo, 1.1 * hi, 1.5 * hi]])
+    off = profile.fold_offset(g, column)
+    assert isinstance(off, np.ndarray) and off.shape == g.shape
+    assert np.array_equal(off, [profile.fold_offset(float(x), column) for x in g])
+    ang = profile.fold_angle(g, column, extrapolate=True)
+    assert np.allclose(ang, [profile.fold_angle(float(x), column, extrapolate=True) for x in g], atol=0, rtol=1e-15)
+    back = profile.fold_distance(ang, column, extrapolate=True)
+    assert np.allclose(back, g, atol=1e-11, rtol=0)  # the inverse round-trips, inside and beyond the table
+    assert np.allclose(back, [profile.fold_distance(float(a), column, extrapolate=True) for a in ang], atol=1e-14)
+    grid = profile.fold_offset(g.reshape(-1, 1), column)
+    assert grid.shape == (len(g), 1)
+    off_lo, off_hi = profile.fold_offset_limits(column)
+    assert profile.fold_offset(0.5 * lo, column) == off_lo and profile.fold_offset(2 * hi, column) == off_hi
+    assert profile.fold_offset(lo, column) == pytest.approx(off_lo, abs=1e-12)
+    assert profile.fold_offset(hi, column) == pytest.approx(off_hi, abs=1e-12)
+
+
+def test_vectorized_calibration_refuses_out_of_range_elements(profile):
+    lo, hi = profile.fold_distance_range()
+    with pytest.raises(CalibrationRangeError, match="distance_mm"):
+        profile.fold_angle(np.array([lo, 2 * hi]))
+    with pytest.raises(ParameterError, match="angle_deg"):
+        profile.fold_distance(np.array([100.0, 190.0]), extrapolate=True)
+    with pytest.raises(ParameterError, match="distance_mm"):
+        profile.fold_offset(np.array([lo, np.nan]))

@@ -167,6 +167,8 @@ def _load_design(path_or_dict: "str | os.PathLike[str] | Mapping[str, Any]", *, 
     else:
         p = Path(path_or_dict)
         src = str(p)
+        if p.suffix.lower() != ".toml":  # refused before reading: a design is a TOML data file
+            raise DesignError(f"design files are TOML and end in '.toml'; refusing to read {str(p)!r}")
         if not p.is_file():
             raise DesignError(f"design file not found: {p}")
         try:
