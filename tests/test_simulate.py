@@ -9,22 +9,41 @@ from evocad import ParameterError
 from evocad.design import load_design
 from evocad.layout import solve_layout
 from evocad.simulate import simulate
-from evocad.simulate.system import Links, RigidSystem, Shear, Twist, solve_state
+from evocad.simulate.system import Links, RigidSystem, solve_state
+
+
+# each rung carries three points: its bottom and top ends, and an apex off the ladder's plane
+C_APEX = 2.0
+LADDER_LINKS = [("b", "b"), ("t", "t"), ("b", "t"), ("t", "b"), ("q", "q"), ("q", "b"), ("q", "t"), ("b", "q"),
+                ("t", "q")]
 
 
 def _ladder(n, a, d):
+    """Rigid rungs of length d joined by links only, nine per neighbouring pair: the bottom and top chords
+    and both diagonals of their isosceles trapezoid, and the apexes linked to each other and to the
+    neighbour's ends (which makes the pair rigid, also out of plane)."""
     R = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
     t = np.array([[k * a, 0.0, 0.0] for k in range(n)])
     i = np.arange(n - 1)
-    z3 = np.zeros((n - 1, 3))
-    top = np.tile([0.0, d, 0.0], (n - 1, 1))
-    links = Links(np.concatenate([i, i]), np.concatenate([i + 1, i + 1]), np.concatenate([z3, top]),
-                  np.concatenate([z3, top]), np.zeros(2 * (n - 1)), np.ones(2 * (n - 1)))
-    ey = np.tile([0.0, 1.0, 0.0], (n - 1, 1))
-    ez = np.tile([0.0, 0.0, 1.0], (n - 1, 1))
-    shear = Shear(i, i + 1, ey, ey, z3, z3, np.ones(n - 1))
-    twist = Twist(i, i + 1, ez, ez, np.ones(n - 1))
-    return RigidSystem(R, t, links, shear, twist, fixed=np.array([0]))
+    pts = {"b": [0, 0, 0], "t": [0, d, 0], "q": [0, d / 2, C_APEX]}
+    pa = np.concatenate([np.tile(pts[u], (n - 1, 1)) for u, _ in LADDER_LINKS]).astype(float)
+    pb = np.concatenate([np.tile(pts[v], (n - 1, 1)) for _, v in LADDER_LINKS]).astype(float)
+    m = len(LADDER_LINKS) * (n - 1)
+    links = Links(np.tile(i, len(LADDER_LINKS)), np.tile(i + 1, len(LADDER_LINKS)), pa, pb, np.zeros(m), np.ones(m))
+    return RigidSystem(R, t, links, fixed=np.array([0]))
+
+
+def _ladder_rest(n, a, d, e):
+    """Rest lengths from the isosceles trapezoid with parallel sides a (bottom) and a (1 + e) (top) and
+    legs d, drawn symmetric about x = 0 (a fact of the trapezoid, not of the circle the test expects)."""
+    top = a * (1 + e)
+    h = math.sqrt(d * d - (top - a) ** 2 / 4)
+    b_i, t_i = np.array([-a / 2, 0.0, 0.0]), np.array([-top / 2, h, 0.0])
+    b_j, t_j = np.array([a / 2, 0.0, 0.0]), np.array([top / 2, h, 0.0])
+    q_i = (b_i + t_i) / 2 + [0, 0, C_APEX]
+    q_j = (b_j + t_j) / 2 + [0, 0, C_APEX]
+    p_i, p_j = {"b": b_i, "t": t_i, "q": q_i}, {"b": b_j, "t": t_j, "q": q_j}
+    return np.concatenate([np.full(n - 1, np.linalg.norm(p_i[u] - p_j[v])) for u, v in LADDER_LINKS])
 
 
 @pytest.mark.parametrize("e", [0.05, 0.2, 0.6])
@@ -32,7 +51,7 @@ def test_two_row_ladder_bends_to_radius_d_over_e(e):
     n, a, d = 12, 4.0, 3.0
     s = _ladder(n, a, d)
     for f in np.linspace(0, 1, 11)[1:]:
-        s.links.rest = np.concatenate([np.full(n - 1, a), np.full(n - 1, a * (1 + e * f))])
+        s.links.rest = _ladder_rest(n, a, d, e * f)
         info = solve_state(s)
         assert info.converged
     bottom = s.t  # rung origins = bottom row
@@ -45,7 +64,7 @@ def test_two_row_ladder_bends_to_radius_d_over_e(e):
     centre = bottom[0, :2] + lam[0] * up[0, :2]
     radii = np.linalg.norm(bottom[:, :2] - centre, axis=1)
     assert np.allclose(radii, d / e, rtol=1e-9, atol=0), radii / (d / e) - 1
-    assert np.abs(bottom[:, 2]).max() < 1e-12
+    assert np.abs(bottom[:, 2]).max() < 1e-8  # links only: planar to the solver tolerance
 
 
 def test_system_jacobian_matches_finite_differences():
@@ -56,7 +75,7 @@ def test_system_jacobian_matches_finite_differences():
 
     s.R = rodrigues(rng.normal(0, 0.2, (5, 3))) @ s.R
     s.links.rest = np.full(s.links.size, 3.5)
-    J = s.jacobian().toarray()
+    J = s.jacobian_free(np.arange(6 * s.n), 6 * s.n).toarray()
     r0 = s.residual()
     h = 1e-7
     Jn = np.zeros_like(J)

@@ -11,26 +11,30 @@ from __future__ import annotations
 from typing import Any, Callable
 
 
+from .errors import DesignError
 from .model import Assembly, IDENTITY, Part, location_from_matrix
-from .primitives import Bar, CrossNode, FoldJoint, LinearStretch, RingStretch
+from .primitives import Bar, CrossNode, FoldJoint, FoldParams, LinearParams, LinearStretch, RingParams, RingStretch
+from .primitives import params_from_dict
 
 __all__ = ["build_assembly", "joint_primitive", "stretch_primitive"]
 
 
 def joint_primitive(j: Any, profile) -> FoldJoint | None:
     """The :class:`FoldJoint` a layout joint's realized parameters describe (None: rigid connection)."""
-    pr = j.primitive
-    if pr is None:
+    if j.primitive is None:
         return None
-    return FoldJoint(pr["gap_mm"], pr["stopper_diameter_mm"], gaps=pr.get("gaps"), plane_rotation=j.plane_rotation,
-                     direction=j.direction, printed_fold=pr.get("printed_fold_deg", 0.0), bar_length=0.0,
-                     column=pr.get("column", "real"), profile=profile)
+    return FoldJoint.from_params(FoldParams.from_dict(j.primitive), plane_rotation=j.plane_rotation,
+                                 direction=j.direction, bar_length=0.0, profile=profile)
 
 
 def stretch_primitive(pr: dict[str, Any], profile) -> LinearStretch | RingStretch:
-    if pr["kind"] == "linear":
-        return LinearStretch(pr["layers"], pr["rigid_thickness_mm"], pr["diameter_mm"], profile)
-    return RingStretch(pr["radius_mm"], pr["t_expanding_mm"], pr["t_rigid_mm"], pr["height_mm"], profile)
+    """The stretch primitive a layout joint's ``primitive`` dict describes."""
+    params = params_from_dict(pr)
+    if isinstance(params, LinearParams):
+        return LinearStretch.from_params(params, profile)
+    if isinstance(params, RingParams):
+        return RingStretch.from_params(params, profile)
+    raise DesignError(f"a stretch joint holds a linear or ring primitive, not {params.kind!r}")
 
 
 def build_assembly(layout: Any, progress: Callable[[int, int], None] | None = None) -> Assembly:

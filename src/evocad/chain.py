@@ -14,9 +14,9 @@ from typing import Sequence, Union
 import numpy as np
 
 from .errors import ParameterError
-from .model import Assembly, Body, Part, location_from_matrix, location_matrix
+from .model import Assembly, Body, Part, location_from_matrix
 from .primitives import Bar, FoldJoint, LinearStretch, RingStretch
-from .layout.kinematics import rx4 as rot_x, rz4 as rot_z, tx4 as _tx
+from .physics import fold_at, rx4 as rot_x, rz4 as rot_z, tx4 as _tx
 
 __all__ = ["Chain", "element_transform", "rot_x", "rot_z"]
 
@@ -29,19 +29,17 @@ Element = Union[Bar, FoldJoint, LinearStretch, RingStretch]
 
 def joint_fold_at(j: FoldJoint, fraction: float) -> float:
     """Signed fold (deg) of a joint at activation fraction ``fraction``."""
-    return j.printed_fold + (j.stop_fold - j.printed_fold) * fraction
+    return float(fold_at(j.printed_fold, j.stop_fold, fraction))
 
 
 def element_transform(e: Element, fraction: float = 0.0) -> np.ndarray:
     """Start-face frame -> end-face frame of one element at activation ``fraction`` (4x4, mm)."""
     if isinstance(e, FoldJoint):
-        rx = location_matrix(e.placement)
-        t_end = e.end_transform(joint_fold_at(e, fraction))
-        return rx @ t_end @ np.linalg.inv(rx) @ _tx(e.length)
+        return e.transform(joint_fold_at(e, fraction))
     if isinstance(e, Bar):
         return _tx(e.length)
     if isinstance(e, (LinearStretch, RingStretch)):
-        return _tx(e.printed_length + fraction * e.extension)
+        return e.transform(fraction)
     raise ParameterError("element", type(e).__name__, "chains hold Bar, FoldJoint, LinearStretch or RingStretch")
 
 

@@ -23,7 +23,8 @@ import numpy as np
 
 from ..align.curve import CurveAlignment
 from ..profile import Profile
-from .kinematics import fold_and_plane, hinge_rotation, ideal_gap, ideal_offset, tx4 as _tx, vertex_distances
+from ..physics import fold_and_plane, fold_vertex_distance as vertex_distances, hinge_rotation, ideal_gap, ideal_offset
+from ..physics import tx4 as _tx
 from .model import Issue, Joint, Layout, LayoutBody
 from .quantize import Quantizer
 
@@ -150,8 +151,8 @@ def solve_curve(al: CurveAlignment, profile: Profile, *, stretch: str = "auto", 
     gi = ideal_gap(p, req_fold, column) if n > 1 else np.zeros(0)
     oi = ideal_offset(p, np.maximum(gi, 1e-9), column) if n > 1 else np.zeros(0)
     li = (K + 1) * d + K * gi
-    t_act_i = vertex_distances(gi, f.stopper_diameter, oi, d, K, req_fold) if n > 1 else np.zeros(0)
-    t_prt_i = vertex_distances(gi, f.stopper_diameter, oi, d, K, prt_fold) if n > 1 else np.zeros(0)
+    t_act_i = vertex_distances(gi, oi, d, K, req_fold) if n > 1 else np.zeros(0)
+    t_prt_i = vertex_distances(gi, oi, d, K, prt_fold) if n > 1 else np.zeros(0)
 
     # realized joints
     choices = [q.fold(float(req_fold[k]), float(prt_fold[k])) for k in range(n - 1)]
@@ -161,9 +162,9 @@ def solve_curve(al: CurveAlignment, profile: Profile, *, stretch: str = "auto", 
     for k, c in enumerate(choices):
         if c.primitive is not None:
             pr = c.primitive
-            t_act_q[k] = vertex_distances(np.array(pr["gap_mm"]), pr["stopper_diameter_mm"], np.array(pr["offset_mm"]), d, K,
+            t_act_q[k] = vertex_distances(np.array(pr["gap_mm"]), np.array(pr["offset_mm"]), d, K,
                                           np.array(c.fold))
-            t_prt_q[k] = vertex_distances(np.array(pr["gap_mm"]), pr["stopper_diameter_mm"], np.array(pr["offset_mm"]), d, K,
+            t_prt_q[k] = vertex_distances(np.array(pr["gap_mm"]), np.array(pr["offset_mm"]), d, K,
                                           np.array(prt_fold[k]))
             l_q[k] = pr["length_mm"]
 

@@ -23,8 +23,8 @@ import numpy as np
 
 from ..align.grid import SurfaceAlignment
 from ..profile import Profile
-from .kinematics import fold_and_plane, hinge_rotation, ideal_gap, ideal_offset, pose4 as _m4, rx4 as _rx4, rz, rz4 as _rz4
-from .kinematics import tx4 as _tx, vertex_distances
+from ..physics import fold_and_plane, hinge_rotation, ideal_gap, ideal_offset, pose4 as _m4, rx4 as _rx4, rz, rz4 as _rz4
+from ..physics import fold_vertex_distance as vertex_distances, tx4 as _tx
 from .model import Issue, Joint, Layout, LayoutBody
 from .quantize import Quantizer
 
@@ -125,8 +125,8 @@ def solve_grid(al: SurfaceAlignment, profile: Profile, *, node_arm: float | None
         dist, u, fa, pa, fb, pb = solve_vertices(t_a, t_b)
         ga, gb = ideal_gap(p, fa, column), ideal_gap(p, fb, column)
         oa, ob = ideal_offset(p, np.maximum(ga, 1e-9), column), ideal_offset(p, np.maximum(gb, 1e-9), column)
-        na = vertex_distances(ga, f.stopper_diameter, oa, d, K, fa)
-        nb_ = vertex_distances(gb, f.stopper_diameter, ob, d, K, fb)
+        na = vertex_distances(ga, oa, d, K, fa)
+        nb_ = vertex_distances(gb, ob, d, K, fb)
         change = max(np.abs(na - t_a).max(), np.abs(nb_ - t_b).max())
         t_a, t_b = na, nb_
         if change < 1e-13:
@@ -156,7 +156,7 @@ def solve_grid(al: SurfaceAlignment, profile: Profile, *, node_arm: float | None
             if c.primitive is None:
                 continue
             pr = c.primitive
-            out[k] = vertex_distances(np.array(pr["gap_mm"]), pr["stopper_diameter_mm"], np.array(pr["offset_mm"]), d, K,
+            out[k] = vertex_distances(np.array(pr["gap_mm"]), np.array(pr["offset_mm"]), d, K,
                                       np.array(fold[k]))
             length[k] = pr["length_mm"]
         return out, length

@@ -27,9 +27,10 @@ from typing import Any, Literal
 
 import numpy as np
 
-from ..errors import DesignError
+from ..errors import DesignError, EvocadError
+from ..physics import JointSet, effective_plane, joint_steps, tree_plan, walk
+from ..primitives.params import PrimitiveParams, params_from_dict
 from ..profile import Profile, load_profile
-from .kinematics import joint_transforms, rx4 as _rx4, tx4 as _tx, vertex_distances
 
 __all__ = ["LayoutBody", "Joint", "Issue", "Layout", "FORMAT", "VERSION"]
 
@@ -113,51 +114,43 @@ class Joint:
     calibrated: bool = True
     meta: dict[str, Any] = field(default_factory=dict)
 
-    # ---- kinematics --------------------------------------------------------------------------------
+    @property
+    def params(self) -> "PrimitiveParams | None":
+        """The realized primitive's typed parameters (None: none, or a rigid connection)."""
+        return None if self.primitive is None else params_from_dict(self.primitive)
+
+    # ---- kinematics (all of it in :mod:`evocad.physics`) ---------------------------------------------
+
+    def kinematic_row(self, which: Literal["realized", "ideal"] = "realized") -> dict[str, Any]:
+        """This joint's parameters for :class:`evocad.physics.JointSet` (a fold replaced by a rigid
+        connection, and a ``fixed`` joint, are ``fixed``)."""
+        if self.kind == "stretch":
+            if which == "realized":
+                return {"kind": "stretch", "length": self.printed_length, "extension": self.extension_realized}
+            return {"kind": "stretch", "length": self.ideal_length, "extension": self.extension_required}
+        if self.kind != "fold":
+            return {"kind": "fixed"}
+        if which == "realized":
+            if self.primitive is None:  # replaced by a rigid connection
+                return {"kind": "fixed"}
+            gap, off, fold = self.primitive["gap_mm"], self.primitive["offset_mm"], self.fold_realized
+        else:
+            gap, off, fold = self.ideal["gap_mm"], self.ideal["offset_mm"], self.fold_required
+        return {"kind": "fold", "gap": gap, "offset": off, "psi": self.psi_eff, "fold_printed": self.fold_printed,
+                "fold_final": fold}
 
     def transform(self, fraction: float, profile: Profile, which: Literal["realized", "ideal"] = "realized") -> np.ndarray:
         """``X(f)``: anchor_a frame -> anchor_b frame at activation fraction ``f`` (4x4)."""
-        if self.kind == "fixed":
-            return np.eye(4)
-        if self.kind == "stretch":
-            ext = self.extension_realized if which == "realized" else self.extension_required
-            length = self.printed_length if which == "realized" else self.ideal_length
-            return _tx(length + fraction * ext)
-        if which == "realized":
-            if self.primitive is None:  # replaced by a rigid connection
-                return np.eye(4)
-            gap, dia, off = self.primitive["gap_mm"], self.primitive["stopper_diameter_mm"], self.primitive["offset_mm"]
-            fold = self.fold_realized
-        else:
-            gap, dia, off = self.ideal["gap_mm"], self.ideal["diameter_mm"], self.ideal["offset_mm"]
-            fold = self.fold_required
-        f = profile.fold
-        u = self.fold_printed + fraction * (fold - self.fold_printed)
-        t = joint_transforms(np.array(gap), np.array(dia), np.array(off), f.stopper_thickness, f.gaps, np.array(u))
-        length = (f.gaps + 1) * f.stopper_thickness + f.gaps * gap
-        psi = self.psi_eff
-        return _rx4(-psi) @ t @ _rx4(psi) @ _tx(length)
+        return joint_set([self], profile, which).transforms(fraction)[0]
 
     @property
     def psi_eff(self) -> float:
-        return (self.plane_rotation + (180.0 if self.direction < 0 else 0.0)) % 360.0
+        return float(effective_plane(self.plane_rotation, self.direction))
 
     def vertex_distance(self, profile: Profile, which: Literal["realized", "ideal"] = "realized",
                         fraction: float = 1.0) -> float:
         """Flange face to virtual vertex (mm) at activation ``fraction`` (fold joints; 0 otherwise)."""
-        if self.kind != "fold":
-            return 0.0
-        if which == "realized":
-            if self.primitive is None:
-                return 0.0
-            gap, dia, off, fold = (self.primitive["gap_mm"], self.primitive["stopper_diameter_mm"],
-                                   self.primitive["offset_mm"], self.fold_realized)
-        else:
-            gap, dia, off, fold = self.ideal["gap_mm"], self.ideal["diameter_mm"], self.ideal["offset_mm"], self.fold_required
-        f = profile.fold
-        u = self.fold_printed + fraction * (fold - self.fold_printed)
-        return float(vertex_distances(np.array(gap), np.array(dia), np.array(off), f.stopper_thickness, f.gaps,
-                                      np.array(u)))
+        return float(joint_set([self], profile, which).vertex_distances(fraction)[0])
 
     # ---- JSON --------------------------------------------------------------------------------------
 
@@ -296,32 +289,28 @@ class Layout:
         rb = self.body(root)
         if root_pose is None:
             root_pose = rb.flat if fraction == 0.0 else rb.target
-        poses = {root: np.asarray(root_pose, float)}
-        joints = {j.id: j for j in self.joints}
-        seq = list(order or self.meta.get("tree") or [])
-        in_seq = set(seq)
-        seq += [j.id for j in self.joints if j.id not in in_seq]
-        pending = [joints[k] for k in seq]
-        progress = True
-        while pending and progress:
-            progress = False
-            rest = []
-            for j in pending:
-                ideal = which == "ideal"
-                anchor_a = j.anchor_a_ideal if (ideal and j.anchor_a_ideal is not None) else j.anchor_a
-                anchor_b = j.anchor_b_ideal if (ideal and j.anchor_b_ideal is not None) else j.anchor_b
-                if j.a in poses and j.b not in poses:
-                    x = j.transform(fraction, self.profile, which)
-                    poses[j.b] = poses[j.a] @ anchor_a @ x @ np.linalg.inv(anchor_b)
-                    progress = True
-                elif j.b in poses and j.a not in poses:
-                    x = j.transform(fraction, self.profile, which)
-                    poses[j.a] = poses[j.b] @ anchor_b @ np.linalg.inv(x) @ np.linalg.inv(anchor_a)
-                    progress = True
-                elif j.a not in poses and j.b not in poses:
-                    rest.append(j)
-            pending = rest
-        return poses
+        ideal = which == "ideal"
+        plan = self.tree_plan(root, order)
+        anchor_a = np.array([j.anchor_a_ideal if (ideal and j.anchor_a_ideal is not None) else j.anchor_a
+                             for j in self.joints]).reshape(-1, 4, 4)
+        anchor_b = np.array([j.anchor_b_ideal if (ideal and j.anchor_b_ideal is not None) else j.anchor_b
+                             for j in self.joints]).reshape(-1, 4, 4)
+        x = self.joint_set(which).transforms(fraction)
+        poses = walk(plan, joint_steps(anchor_a, anchor_b, x), np.asarray(root_pose, float))
+        return {self.bodies[i].id: poses[i] for i in plan.placed}
+
+    def joint_set(self, which: Literal["realized", "ideal"] = "realized") -> JointSet:
+        """Every joint's kinematic parameters as arrays (for vectorized ``X(f)``)."""
+        return joint_set(self.joints, self.profile, which)
+
+    def tree_plan(self, root: str | None = None, order: list[str] | None = None):
+        """The forward-kinematics traversal (:func:`evocad.physics.tree_plan`) from ``root`` (default
+        ``meta['root']``) in ``order`` (joint ids; default ``meta['tree']``)."""
+        root = root or self.meta.get("root") or self.bodies[0].id
+        jidx = {j.id: k for k, j in enumerate(self.joints)}
+        seq = [jidx[k] for k in (order or self.meta.get("tree") or [])]
+        return tree_plan([self._index[j.a] for j in self.joints], [self._index[j.b] for j in self.joints],
+                         self._index[root], len(self.bodies), seq)
 
     def points(self, poses: dict[str, np.ndarray], which: Literal["realized", "ideal"] = "realized") -> np.ndarray:
         """The layout's measured points (grid: node centres; curve: vertices) from body poses."""
@@ -371,10 +360,7 @@ class Layout:
             raise DesignError(f"not an evocad layout (format must be {FORMAT!r})")
         if d.get("version") != VERSION:
             raise DesignError(f"unsupported layout version {d.get('version')!r}; this evocad reads version {VERSION}")
-        try:
-            prof = load_profile(profile if profile is not None else (d["profile"].get("source") or d["profile"]["name"]))
-        except Exception:
-            prof = load_profile(d["profile"]["name"])
+        prof = _layout_profile(d, profile)
         try:
             return cls(
                 name=d["name"], kind=d["kind"], method=d["method"], profile=prof,
@@ -387,6 +373,36 @@ class Layout:
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise DesignError(f"malformed layout JSON: {type(exc).__name__}: {exc}") from None
+
+
+def joint_set(joints: "list[Joint]", profile: Profile, which: Literal["realized", "ideal"] = "realized") -> JointSet:
+    """The kinematic parameters of ``joints`` (:class:`evocad.physics.JointSet`)."""
+    f = profile.fold
+    return JointSet.from_rows([j.kinematic_row(which) for j in joints], f.stopper_thickness, f.gaps)
+
+
+def _layout_profile(d: dict[str, Any], profile: "Profile | str | None") -> Profile:
+    """The profile a layout names (its source file, else its bundled name), or the one passed in.
+
+    A profile that fails to load is an error naming it; nothing silently stands in for it.
+    """
+    if profile is not None:
+        return load_profile(profile)
+    ref = d.get("profile")
+    if not isinstance(ref, dict) or not isinstance(ref.get("name"), str):
+        raise DesignError("malformed layout JSON: 'profile' must be a table with a 'name'")
+    name, source = ref["name"], ref.get("source")
+    if source:
+        try:
+            return load_profile(source)
+        except EvocadError as exc:
+            raise DesignError(
+                f"layout profile {name!r} from {source!r} fails to load ({exc}); pass profile= to read the "
+                "layout with another profile") from None
+    try:
+        return load_profile(name)
+    except EvocadError as exc:
+        raise DesignError(f"layout profile {name!r} fails to load ({exc}); pass profile= to choose one") from None
 
 
 def _json_default(o: Any) -> Any:

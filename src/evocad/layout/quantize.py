@@ -8,7 +8,8 @@ from typing import Any
 
 
 from ..errors import EvocadError, ParameterError
-from ..primitives import FoldJoint, LinearStretch, RingStretch
+from ..physics import fold_length
+from ..primitives import FoldJoint, FoldParams, LinearStretch, RingStretch
 from ..primitives.fold import MAX_FOLD_DEG
 from ..profile import Profile
 
@@ -17,7 +18,7 @@ __all__ = ["Quantizer", "StretchChoice", "FoldChoice"]
 
 @dataclass(frozen=True)
 class FoldChoice:
-    primitive: dict[str, Any] | None  # None: a rigid connection (fold too small to print)
+    primitive: dict[str, Any] | None  # FoldParams.to_dict(); None: a rigid connection (fold too small to print)
     fold: float  # realized fold (deg)
     calibrated: bool
     problem: str | None = None
@@ -25,7 +26,7 @@ class FoldChoice:
 
 @dataclass(frozen=True)
 class StretchChoice:
-    primitive: dict[str, Any] | None
+    primitive: dict[str, Any] | None  # LinearParams / RingParams .to_dict()
     extension: float  # realized (mm)
     printed_length: float  # mm along the bar
     problem: str | None = None
@@ -79,13 +80,11 @@ class Quantizer:
         off = p.fold_offset(gap, self.column)  # type: ignore[arg-type]
         stop = math.degrees(p.fold.gaps * gap / (dia / 2 - off))
         calibrated = p.is_calibrated_distance(gap)
-        prim = {
-            "kind": "fold", "gap_mm": gap, "stopper_diameter_mm": dia, "offset_mm": off, "gaps": p.fold.gaps,
-            "stop_fold_deg": stop, "stop_angle_deg": 180.0 - stop, "calibrated": calibrated, "column": self.column,
-            "length_mm": (p.fold.gaps + 1) * p.fold.stopper_thickness + p.fold.gaps * gap,
-            "printed_fold_deg": printed,
-        }
-        return FoldChoice(prim, stop, calibrated, problem)
+        prim = FoldParams(gap_mm=gap, stopper_diameter_mm=dia, offset_mm=off, gaps=p.fold.gaps, stop_fold_deg=stop,
+                          calibrated=calibrated, column=self.column,
+                          length_mm=float(fold_length(gap, p.fold.stopper_thickness, p.fold.gaps)),
+                          printed_fold_deg=printed)
+        return FoldChoice(prim.to_dict(), stop, calibrated, problem)
 
     # ---- stretch ---------------------------------------------------------------------------------------
 
@@ -149,11 +148,8 @@ class Quantizer:
 
 
 def _linear_dict(s: LinearStretch) -> dict[str, Any]:
-    return {"kind": "linear", "layers": s.layers, "rigid_thickness_mm": s.rigid_thickness, "diameter_mm": s.diameter,
-            "printed_length_mm": s.printed_length, "extension_mm": s.extension, "strain": s.strain}
+    return s.to_params().to_dict()
 
 
 def _ring_dict(r: RingStretch) -> dict[str, Any]:
-    return {"kind": "ring", "radius_mm": r.radius, "t_expanding_mm": r.t_expanding, "t_rigid_mm": r.t_rigid,
-            "height_mm": r.height, "printed_length_mm": r.printed_length, "extension_mm": r.extension,
-            "opening_ratio": r.opening_ratio}
+    return r.to_params().to_dict()

@@ -36,29 +36,18 @@ from typing import Any, Literal
 import numpy as np
 from build123d import Location, Plane, Solid
 
+from .. import physics
 from ..errors import CalibrationRangeError, ParameterError
 from ..geometry import check_solid, revolve_face_y, x_box, x_cylinder
 from ..model import IDENTITY, Body, location_from_matrix
 from ..profile import Profile
 from ._base import Primitive, integer, positive, printable, resolve_profile
+from .params import FoldParams
 
-__all__ = ["FoldJoint", "JointKinematics"]
+__all__ = ["FoldJoint", "JointKinematics", "FoldParams"]
 
 MAX_FOLD_DEG = 170.0  # beyond this the bars of a stand-alone joint would meet
 DIAMETER_WEIGHT_DEG_PER_MM = 1.0  # for_angle: 1 mm of stopper diameter away from the calibrated one costs 1 deg
-
-
-def _rot_y_neg(theta: float) -> np.ndarray:
-    """Rotation about -Y by theta: +X turns toward +Z."""
-    c, s = math.cos(theta), math.sin(theta)
-    return np.array([[c, 0.0, -s], [0.0, 1.0, 0.0], [s, 0.0, c]])
-
-
-def _arc_offsets(g: float, theta: float) -> tuple[float, float]:
-    """(rho sin theta, rho (1 - cos theta)) for rho = g / theta, stable as theta -> 0."""
-    if abs(theta) < 1e-6:
-        return g * (1 - theta**2 / 6), g * theta / 2
-    return g * math.sin(theta) / theta, g * (1 - math.cos(theta)) / theta
 
 
 @dataclass(frozen=True)
@@ -66,8 +55,7 @@ class JointKinematics:
     """Exact kinematics of a straight-printed arc-hinge joint (prototype frame, mm and degrees).
 
     ``gap`` g, stopper ``diameter`` D, calibrated bending-line ``offset`` delta, stopper ``thickness`` d,
-    ``gaps`` K.  Used by :class:`FoldJoint` and, with continuous (unquantized) parameters, by the layout's
-    ideal joints.
+    ``gaps`` K.  A scalar view of :mod:`evocad.physics.joints`, which holds the one implementation.
     """
 
     gap: float
@@ -78,7 +66,7 @@ class JointKinematics:
 
     @property
     def length(self) -> float:
-        return (self.gaps + 1) * self.thickness + self.gaps * self.gap
+        return float(physics.fold_length(self.gap, self.thickness, self.gaps))
 
     @property
     def contact_radius(self) -> float:
@@ -92,32 +80,19 @@ class JointKinematics:
     def gap_start(self, j: int) -> float:
         return self.thickness + j * (self.gap + self.thickness)
 
-    def segment_transforms(self, fold_deg: float) -> list[np.ndarray]:
-        theta = math.radians(fold_deg) / self.gaps
-        out = [np.eye(4)]
-        zb = self.offset
-        rot = _rot_y_neg(theta)
-        ax, az = _arc_offsets(self.gap, theta)
-        for j in range(self.gaps):
-            s = self.gap_start(j)
-            # T = Trans(s, 0, zb) . Arc(g, theta) . Trans(-(s + g), 0, -zb)
-            t = np.eye(4)
-            t[:3, :3] = rot
-            t[:3, 3] = np.array([s, 0.0, zb]) + rot @ np.array([-(s + self.gap), 0.0, -zb]) + np.array([ax, 0.0, az])
-            out.append(out[-1] @ t)
-        return out
+    def segment_transforms(self, fold_deg: float) -> np.ndarray:
+        """(K + 1, 4, 4) transforms of the rigid segments at a signed fold (deg)."""
+        return physics.fold_segment_transforms(self.gap, self.offset, self.thickness, self.gaps, fold_deg)
 
     def end_transform(self, fold_deg: float) -> np.ndarray:
-        return self.segment_transforms(fold_deg)[-1]
+        return physics.fold_end_transform(self.gap, self.offset, self.thickness, self.gaps, fold_deg)
 
     def vertex_distance(self, fold_deg: float) -> float:
-        if abs(fold_deg) < 1e-9:
-            return self.length / 2
-        t = self.end_transform(fold_deg)
-        p = t[:3, :3] @ np.array([self.length, 0.0, 0.0]) + t[:3, 3]
-        phi = math.radians(fold_deg)
-        s = -p[2] / math.sin(phi)
-        return float(p[0] + s * math.cos(phi))
+        return float(physics.fold_vertex_distance(self.gap, self.offset, self.thickness, self.gaps, fold_deg))
+
+    def transform(self, fold_deg: float, psi_deg: float) -> np.ndarray:
+        """Start face -> far face of the joint turned by ``psi_deg`` about its axis (4x4)."""
+        return physics.fold_transform(self.gap, self.offset, self.thickness, self.gaps, fold_deg, psi_deg)
 
 
 class FoldJoint(Primitive):
@@ -269,7 +244,7 @@ class FoldJoint(Primitive):
         n_d = np.arange(math.ceil(f.min_stopper_diameter / res - 1e-9), math.floor(f.max_stopper_diameter / res + 1e-9) + 1)
         diam = n_d * res
         # gap candidates: every voxel count that can reach the target for some diameter
-        c_hi = diam.max() / 2 - min(p._offset_at_ends(column)) + 1.0
+        c_hi = diam.max() / 2 - min(p.fold_offset_limits(column)) + 1.0  # type: ignore[arg-type]
         n_g_max = max(2, math.ceil(target * c_hi / f.gaps / res) + 2)
         n_g = np.arange(1, n_g_max + 1)
         gap = n_g * res
@@ -278,7 +253,7 @@ class FoldJoint(Primitive):
             keep = (gap >= lo - 1e-9) & (gap <= hi + 1e-9)
             if keep.any():
                 gap = gap[keep]
-        off = np.array([p.fold_offset(float(g), column) for g in gap])
+        off = np.asarray(p.fold_offset(gap, column), float)  # type: ignore[arg-type]
         c = diam[None, :] / 2 - off[:, None]
         with np.errstate(divide="ignore", invalid="ignore"):
             phi = np.where(c > 0, f.gaps * gap[:, None] / c, np.inf)
@@ -381,8 +356,8 @@ class FoldJoint(Primitive):
     def _gap_start(self, j: int) -> float:
         return self.kinematics.gap_start(j)
 
-    def segment_transforms(self, fold_deg: float) -> list[np.ndarray]:
-        """4x4 transforms (prototype frame, mm) of the K+1 rigid segments at a signed fold (deg)."""
+    def segment_transforms(self, fold_deg: float) -> np.ndarray:
+        """(K+1, 4, 4) transforms (prototype frame, mm) of the K+1 rigid segments at a signed fold (deg)."""
         return self.kinematics.segment_transforms(fold_deg)
 
     def end_transform(self, fold_deg: float) -> np.ndarray:
@@ -399,8 +374,30 @@ class FoldJoint(Primitive):
     # ---- geometry --------------------------------------------------------------------------------------
 
     @property
-    def _psi(self) -> float:
-        return (self.plane_rotation + (180.0 if self.direction < 0 else 0.0)) % 360.0
+    def effective_plane_rotation(self) -> float:
+        """The prototype's rotation about the bar axis (deg in [0, 360)): the plane rotation, plus 180
+        for ``direction = -1``."""
+        return float(physics.effective_plane(self.plane_rotation, self.direction))
+
+    _psi = effective_plane_rotation
+
+    def transform(self, fold_deg: float) -> np.ndarray:
+        """``X``: start face -> far face (joint frame, plane rotation included) at a signed fold (4x4)."""
+        return self.kinematics.transform(fold_deg, self._psi)
+
+    def to_params(self) -> "FoldParams":
+        """The joint's printable parameters (what a layout's JSON stores)."""
+        return FoldParams(gap_mm=self.gap, stopper_diameter_mm=self.stopper_diameter, offset_mm=self.offset,
+                          gaps=self.gaps, stop_fold_deg=self.stop_fold, calibrated=self.calibrated, column=self.column,
+                          length_mm=self.length, printed_fold_deg=self.printed_fold)
+
+    @classmethod
+    def from_params(cls, params: "FoldParams", *, plane_rotation: float = 0.0, direction: int = 1,
+                    bar_length: float | None = 0.0, profile: "Profile | str | None" = None) -> "FoldJoint":
+        """The joint those parameters describe (plane rotation and direction are the layout joint's)."""
+        return cls(params.gap_mm, params.stopper_diameter_mm, gaps=params.gaps, plane_rotation=plane_rotation,
+                   direction=direction, printed_fold=params.printed_fold_deg, bar_length=bar_length,
+                   column=params.column, profile=profile)
 
     @property
     def placement(self) -> Location:

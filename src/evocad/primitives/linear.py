@@ -11,11 +11,15 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+
 from ..errors import ParameterError, StretchLimitError
+from ..physics import stretch_transform
 from ..geometry import check_solid, x_cylinder
 from ..model import Body
 from ..profile import Profile
 from ._base import Primitive, integer, positive, printable, resolve_profile
+from .params import LinearParams
 from build123d import Location
 
 __all__ = ["LinearStretch"]
@@ -147,6 +151,19 @@ class LinearStretch(Primitive):
             x += p.layer_dry
         bodies.append(Body(f"disk_{self.layers}", "rigid", disk, Location((x, 0.0, 0.0))))
         return bodies
+
+    def to_params(self) -> LinearParams:
+        """The stack's printable parameters (what a layout's JSON stores)."""
+        return LinearParams(self.layers, self.rigid_thickness, self.diameter, self.printed_length, self.extension,
+                            self.strain)
+
+    @classmethod
+    def from_params(cls, params: LinearParams, profile: "Profile | str | None" = None) -> "LinearStretch":
+        return cls(params.layers, params.rigid_thickness_mm, params.diameter_mm, profile)
+
+    def transform(self, fraction: float = 0.0) -> np.ndarray:
+        """Start face -> end face at activation ``fraction`` (4x4, mm; :mod:`evocad.physics`)."""
+        return stretch_transform(self.printed_length, self.extension, fraction)
 
     def describe(self) -> dict[str, Any]:
         return {

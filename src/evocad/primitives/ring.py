@@ -27,8 +27,10 @@ import numpy as np
 from ..errors import ParameterError, RingCannotOpenError
 from ..geometry import check_solid, cut, fuse, x_cylinder, z_cylinder
 from ..model import Body
+from ..physics import stretch_transform
 from ..profile import Profile
 from ._base import Primitive, positive, printable, resolve_profile
+from .params import RingParams
 
 __all__ = ["RingStretch"]
 
@@ -198,6 +200,19 @@ class RingStretch(Primitive):
         rigid = check_solid(fuse([rigid_ring, tab_a, tab_b]), "ring rigid layer")
         expanding = check_solid(annulus(r_in, r_mid), "ring expanding layer")
         return [Body("ring_rigid", "rigid", rigid), Body("ring_expanding", "expanding", expanding)]
+
+    def to_params(self) -> RingParams:
+        """The ring's printable parameters (what a layout's JSON stores)."""
+        return RingParams(self.radius, self.t_expanding, self.t_rigid, self.height, self.printed_length,
+                          self.extension, self.opening_ratio)
+
+    @classmethod
+    def from_params(cls, params: RingParams, profile: "Profile | str | None" = None) -> "RingStretch":
+        return cls(params.radius_mm, params.t_expanding_mm, params.t_rigid_mm, params.height_mm, profile)
+
+    def transform(self, fraction: float = 0.0) -> np.ndarray:
+        """Start face -> end face at activation ``fraction`` (4x4, mm; :mod:`evocad.physics`)."""
+        return stretch_transform(self.printed_length, self.extension, fraction)
 
     def describe(self) -> dict[str, Any]:
         return {

@@ -21,7 +21,7 @@ from .reader import Reader
 from .specs import FoldSpec, Kinetics
 
 __all__ = ["INCH_MM", "COLUMNS", "fold_pchip", "offset_limits", "fold_angle", "fold_distance", "fold_offset",
-           "read_fold", "read_kinetics"]
+           "ideal_distance", "read_fold", "read_kinetics"]
 
 INCH_MM = 25.4
 COLUMNS = ("expected", "real")
@@ -101,6 +101,21 @@ def fold_distance(spec: FoldSpec, pchip: Mapping[str, Any], angle_deg: Any, colu
             "between the bars",
             "pass extrapolate=True to use the geometric model beyond the table",
         )
+    return _out(_distance(spec, pchip, a, column))
+
+
+def ideal_distance(spec: FoldSpec, pchip: Mapping[str, Any], fold_deg: Any, column: str) -> "float | np.ndarray":
+    """Stopper distance (mm, continuous) for folds of any size (deg away from straight): the calibrated
+    inverse inside Table 1, the arc-hinge model beyond it (even past 180 degrees), 0 for no fold."""
+    phi = np.asarray(fold_deg, float)
+    if not np.all(np.isfinite(phi)):
+        raise ParameterError("fold_deg", fold_deg, "must be finite")
+    return _out(np.where(phi > 0, _distance(spec, pchip, 180.0 - phi, column), 0.0))
+
+
+def _distance(spec: FoldSpec, pchip: Mapping[str, Any], a: np.ndarray, column: str) -> np.ndarray:
+    amin, amax = float(spec.angle[column].min()), float(spec.angle[column].max())
+    inside = (a >= amin - 1e-9) & (a <= amax + 1e-9)
     off_lo, off_hi = offset_limits(spec, column)
     c0, k = spec.nominal_contact_radius, spec.gaps
     # gentler fold than the table -> the small-distance end
@@ -110,7 +125,7 @@ def fold_distance(spec: FoldSpec, pchip: Mapping[str, Any], angle_deg: Any, colu
         ins = np.array(inside, ndmin=1)
         g[ins] = _invert_pchip(spec, pchip[column], np.clip(np.array(a, ndmin=1)[ins], amin, amax), column)
         g = g.reshape(a.shape)
-    return _out(np.asarray(g, float))
+    return np.asarray(g, float)
 
 
 def _invert_pchip(spec: FoldSpec, f: Any, target: np.ndarray, column: str) -> np.ndarray:

@@ -261,6 +261,12 @@ class Profile:
         return calibration.fold_distance(self.fold, self._pchip, angle_deg, self._column(column), extrapolate,
                                          self.name)
 
+    def ideal_fold_distance(self, fold_deg: "float | np.ndarray", column: Column = "real") -> "float | np.ndarray":
+        """Stopper distance (mm, continuous) of the calibration joint whose stop is ``fold_deg`` degrees away
+        from straight (scalar or array): :meth:`fold_distance` inside Table 1, the arc-hinge model beyond it
+        for any fold (no range error: a layout reports infeasible folds itself), 0 for no fold."""
+        return calibration.ideal_distance(self.fold, self._pchip, fold_deg, self._column(column))
+
     def fold_offset(self, distance_mm: "float | np.ndarray", column: Column = "real") -> "float | np.ndarray":
         """Calibrated bending-line shift ``delta`` (mm) toward the stoppers at stopper distances (scalar
         or array).  Inside the table: ``D0/2 - K0 g / phi(g)``; outside: held at the nearest table end.

@@ -23,6 +23,7 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..metrics import rigid_register, shape_error
+from ..physics import joint_steps, rodrigues, walk
 from .system import Links, RigidSystem, solve_state
 from .trajectory import Trajectory
 
@@ -46,8 +47,6 @@ class CompiledLayout:
     """The layout as a rigid-body system plus the per-joint data to set link rest lengths."""
 
     def __init__(self, layout: Any):
-        from ..layout.kinematics import joint_transforms, rx
-
         self.layout = layout
         p = layout.profile
         self.profile = p
@@ -83,43 +82,15 @@ class CompiledLayout:
         self._fk_cache: dict[float, np.ndarray] = {}
         self._history: list[tuple[float, np.ndarray]] = []
         self.system = RigidSystem(R0, t0, links, fixed=np.array([self.index[root]], dtype=int))
-        # vectorized per-kind joint data for X(f)
-        self.kind = np.array([j.kind for j in layout.joints])
-        f = p.fold
-        fold = [(k, j) for k, j in enumerate(layout.joints) if j.kind == "fold" and j.primitive is not None]
-        self.fold_idx = np.array([k for k, _ in fold], dtype=int)
-        self.f_gap = np.array([j.primitive["gap_mm"] for _, j in fold])
-        self.f_dia = np.array([j.primitive["stopper_diameter_mm"] for _, j in fold])
-        self.f_off = np.array([j.primitive["offset_mm"] for _, j in fold])
-        self.f_prt = np.array([j.fold_printed for _, j in fold])
-        self.f_stop = np.array([j.fold_realized for _, j in fold])
-        self.f_psi = np.array([j.psi_eff for _, j in fold])
-        self.f_len = (f.gaps + 1) * f.stopper_thickness + f.gaps * self.f_gap
-        self._jt = joint_transforms
-        self._rx = rx
-        st = [(k, j) for k, j in enumerate(layout.joints) if j.kind == "stretch"]
-        self.s_idx = np.array([k for k, _ in st], dtype=int)
-        self.s_len = np.array([j.printed_length for _, j in st])
-        self.s_ext = np.array([j.extension_realized for _, j in st])
+        # the joints' kinematics (X(f) and the tree walk live in evocad.physics)
+        self.joint_set = layout.joint_set("realized")
+        self.plan = layout.tree_plan(root)
+        self._anc_a = np.array([j.anchor_a for j in layout.joints]).reshape(-1, 4, 4)
+        self._anc_b = np.array([j.anchor_b for j in layout.joints]).reshape(-1, 4, 4)
 
     def transforms(self, fraction: float) -> np.ndarray:
         """X(f) of every joint (nj, 4, 4)."""
-        p = self.profile
-        nj = len(self.joints)
-        X = np.broadcast_to(np.eye(4), (nj, 4, 4)).copy()
-        if self.fold_idx.size:
-            u = self.f_prt + fraction * (self.f_stop - self.f_prt)
-            T = self._jt(self.f_gap, self.f_dia, self.f_off, p.fold.stopper_thickness, p.fold.gaps, u)
-            R1 = np.broadcast_to(np.eye(4), (len(u), 4, 4)).copy()
-            R1[:, :3, :3] = self._rx(-self.f_psi)
-            R2 = np.broadcast_to(np.eye(4), (len(u), 4, 4)).copy()
-            R2[:, :3, :3] = self._rx(self.f_psi)
-            L = np.broadcast_to(np.eye(4), (len(u), 4, 4)).copy()
-            L[:, 0, 3] = self.f_len
-            X[self.fold_idx] = R1 @ T @ R2 @ L
-        if self.s_idx.size:
-            X[self.s_idx, 0, 3] = self.s_len + fraction * self.s_ext
-        return X
+        return self.joint_set.transforms(fraction)
 
     def set_rest(self, fraction: float) -> None:
         X = self.transforms(fraction)
@@ -128,54 +99,14 @@ class CompiledLayout:
         d = self.Ua[:, :, None, :] - Xv[:, None, :, :]  # (nj, 4(u), 3(v), 3)
         self.system.links.rest = np.linalg.norm(d, axis=-1).reshape(-1)
 
-    def _fk_plan(self) -> list[tuple[int, int, int, bool]]:
-        """Spanning-tree traversal (joint, from body, to body, forward?) from the fixed root, in the
-        layout's tree order; computed once."""
-        if getattr(self, "_plan", None) is None:
-            lay = self.layout
-            seq = list(lay.meta.get("tree") or [])
-            seen = set(seq)
-            seq += [j.id for j in lay.joints if j.id not in seen]
-            jidx = {j.id: k for k, j in enumerate(lay.joints)}
-            placed = {self.index[self.root]}
-            plan = []
-            pending = [jidx[k] for k in seq]
-            while pending:
-                rest = []
-                for k in pending:
-                    j = lay.joints[k]
-                    a, b = self.index[j.a], self.index[j.b]
-                    if a in placed and b not in placed:
-                        plan.append((k, a, b, True))
-                        placed.add(b)
-                    elif b in placed and a not in placed:
-                        plan.append((k, b, a, False))
-                        placed.add(a)
-                    elif a not in placed and b not in placed:
-                        rest.append(k)
-                if len(rest) == len(pending):
-                    break
-                pending = rest
-            self._plan = plan
-            self._anc_a = np.array([j.anchor_a for j in lay.joints])
-            self._anc_b_inv = np.linalg.inv(np.array([j.anchor_b for j in lay.joints]))
-        return self._plan
-
     def fk(self, fraction: float) -> np.ndarray:
         """Poses (n, 4, 4) of the quantized layout's forward kinematics at ``fraction`` from the fixed
         root's printed pose (vectorized joint transforms, one tree walk; cached)."""
         key = round(float(fraction), 15)
         hit = self._fk_cache.get(key)
         if hit is None:
-            plan = self._fk_plan()
-            X = self.transforms(fraction)
-            out = np.broadcast_to(np.eye(4), (self.system.n, 4, 4)).copy()
-            out[self.index[self.root]] = self.layout.body(self.root).flat
-            A, Binv = self._anc_a, self._anc_b_inv
-            for k, src, dst, fwd in plan:
-                step = A[k] @ X[k] @ Binv[k]
-                out[dst] = out[src] @ step if fwd else out[src] @ np.linalg.inv(step)
-            hit = out
+            steps = joint_steps(self._anc_a, self._anc_b, self.transforms(fraction))
+            hit = walk(self.plan, steps, self.layout.body(self.root).flat)
             if len(self._fk_cache) > 8:
                 self._fk_cache.clear()
             self._fk_cache[key] = hit
@@ -191,8 +122,6 @@ class CompiledLayout:
             (fa, pa), (fb, pb) = hist[-2], hist[-1]
             ratio = (f1 - fb) / (fb - fa)
             inc = np.linalg.inv(pa) @ pb
-            from .system import rodrigues
-
             # scale the rotation (axis-angle) and translation of each increment by the ratio
             rot = inc[:, :3, :3]
             ang = np.arccos(np.clip((np.trace(rot, axis1=1, axis2=2) - 1) / 2, -1, 1))

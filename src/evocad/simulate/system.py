@@ -5,10 +5,9 @@ points never change their distances.  The paper's springs become *constraints* s
 sense at every activation state:
 
 * :class:`Links` - distances between points on two bodies, each with a rest length that moves with the
-  activation (the paper's "links" whose rest lengths are updated as the simulation progresses);
-* :class:`Shear` - two body axes kept symmetric about the line joining two points (the paper's angle
-  constraints between edges: shear held);
-* :class:`Twist` - two body axes kept parallel (the angle between the normals of two surfaces: twist held).
+  activation (the paper's "links" whose rest lengths are updated as the simulation progresses).  Enough
+  links between two bodies (the simulator uses twelve per joint) also hold the angles the paper's shear
+  and twist constraints held.
 
 :func:`solve_state` minimises ``sum(w r^2)`` over the free bodies' poses with sparse Gauss-Newton and
 Levenberg-Marquardt damping, a backtracking line search and warm starts; it stops when the gradient and
@@ -27,25 +26,9 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
-__all__ = ["RigidSystem", "Links", "Shear", "Twist", "solve_state", "SolveInfo", "rodrigues"]
+from ..physics import rodrigues
 
-
-def rodrigues(w: np.ndarray) -> np.ndarray:
-    """Rotation matrices exp([w]x) for rotation vectors w (n, 3); first order below 1e-12 rad."""
-    from ..layout.kinematics import rot_axis
-
-    w = np.asarray(w, float)
-    th = np.linalg.norm(w, axis=-1)
-    small = th < 1e-12
-    axis = np.where(small[..., None], np.array([1.0, 0.0, 0.0]), w / np.where(small, 1.0, th)[..., None])
-    out = rot_axis(axis, np.where(small, 0.0, th))
-    if np.any(small):
-        ws = w[small]
-        m = np.broadcast_to(np.eye(3), (len(ws), 3, 3)).copy()
-        m[:, 0, 1], m[:, 0, 2], m[:, 1, 2] = -ws[:, 2], ws[:, 1], -ws[:, 0]
-        m[:, 1, 0], m[:, 2, 0], m[:, 2, 1] = ws[:, 2], -ws[:, 1], ws[:, 0]
-        out[small] = m
-    return out
+__all__ = ["RigidSystem", "Links", "solve_state", "SolveInfo", "rodrigues"]
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -83,47 +66,12 @@ class Links:
 
 
 @dataclass
-class Shear:
-    """Residual ``w (Ra ua . c + Rb ub . c)``: axes ``ua``/``ub`` symmetric about ``c = unit(Xb - Xa)``,
-    with ``Xa = Ra qa + ta`` and ``Xb`` likewise (points ``qa`` / ``qb``)."""
-
-    a: np.ndarray
-    b: np.ndarray
-    ua: np.ndarray
-    ub: np.ndarray
-    qa: np.ndarray
-    qb: np.ndarray
-    weight: np.ndarray
-
-    @property
-    def size(self) -> int:
-        return len(self.a)
-
-
-@dataclass
-class Twist:
-    """Residual ``w (Ra ua - Rb ub)`` (3 rows each): two body axes kept parallel."""
-
-    a: np.ndarray
-    b: np.ndarray
-    ua: np.ndarray
-    ub: np.ndarray
-    weight: np.ndarray
-
-    @property
-    def size(self) -> int:
-        return 3 * len(self.a)
-
-
-@dataclass
 class RigidSystem:
     """Bodies (poses ``R`` (n,3,3), ``t`` (n,3)) with constraints; ``fixed`` bodies do not move."""
 
     R: np.ndarray
     t: np.ndarray
     links: Links
-    shear: Shear | None = None
-    twist: Twist | None = None
     fixed: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
 
     @property
@@ -153,22 +101,7 @@ class RigidSystem:
         t = self.t if t is None else t
         L = self.links
         _, _, _, ln, _ = self._link_geometry(R, t)
-        r = [L.weight * (ln - L.rest)]
-        if self.shear is not None and self.shear.size:
-            S = self.shear
-            xa = np.einsum("nij,nj->ni", R[S.a], S.qa) + t[S.a]
-            xb = np.einsum("nij,nj->ni", R[S.b], S.qb) + t[S.b]
-            c = xb - xa
-            c /= np.linalg.norm(c, axis=1)[:, None]
-            va = np.einsum("nij,nj->ni", R[S.a], S.ua)
-            vb = np.einsum("nij,nj->ni", R[S.b], S.ub)
-            r.append(S.weight * (np.einsum("ni,ni->n", va, c) + np.einsum("ni,ni->n", vb, c)))
-        if self.twist is not None and self.twist.size:
-            T = self.twist
-            va = np.einsum("nij,nj->ni", R[T.a], T.ua)
-            vb = np.einsum("nij,nj->ni", R[T.b], T.ub)
-            r.append((T.weight[:, None] * (va - vb)).ravel())
-        return np.concatenate(r)
+        return L.weight * (ln - L.rest)
 
     def _link_pattern(self, free_map: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """CSR structure of the link rows (12 entries each: body a's 6 columns, then body b's), with
@@ -194,9 +127,6 @@ class RigidSystem:
 
     def jacobian_free(self, free_map: np.ndarray, n_free: int) -> sp.csr_matrix:
         """Jacobian restricted to the free columns (``free_map``: full column -> free column or -1)."""
-        if (self.shear is not None and self.shear.size) or (self.twist is not None and self.twist.size):
-            fi = np.flatnonzero(free_map >= 0)
-            return self.jacobian()[:, fi]
         R, t = self.R, self.t
         L = self.links
         qa, qb, d, ln, u = self._link_geometry(R, t)
@@ -284,70 +214,6 @@ class RigidSystem:
         g = np.bincount(gcols, weights=g_grp.ravel()[gk], minlength=n_free)
         return H, g
 
-    def jacobian(self) -> sp.csr_matrix:
-        """Sparse Jacobian w.r.t. (translation, rotation vector) of every body (6 columns each)."""
-        R, t = self.R, self.t
-        rows, cols, vals = [], [], []
-        L = self.links
-        qa, qb, d, ln, u = self._link_geometry(R, t)
-        w = L.weight[:, None]
-        ra = np.cross(qa, u) * w
-        rb = -np.cross(qb, u) * w
-        ua = u * w
-        ub = -u * w
-        idx = np.arange(L.size)
-        for blk_body, tr, rot in ((L.a, ua, ra), (L.b, ub, rb)):
-            for k in range(3):
-                rows.append(idx)
-                cols.append(6 * blk_body + k)
-                vals.append(tr[:, k])
-                rows.append(idx)
-                cols.append(6 * blk_body + 3 + k)
-                vals.append(rot[:, k])
-        off = L.size
-        if self.shear is not None and self.shear.size:
-            S = self.shear
-            xa = np.einsum("nij,nj->ni", R[S.a], S.qa)
-            xb = np.einsum("nij,nj->ni", R[S.b], S.qb)
-            c0 = (xb + t[S.b]) - (xa + t[S.a])
-            cl = np.linalg.norm(c0, axis=1)
-            c = c0 / cl[:, None]
-            va = np.einsum("nij,nj->ni", R[S.a], S.ua)
-            vb = np.einsum("nij,nj->ni", R[S.b], S.ub)
-            s = va + vb
-            # d(s.c): ds = w_a x va + w_b x vb ; dc = (I - c c^T)/|c0| d(c0), d(c0) = dtb + w_b x xb - dta - w_a x xa
-            proj = (s - c * np.einsum("ni,ni->n", s, c)[:, None]) / cl[:, None]  # gradient wrt c0
-            w_ = S.weight[:, None]
-            g_ta = -proj * w_
-            g_tb = proj * w_
-            g_wa = (np.cross(va, c) - np.cross(xa, proj)) * w_
-            g_wb = (np.cross(vb, c) + np.cross(xb, proj)) * w_
-            idx = off + np.arange(S.size)
-            for body, gt, gw in ((S.a, g_ta, g_wa), (S.b, g_tb, g_wb)):
-                for k in range(3):
-                    rows += [idx, idx]
-                    cols += [6 * body + k, 6 * body + 3 + k]
-                    vals += [gt[:, k], gw[:, k]]
-            off += S.size
-        if self.twist is not None and self.twist.size:
-            T = self.twist
-            va = np.einsum("nij,nj->ni", R[T.a], T.ua)
-            vb = np.einsum("nij,nj->ni", R[T.b], T.ub)
-            # d(R u)/dw = -[R u]x ; residual rows: va - vb
-            for m, (body, v, sgn) in enumerate(((T.a, va, 1.0), (T.b, vb, -1.0))):
-                skew = np.zeros((len(v), 3, 3))
-                skew[:, 0, 1], skew[:, 0, 2], skew[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
-                skew[:, 1, 0], skew[:, 2, 0], skew[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
-                jac = -sgn * skew * T.weight[:, None, None]
-                for i in range(3):
-                    for k in range(3):
-                        rows.append(off + 3 * np.arange(T.a.size) + i)
-                        cols.append(6 * body + 3 + k)
-                        vals.append(jac[:, i, k])
-            off += T.size
-        m = off
-        return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(m, 6 * self.n))
-
     def apply(self, dx: np.ndarray, scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
         d = dx.reshape(self.n, 6) * scale
         R = rodrigues(d[:, 3:]) @ self.R
@@ -392,8 +258,7 @@ def solve_state(sys_: RigidSystem, *, tol_grad: float = 1e-11, tol_step: float =
     """Minimise the system's weighted squared residual from its current state (warm start).
 
     Newton steps (Gauss-Newton plus the links' second-order terms, which the soft global modes of a grid
-    whose links must compromise need for fast convergence; plain Gauss-Newton with ``newton=False`` or
-    for systems with shear/twist constraints) with Levenberg-Marquardt damping, a descent check and a
+    whose links must compromise need for fast convergence; plain Gauss-Newton with ``newton=False``) with Levenberg-Marquardt damping, a descent check and a
     backtracking line search.  In Gauss-Newton mode the factorized normal matrix is reused for up to
     ``refactor_every`` iterations.
     Converged when the cost vanishes (a consistent structure), or the gradient is below ``tol_grad``, or
@@ -416,8 +281,7 @@ def solve_state(sys_: RigidSystem, *, tol_grad: float = 1e-11, tol_step: float =
     scale_len = max(1.0, float(np.abs(sys_.t).max()))
     lu = None
     age = 0
-    links_only = not ((sys_.shear is not None and sys_.shear.size) or (sys_.twist is not None and sys_.twist.size))
-    use_newton = links_only if newton is None else (newton and links_only)
+    use_newton = True if newton is None else bool(newton)
     if use_newton:
         refactor_every = 1
     while it < max_iter:
