@@ -18,6 +18,7 @@ carried as ``twist_deg`` (a residual, and a warning above ``twist_warning``).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -31,10 +32,6 @@ from .quantize import Quantizer
 __all__ = ["solve_grid"]
 
 _ARM = {(1, 0): 0.0, (0, 1): 90.0, (-1, 0): 180.0, (0, -1): 270.0}
-
-
-
-
 
 
 def default_node_arm(p: Profile) -> float:
@@ -71,25 +68,74 @@ def node_frames(al: SurfaceAlignment) -> np.ndarray:
     return out
 
 
-def solve_grid(al: SurfaceAlignment, profile: Profile, *, node_arm: float | None = None, stretch: str = "auto",
-               shrink_tolerance: float = 0.05, column: str = "real", twist_warning: float = 2.0,
-               name: str = "grid") -> Layout:
-    p = profile
-    f = p.fold
+@dataclass
+class _Bars:
+    """Every bar of the grid with its two end nodes and arms: x-bars first, then y-bars."""
+
+    jA: np.ndarray
+    iA: np.ndarray
+    jB: np.ndarray
+    iB: np.ndarray
+    armA: np.ndarray  # deg, arm direction at node A (local XY)
+    armB: np.ndarray
+    spacing: np.ndarray  # mm, flat node-to-node distance
+    MA: np.ndarray  # (nb, 3, 3) arm frames at A (activated)
+    MB: np.ndarray
+    NA: np.ndarray  # (nb, 3) activated node centres
+    NB: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return len(self.jA)
+
+    @property
+    def eA(self) -> np.ndarray:
+        return self.MA[:, :, 0]
+
+    @property
+    def eB(self) -> np.ndarray:
+        return self.MB[:, :, 0]
+
+
+@dataclass
+class _IdealBars:
+    """The ideal (continuous) joints at both ends of every bar and what the bar must do between them."""
+
+    fa: np.ndarray  # fold (deg) and plane rotation (deg) at A and B
+    pa: np.ndarray
+    fb: np.ndarray
+    pb: np.ndarray
+    ga: np.ndarray  # stopper distance (mm) and calibrated offset (mm)
+    gb: np.ndarray
+    oa: np.ndarray
+    ob: np.ndarray
+    la: np.ndarray  # joint length (mm)
+    lb: np.ndarray
+    act: np.ndarray  # activated rigid length between the joint flanges (mm)
+    flat: np.ndarray  # printed section length (mm)
+    ext: np.ndarray  # required extension (mm)
+    twist: np.ndarray  # bar twist the node frames imply (deg)
+
+
+@dataclass
+class _QuantBars:
+    """The quantized joints of every bar and the section and stretch left between them."""
+
+    chA: list
+    chB: list
+    fa: np.ndarray  # realized folds (deg)
+    fb: np.ndarray
+    la: np.ndarray  # realized joint lengths (mm)
+    lb: np.ndarray
+    flat: np.ndarray  # printed section (mm)
+    ext: np.ndarray  # required extension of the quantized structure (mm)
+
+
+def _grid_bars(al: SurfaceAlignment, R: np.ndarray) -> _Bars:
+    """Bars along x (rows) then along y (columns), with their arm frames on the aligned nodes."""
     grid = al.grid
     nx, ny = grid.cells
-    X, Y = grid.X, grid.Y
     sx, sy = grid.spacing
-    # default arm: the largest stopper flange on one arm must clear the flanges on the perpendicular arms
-    a = default_node_arm(p) if node_arm is None else float(node_arm)
-    d, K = f.stopper_thickness, f.gaps
-    q = Quantizer(p, column, stretch)
-    issues: list[Issue] = []
-
-    R = node_frames(al)
-    P = al.points
-
-    # ---- bars and their two end joints ---------------------------------------------------------------
     bars = []  # (jA, iA, jB, iB, armA, armB, spacing)
     for j in range(ny + 1):
         for i in range(nx):
@@ -97,32 +143,36 @@ def solve_grid(al: SurfaceAlignment, profile: Profile, *, node_arm: float | None
     for j in range(ny):
         for i in range(nx + 1):
             bars.append((j, i, j + 1, i, 90.0, 270.0, sy))
-    nb = len(bars)
     jA = np.array([b[0] for b in bars]); iA = np.array([b[1] for b in bars])
     jB = np.array([b[2] for b in bars]); iB = np.array([b[3] for b in bars])
     armA = np.array([b[4] for b in bars]); armB = np.array([b[5] for b in bars])
     spacing = np.array([b[6] for b in bars])
+    P = al.points
+    return _Bars(jA, iA, jB, iB, armA, armB, spacing, R[jA, iA] @ rz(armA), R[jB, iB] @ rz(armB), P[jA, iA],
+                 P[jB, iB])
 
-    MA = R[jA, iA] @ rz(armA)  # (nb,3,3) arm frames at A
-    MB = R[jB, iB] @ rz(armB)
-    NA, NB = P[jA, iA], P[jB, iB]
-    eA, eB = MA[:, :, 0], MB[:, :, 0]
 
-    def solve_vertices(t_a: np.ndarray, t_b: np.ndarray):
-        va = NA + eA * (a + t_a)[:, None]
-        vb = NB + eB * (a + t_b)[:, None]
-        dvec = vb - va
-        dist = np.linalg.norm(dvec, axis=1)
-        u = dvec / dist[:, None]
-        fa, pa = fold_and_plane(np.einsum("nji,nj->ni", MA, u))
-        fb, pb = fold_and_plane(np.einsum("nji,nj->ni", MB, -u))
-        return dist, u, fa, pa, fb, pb
+def _hinges(bars: _Bars, a: float, t_a: np.ndarray, t_b: np.ndarray):
+    """Vertex-to-vertex distance, direction and both hinges (fold, plane) for vertex distances t_a, t_b."""
+    va = bars.NA + bars.eA * (a + t_a)[:, None]
+    vb = bars.NB + bars.eB * (a + t_b)[:, None]
+    dvec = vb - va
+    dist = np.linalg.norm(dvec, axis=1)
+    u = dvec / dist[:, None]
+    fa, pa = fold_and_plane(np.einsum("nji,nj->ni", bars.MA, u))
+    fb, pb = fold_and_plane(np.einsum("nji,nj->ni", bars.MB, -u))
+    return dist, u, fa, pa, fb, pb
 
-    # ideal fixed point
-    t_a = np.full(nb, d + 0.0)
-    t_b = np.full(nb, d + 0.0)
-    for it in range(50):
-        dist, u, fa, pa, fb, pb = solve_vertices(t_a, t_b)
+
+def _ideal_bars(bars: _Bars, p: Profile, a: float, column: str) -> _IdealBars:
+    """The ideal joints: vertex distances and hinges iterated to their fixed point, then the bar's
+    required length, extension and twist."""
+    f = p.fold
+    d, K = f.stopper_thickness, f.gaps
+    t_a = np.full(bars.n, d + 0.0)
+    t_b = np.full(bars.n, d + 0.0)
+    for _ in range(50):
+        dist, u, fa, pa, fb, pb = _hinges(bars, a, t_a, t_b)
         ga, gb = ideal_gap(p, fa, column), ideal_gap(p, fb, column)
         oa, ob = ideal_offset(p, np.maximum(ga, 1e-9), column), ideal_offset(p, np.maximum(gb, 1e-9), column)
         na = vertex_distances(ga, oa, d, K, fa)
@@ -131,22 +181,25 @@ def solve_grid(al: SurfaceAlignment, profile: Profile, *, node_arm: float | None
         t_a, t_b = na, nb_
         if change < 1e-13:
             break
-    dist, u, fa, pa, fb, pb = solve_vertices(t_a, t_b)
+    dist, u, fa, pa, fb, pb = _hinges(bars, a, t_a, t_b)
     la_id = (K + 1) * d + K * ga
     lb_id = (K + 1) * d + K * gb
     act_ideal = dist - t_a - t_b
-    flat_ideal = spacing - 2 * a - la_id - lb_id
-    ext_ideal = act_ideal - flat_ideal
+    flat_ideal = bars.spacing - 2 * a - la_id - lb_id
     # bar twist implied by the two hinges
-    HA = MA @ hinge_rotation(fa, pa)
-    HB = MB @ hinge_rotation(fb, pb)
-    flip = rz(180.0)
-    Q = np.einsum("nji,njk->nik", HA, HB) @ flip.T
+    HA = bars.MA @ hinge_rotation(fa, pa)
+    HB = bars.MB @ hinge_rotation(fb, pb)
+    Q = np.einsum("nji,njk->nik", HA, HB) @ rz(180.0).T
     twist = np.degrees(np.arctan2(Q[:, 2, 1], Q[:, 1, 1]))
+    return _IdealBars(fa, pa, fb, pb, ga, gb, oa, ob, la_id, lb_id, act_ideal, flat_ideal, act_ideal - flat_ideal,
+                      twist)
 
-    # ---- quantize ------------------------------------------------------------------------------------
-    chA = [q.fold(x) for x in fa]
-    chB = [q.fold(x) for x in fb]
+
+def _quantized_bars(bars: _Bars, ideal: _IdealBars, q: Quantizer, p: Profile, a: float) -> _QuantBars:
+    """Printable joints for the ideal folds, and the bar section and stretch they leave."""
+    d, K = p.fold.stopper_thickness, p.fold.gaps
+    chA = [q.fold(x) for x in ideal.fa]
+    chB = [q.fold(x) for x in ideal.fb]
     fa_q = np.array([c.fold for c in chA]); fb_q = np.array([c.fold for c in chB])
 
     def t_of(ch, fold):
@@ -163,121 +216,170 @@ def solve_grid(al: SurfaceAlignment, profile: Profile, *, node_arm: float | None
 
     ta_q, la_q = t_of(chA, fa_q)
     tb_q, lb_q = t_of(chB, fb_q)
-    va_q = NA + eA * (a + ta_q)[:, None]
-    vb_q = NB + eB * (a + tb_q)[:, None]
+    va_q = bars.NA + bars.eA * (a + ta_q)[:, None]
+    vb_q = bars.NB + bars.eB * (a + tb_q)[:, None]
     act_q = np.linalg.norm(vb_q - va_q, axis=1) - ta_q - tb_q
-    flat_q = spacing - 2 * a - la_q - lb_q
-    ext_q = act_q - flat_q
-    min_piece = 2 * p.resolution
-    ring_limit = 0.5 * min(sx, sy) / math.sqrt(2) - p.bar.diameter / 2
+    flat_q = bars.spacing - 2 * a - la_q - lb_q
+    return _QuantBars(chA, chB, fa_q, fb_q, la_q, lb_q, flat_q, act_q - flat_q)
 
-    # ---- bodies ----------------------------------------------------------------------------------------
-    bodies: list[LayoutBody] = []
-    joints: list[Joint] = []
-    node_id = lambda j, i: f"n{i}_{j}"  # noqa: E731
+
+def _node_bodies(al: SurfaceAlignment, R: np.ndarray, a: float) -> list[LayoutBody]:
+    grid = al.grid
+    nx, ny = grid.cells
+    out = []
     for j in range(ny + 1):
         for i in range(nx + 1):
             arms = tuple(alpha for (di, dj), alpha in _ARM.items() if 0 <= i + di <= nx and 0 <= j + dj <= ny)
-            bodies.append(LayoutBody(node_id(j, i), "node", _m4(np.eye(3), np.array([X[i], Y[j], 0.0])),
-                                     _m4(R[j, i], P[j, i]), arms=arms, arm_length=a, grid_index=(i, j)))
-    flat_node = {b.id: b.flat for b in bodies}
-    targ_node = {b.id: b.target for b in bodies}
+            out.append(LayoutBody(_node_id(j, i), "node", _m4(np.eye(3), np.array([grid.X[i], grid.Y[j], 0.0])),
+                                  _m4(R[j, i], al.points[j, i]), arms=arms, arm_length=a, grid_index=(i, j)))
+    return out
 
+
+def _node_id(j: int, i: int) -> str:
+    return f"n{i}_{j}"
+
+
+@dataclass
+class _BarContext:
+    """What every bar's build step shares."""
+
+    p: Profile
+    q: Quantizer
+    a: float
+    shrink_tolerance: float
+    twist_warning: float
+    min_piece: float
+    ring_limit: float
+    flat_node: dict
+    targ_node: dict
+
+
+def _bar_stretch(k: int, bid: str, sec: float, need: float, spacing: float, c: _BarContext, issues: list[Issue]):
+    """The bar's printable section (mm) and stretch choice (None: none), with their issues."""
+    if sec < c.min_piece:
+        issues.append(Issue("infeasible", bid, "cell-too-small",
+                            f"bar section is {sec:.3f} mm between its joints; cells must be at least "
+                            f"{spacing - sec + c.min_piece:.3f} mm for these joints", float(sec)))
+        sec = max(sec, c.min_piece)
+    choice = None
+    if need < -c.shrink_tolerance:
+        issues.append(Issue("infeasible", bid, "shrink",
+                            f"would have to shrink by {-need:.3f} mm; the material only swells", float(need)))
+    elif need >= c.q.linear_step / 2:
+        choice = c.q.stretch(need, sec - 2 * c.min_piece, c.ring_limit)
+        if choice.problem:
+            issues.append(Issue("infeasible", bid, "stretch", choice.problem, float(need)))
+        if choice.primitive is None:
+            choice = None
+    # below half a linear step: carried as a residual
+    return sec, choice
+
+
+def _build_bar(k: int, bars: _Bars, ideal: _IdealBars, qb: _QuantBars, c: _BarContext, issues: list[Issue]):
+    """Bodies (one bar, or two pieces around a stretch primitive), joints and bar info of bar ``k``."""
+    p, a, f = c.p, c.a, c.p.fold
+    bid = f"b{k}"
+    A, B = _node_id(bars.jA[k], bars.iA[k]), _node_id(bars.jB[k], bars.iB[k])
+    anchorA = _rz4(bars.armA[k]) @ _tx(a)
+    anchorB = _rz4(bars.armB[k]) @ _tx(a)
+    need = qb.ext[k]
+    sec, choice = _bar_stretch(k, bid, qb.flat[k], need, bars.spacing[k], c, issues)
+    # joint A (node A -> first piece)
+    ja = Joint(f"j{k}a", "fold", A, bid + ("a" if choice else ""), anchorA, np.eye(4),
+               fold_required=float(ideal.fa[k]), fold_realized=float(qb.fa[k]), plane_rotation=float(ideal.pa[k]),
+               direction=1,
+               ideal={"gap_mm": float(ideal.ga[k]), "diameter_mm": f.stopper_diameter, "offset_mm": float(ideal.oa[k])},
+               primitive=qb.chA[k].primitive, printed_length=float(qb.la[k]), ideal_length=float(ideal.la[k]),
+               calibrated=qb.chA[k].calibrated)
+    bar_flat0 = c.flat_node[A] @ anchorA @ _tx(qb.la[k])
+    bar_targ0 = c.targ_node[A] @ anchorA @ ja.transform(1.0, p, "ideal")
+    if choice is None:
+        pieces = [LayoutBody(bid, "bar", bar_flat0, bar_targ0, length=float(sec), ideal_length=float(ideal.act[k]))]
+        far = pieces[0]
+        stretch_j = None
+        ideal_far_len = ideal.act[k]
+    else:
+        plen = choice.printed_length
+        half = (sec - plen) / 2
+        pa_body = LayoutBody(bid + "a", "bar", bar_flat0, bar_targ0, length=float(half))
+        pb_flat = bar_flat0 @ _tx(half + plen)
+        stretch_j = Joint(f"s{k}", "stretch", pa_body.id, bid + "b", _tx(half), np.eye(4),
+                          primitive=choice.primitive, extension_required=float(ideal.ext[k] + 0.0),
+                          extension_realized=float(choice.extension), printed_length=float(plen),
+                          ideal_length=float(ideal.flat[k] - 2 * half))
+        pb_targ = bar_targ0 @ _tx(half) @ stretch_j.transform(1.0, p, "ideal")
+        pb_body = LayoutBody(bid + "b", "bar", pb_flat, pb_targ, length=float(half))
+        pieces = [pa_body, pb_body]
+        far = pb_body
+        ideal_far_len = far.length
+    anchor_far = _tx(far.length) @ _rz4(180.0)
+    anchor_far_ideal = _tx(ideal_far_len) @ _rx4(ideal.twist[k]) @ _rz4(180.0)
+    jb = Joint(f"j{k}b", "fold", B, far.id, anchorB, anchor_far, anchor_b_ideal=anchor_far_ideal,
+               fold_required=float(ideal.fb[k]), fold_realized=float(qb.fb[k]), plane_rotation=float(ideal.pb[k]),
+               direction=1,
+               ideal={"gap_mm": float(ideal.gb[k]), "diameter_mm": f.stopper_diameter, "offset_mm": float(ideal.ob[k])},
+               primitive=qb.chB[k].primitive, printed_length=float(qb.lb[k]), ideal_length=float(ideal.lb[k]),
+               calibrated=qb.chB[k].calibrated)
+    if stretch_j is None and abs(ideal.ext[k]) > 0:
+        ja.meta["bar_extension_required_mm"] = float(ideal.ext[k])
+    joints = [ja] + ([stretch_j] if stretch_j is not None else []) + [jb]
+    _joint_issues(((qb.chA[k], ja), (qb.chB[k], jb)), issues)
+    if abs(ideal.twist[k]) > c.twist_warning:
+        issues.append(Issue("warning", bid, "twist", f"the node frames imply a {ideal.twist[k]:.2f} deg twist the "
+                            "round bar cannot take; the joints must absorb it", float(ideal.twist[k])))
+    info = {"bar": bid, "twist_deg": float(ideal.twist[k]), "extension_required_mm": float(need),
+            "extension_ideal_mm": float(ideal.ext[k]),
+            "extension_realized_mm": float(choice.extension) if choice else 0.0, "section_mm": float(sec)}
+    return pieces, joints, info
+
+
+def _joint_issues(pairs, issues: list[Issue]) -> None:
+    for ch, jj in pairs:
+        if ch.problem:
+            issues.append(Issue("infeasible", jj.id, "fold", ch.problem, jj.fold_required))
+        if ch.primitive is not None and not ch.calibrated:
+            issues.append(Issue("uncalibrated", jj.id, "extrapolated",
+                                f"{180 - jj.fold_realized:.2f} deg between bars lies outside the calibrated "
+                                f"range; built from the geometric model", jj.fold_realized))
+
+
+def solve_grid(al: SurfaceAlignment, profile: Profile, *, node_arm: float | None = None, stretch: str = "auto",
+               shrink_tolerance: float = 0.05, column: str = "real", twist_warning: float = 2.0,
+               name: str = "grid") -> Layout:
+    """The grid layout of an aligned surface (see the module docs): nodes on the aligned points, ideal
+    joints by the vertex fixed point, quantized joints and stretch primitives, bodies and joints."""
+    p = profile
+    grid = al.grid
+    nx, ny = grid.cells
+    sx, sy = grid.spacing
+    # default arm: the largest stopper flange on one arm must clear the flanges on the perpendicular arms
+    a = default_node_arm(p) if node_arm is None else float(node_arm)
+    q = Quantizer(p, column, stretch)
+    issues: list[Issue] = []
+    R = node_frames(al)
+    bars = _grid_bars(al, R)
+    ideal = _ideal_bars(bars, p, a, column)
+    qb = _quantized_bars(bars, ideal, q, p, a)
+    bodies = _node_bodies(al, R, a)
+    ctx = _BarContext(p, q, a, shrink_tolerance, twist_warning, 2 * p.resolution,
+                      0.5 * min(sx, sy) / math.sqrt(2) - p.bar.diameter / 2,
+                      {b.id: b.flat for b in bodies}, {b.id: b.target for b in bodies})
+    joints: list[Joint] = []
     bar_info = []
-    for k in range(nb):
-        bid = f"b{k}"
-        A, B = node_id(jA[k], iA[k]), node_id(jB[k], iB[k])
-        anchorA = _rz4(armA[k]) @ _tx(a)
-        anchorB = _rz4(armB[k]) @ _tx(a)
-        sec = flat_q[k]
-        if sec < min_piece:
-            issues.append(Issue("infeasible", bid, "cell-too-small",
-                                f"bar section is {sec:.3f} mm between its joints; cells must be at least "
-                                f"{spacing[k] - sec + min_piece:.3f} mm for these joints", float(sec)))
-            sec = max(sec, min_piece)
-        # stretch
-        need = ext_q[k]
-        choice = None
-        if need < -shrink_tolerance:
-            issues.append(Issue("infeasible", bid, "shrink",
-                                f"would have to shrink by {-need:.3f} mm; the material only swells", float(need)))
-        elif need >= q.linear_step / 2:
-            choice = q.stretch(need, sec - 2 * min_piece, ring_limit)
-            if choice.problem:
-                issues.append(Issue("infeasible", bid, "stretch", choice.problem, float(need)))
-            if choice.primitive is None:
-                choice = None
-        elif abs(need) > 1e-9:
-            pass  # below half a linear step: carried as a residual
-        # joint A (node A -> first piece)
-        ja = Joint(f"j{k}a", "fold", A, bid + ("a" if choice else ""), anchorA, np.eye(4),
-                   fold_required=float(fa[k]), fold_realized=float(fa_q[k]), plane_rotation=float(pa[k]), direction=1,
-                   ideal={"gap_mm": float(ga[k]), "diameter_mm": f.stopper_diameter, "offset_mm": float(oa[k])},
-                   primitive=chA[k].primitive, printed_length=float(la_q[k]), ideal_length=float(la_id[k]),
-                   calibrated=chA[k].calibrated)
-        # bodies: one bar, or two pieces around the stretch primitive
-        bar_flat0 = flat_node[A] @ anchorA @ _tx(la_q[k])
-        bar_targ0 = targ_node[A] @ anchorA @ ja.transform(1.0, p, "ideal")
-        if choice is None:
-            pieces = [LayoutBody(bid, "bar", bar_flat0, bar_targ0, length=float(sec), ideal_length=float(act_ideal[k]))]
-            far = pieces[0]
-            stretch_j = None
-        else:
-            plen = choice.printed_length
-            half = (sec - plen) / 2
-            pa_body = LayoutBody(bid + "a", "bar", bar_flat0, bar_targ0, length=float(half))
-            pb_flat = bar_flat0 @ _tx(half + plen)
-            stretch_j = Joint(f"s{k}", "stretch", pa_body.id, bid + "b", _tx(half), np.eye(4),
-                              primitive=choice.primitive, extension_required=float(ext_ideal[k] + 0.0),
-                              extension_realized=float(choice.extension), printed_length=float(plen),
-                              ideal_length=float(flat_ideal[k] - 2 * half))
-            pb_targ = bar_targ0 @ _tx(half) @ stretch_j.transform(1.0, p, "ideal")
-            pb_body = LayoutBody(bid + "b", "bar", pb_flat, pb_targ, length=float(half))
-            pieces = [pa_body, pb_body]
-            far = pb_body
-        if stretch_j is None:
-            ideal_far_len = act_ideal[k]
-        else:
-            ideal_far_len = far.length
-        anchor_far = _tx(far.length) @ _rz4(180.0)
-        anchor_far_ideal = _tx(ideal_far_len) @ _rx4(twist[k]) @ _rz4(180.0)
-        jb = Joint(f"j{k}b", "fold", B, far.id, anchorB, anchor_far, anchor_b_ideal=anchor_far_ideal,
-                   fold_required=float(fb[k]), fold_realized=float(fb_q[k]), plane_rotation=float(pb[k]), direction=1,
-                   ideal={"gap_mm": float(gb[k]), "diameter_mm": f.stopper_diameter, "offset_mm": float(ob[k])},
-                   primitive=chB[k].primitive, printed_length=float(lb_q[k]), ideal_length=float(lb_id[k]),
-                   calibrated=chB[k].calibrated)
-        if stretch_j is None and abs(ext_ideal[k]) > 0:
-            ja.meta["bar_extension_required_mm"] = float(ext_ideal[k])
+    for k in range(bars.n):
+        pieces, bar_joints, info = _build_bar(k, bars, ideal, qb, ctx, issues)
         bodies.extend(pieces)
-        joints.append(ja)
-        if stretch_j is not None:
-            joints.append(stretch_j)
-        joints.append(jb)
-        for ch, jj in ((chA[k], ja), (chB[k], jb)):
-            if ch.problem:
-                issues.append(Issue("infeasible", jj.id, "fold", ch.problem, jj.fold_required))
-            if ch.primitive is not None and not ch.calibrated:
-                issues.append(Issue("uncalibrated", jj.id, "extrapolated",
-                                    f"{180 - jj.fold_realized:.2f} deg between bars lies outside the calibrated "
-                                    f"range; built from the geometric model", jj.fold_realized))
-        if abs(twist[k]) > twist_warning:
-            issues.append(Issue("warning", bid, "twist", f"the node frames imply a {twist[k]:.2f} deg twist the round bar "
-                                "cannot take; the joints must absorb it", float(twist[k])))
-        bar_info.append({"bar": bid, "twist_deg": float(twist[k]), "extension_required_mm": float(need),
-                         "extension_ideal_mm": float(ext_ideal[k]),
-                         "extension_realized_mm": float(choice.extension) if choice else 0.0,
-                         "section_mm": float(sec)})
-
-    centre = node_id(ny // 2, nx // 2)
-    tree = _comb_order(nx, ny, joints, node_id)
-    layout = Layout(name, "grid", al.method, p, bodies, joints, issues,
-                    target_points=P.reshape(-1, 3),
-                    point_bodies=[node_id(j, i) for j in range(ny + 1) for i in range(nx + 1)],
-                    alignment=al.summary(),
-                    meta={"root": centre, "tree": tree, "grid": {"size_mm": list(grid.size), "cells": list(grid.cells)},
-                          "node_arm_mm": a, "bars": bar_info,
-                          "twist_max_deg": float(np.abs(twist).max()) if nb else 0.0})
-    return layout
+        joints.extend(bar_joints)
+        bar_info.append(info)
+    centre = _node_id(ny // 2, nx // 2)
+    tree = _comb_order(nx, ny, joints, _node_id)
+    return Layout(name, "grid", al.method, p, bodies, joints, issues,
+                  target_points=al.points.reshape(-1, 3),
+                  point_bodies=[_node_id(j, i) for j in range(ny + 1) for i in range(nx + 1)],
+                  alignment=al.summary(),
+                  meta={"root": centre, "tree": tree, "grid": {"size_mm": list(grid.size), "cells": list(grid.cells)},
+                        "node_arm_mm": a, "bars": bar_info,
+                        "twist_max_deg": float(np.abs(ideal.twist).max()) if bars.n else 0.0})
 
 
 def _comb_order(nx: int, ny: int, joints: list[Joint], node_id) -> list[str]:
