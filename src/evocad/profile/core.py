@@ -71,40 +71,8 @@ class Profile:
         name = r.string("name")
         description = r.string("description", default=name)
 
-        printer = Printer(
-            name=r.string("printer.name"),
-            dpi=r.number("printer.dpi", 0.0, 10000.0),
-            xy_resolution=r.number("printer.xy_resolution_mm", 0.0, 1.0),
-            z_resolution=r.number("printer.z_resolution_mm", 0.0, 1.0),
-        )
-        voxel = INCH_MM / printer.dpi
-        if abs(voxel - printer.xy_resolution) > DPI_TOLERANCE * printer.xy_resolution:
-            raise r.err(
-                "printer.dpi",
-                f"{printer.dpi:g} DPI is a {voxel:.4g} mm voxel, but printer.xy_resolution_mm is "
-                f"{printer.xy_resolution:g} mm (they must agree within {DPI_TOLERANCE:.0%}): "
-                f"use dpi = {INCH_MM / printer.xy_resolution:.4g} or xy_resolution_mm = {voxel:.4g}",
-            )
-
-        mats_raw = r.table("materials")
-        for needed in ("rigid", "expanding"):
-            if needed not in mats_raw:
-                raise r.err(f"materials.{needed}", "missing table (profiles need 'rigid' and 'expanding')")
-        materials: dict[str, Material] = {}
-        for key in mats_raw:
-            p = f"materials.{key}"
-            r.table(p)
-            expanding = key == "expanding"
-            materials[key] = Material(
-                key=key,
-                printer_material=r.string(f"{p}.printer_material"),
-                density=r.number(f"{p}.density_g_cm3", 0.0, 30.0),
-                color=r.color(f"{p}.color"),
-                youngs_modulus=r.number(f"{p}.youngs_modulus_mpa", 0.0, 1e6),
-                poisson_ratio=r.number(f"{p}.poisson_ratio", -1.0, 0.5),
-                youngs_modulus_swollen=r.number(f"{p}.youngs_modulus_swollen_mpa", 0.0, 1e6) if expanding else None,
-                swelling_volume_ratio=r.number(f"{p}.swelling_volume_ratio", 1.0, 100.0) if expanding else None,
-            )
+        printer = read_printer(r)
+        materials = read_materials(r)
 
         bar = BarSpec(
             diameter=r.number("bar.diameter_mm", 0.0, 1000.0),
@@ -353,3 +321,46 @@ def _renamed(raw: Mapping[str, Any], key: str, new_key: str) -> dict[str, Any]:
         node = node[part]
     node[new_leaf] = node.pop(parts[-1])
     return out
+
+
+def read_printer(r: Reader) -> Printer:
+    """``[printer]``: name, dpi and resolutions; the dpi must name the XY voxel (within 2 %)."""
+    printer = Printer(
+        name=r.string("printer.name"),
+        dpi=r.number("printer.dpi", 0.0, 10000.0),
+        xy_resolution=r.number("printer.xy_resolution_mm", 0.0, 1.0),
+        z_resolution=r.number("printer.z_resolution_mm", 0.0, 1.0),
+    )
+    voxel = INCH_MM / printer.dpi
+    if abs(voxel - printer.xy_resolution) > DPI_TOLERANCE * printer.xy_resolution:
+        raise r.err(
+            "printer.dpi",
+            f"{printer.dpi:g} DPI is a {voxel:.4g} mm voxel, but printer.xy_resolution_mm is "
+            f"{printer.xy_resolution:g} mm (they must agree within {DPI_TOLERANCE:.0%}): "
+            f"use dpi = {INCH_MM / printer.xy_resolution:.4g} or xy_resolution_mm = {voxel:.4g}",
+        )
+    return printer
+
+
+def read_materials(r: Reader) -> dict[str, Material]:
+    """``[materials.<key>]``: every material; ``rigid`` and ``expanding`` are required."""
+    mats_raw = r.table("materials")
+    for needed in ("rigid", "expanding"):
+        if needed not in mats_raw:
+            raise r.err(f"materials.{needed}", "missing table (profiles need 'rigid' and 'expanding')")
+    materials: dict[str, Material] = {}
+    for key in mats_raw:
+        p = f"materials.{key}"
+        r.table(p)
+        expanding = key == "expanding"
+        materials[key] = Material(
+            key=key,
+            printer_material=r.string(f"{p}.printer_material"),
+            density=r.number(f"{p}.density_g_cm3", 0.0, 30.0),
+            color=r.color(f"{p}.color"),
+            youngs_modulus=r.number(f"{p}.youngs_modulus_mpa", 0.0, 1e6),
+            poisson_ratio=r.number(f"{p}.poisson_ratio", -1.0, 0.5),
+            youngs_modulus_swollen=r.number(f"{p}.youngs_modulus_swollen_mpa", 0.0, 1e6) if expanding else None,
+            swelling_volume_ratio=r.number(f"{p}.swelling_volume_ratio", 1.0, 100.0) if expanding else None,
+        )
+    return materials
