@@ -59,6 +59,13 @@ def _values(name: str, value: Any, lo: float, hi: float | None) -> np.ndarray:
     return v
 
 
+def _refuse_outside(name: str, v: np.ndarray, inside: np.ndarray, valid: str) -> None:
+    """CalibrationRangeError naming the first value of ``v`` outside the table."""
+    if not np.all(inside):
+        x = float(v[~inside].flat[0]) if v.ndim else float(v)
+        raise CalibrationRangeError(name, x, valid, "pass extrapolate=True to use the geometric model beyond the table")
+
+
 def _out(v: np.ndarray) -> "float | np.ndarray":
     return float(v) if v.ndim == 0 else v
 
@@ -69,14 +76,9 @@ def fold_angle(spec: FoldSpec, pchip: Mapping[str, Any], distance_mm: Any, colum
     g = _values("distance_mm", distance_mm, 0.0, None)
     lo, hi = float(spec.distance[0]), float(spec.distance[-1])
     inside = (g >= lo - 1e-12) & (g <= hi + 1e-12)
-    if not extrapolate and not np.all(inside):
-        x = float(g[~inside].flat[0]) if g.ndim else float(g)
-        raise CalibrationRangeError(
-            "distance_mm", x,
-            f"calibrated range of profile {profile_name!r} is {lo:.4f}..{hi:.4f} mm "
-            f"({lo / INCH_MM:.3f}..{hi / INCH_MM:.3f} in)",
-            "pass extrapolate=True to use the geometric model beyond the table",
-        )
+    if not extrapolate:
+        _refuse_outside("distance_mm", g, inside, f"calibrated range of profile {profile_name!r} is "
+                        f"{lo:.4f}..{hi:.4f} mm ({lo / INCH_MM:.3f}..{hi / INCH_MM:.3f} in)")
     off_lo, off_hi = offset_limits(spec, column)
     off = np.where(g < lo, off_lo, off_hi)
     fold = np.degrees(spec.gaps * g / (spec.nominal_contact_radius - off))
@@ -93,14 +95,9 @@ def fold_distance(spec: FoldSpec, pchip: Mapping[str, Any], angle_deg: Any, colu
     a = _values("angle_deg", angle_deg, 0.0, 180.0)
     amin, amax = float(spec.angle[column].min()), float(spec.angle[column].max())
     inside = (a >= amin - 1e-9) & (a <= amax + 1e-9)
-    if not extrapolate and not np.all(inside):
-        x = float(a[~inside].flat[0]) if a.ndim else float(a)
-        raise CalibrationRangeError(
-            "angle_deg", x,
-            f"calibrated range of profile {profile_name!r} ({column} column) is {amin:g}..{amax:g} degrees "
-            "between the bars",
-            "pass extrapolate=True to use the geometric model beyond the table",
-        )
+    if not extrapolate:
+        _refuse_outside("angle_deg", a, inside, f"calibrated range of profile {profile_name!r} ({column} column) "
+                        f"is {amin:g}..{amax:g} degrees between the bars")
     return _out(_distance(spec, pchip, a, column))
 
 
