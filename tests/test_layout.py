@@ -213,3 +213,48 @@ def test_assembly_bodies_valid_and_disjoint():
         if bi.max.X < bj.min.X or bj.max.X < bi.min.X or bi.max.Y < bj.min.Y or bj.max.Y < bi.min.Y:
             continue
         assert common_volume(shapes[i], shapes[j]) <= 1e-6, (bodies[i].name, bodies[j].name)
+
+
+def test_layout_json_profile_that_fails_is_an_error_naming_it(tmp_path):
+    """No silent swap: a layout whose profile cannot be loaded is refused naming it; profile= still works."""
+    from pathlib import Path
+
+    from evocad import load_profile
+
+    src = Path(__file__).resolve().parents[1] / "primitives" / "connex-hydrogel.toml"
+    mine = tmp_path / "my-resin.toml"
+    mine.write_text(src.read_text().replace('name = "connex-hydrogel"', 'name = "my-resin"')
+                    .replace("max_strain = 0.30", "max_strain = 0.25"))
+    d = load_design({"name": "c", "target": {"curve": _zigzag_target(4), "initial": [[0, 0], [40, 0]]},
+                     "alignment": {"bars": 4, "scale": "match-length"}, "profile": str(mine)})
+    L = solve_layout(d)
+    text = L.to_json()
+    assert Layout.from_json(text).profile.linear.max_strain == 0.25  # the layout's own profile file
+    mine.write_text(mine.read_text().replace("max_strain = 0.25", "max_strian = 0.25"))
+    with pytest.raises(DesignError, match=r"layout profile 'my-resin'.*my-resin\.toml.*max_strian"):
+        Layout.from_json(text)
+    mine.unlink()
+    with pytest.raises(DesignError, match=r"layout profile 'my-resin'.*not found.*profile="):
+        Layout.from_json(text)
+    # an explicit profile is used as given
+    L2 = Layout.from_json(text, profile=load_profile())
+    assert L2.profile.name == "connex-hydrogel" and L2.counts() == L.counts()
+    # a layout naming an unknown bundled profile (no source) is refused too
+    raw = json.loads(text)
+    raw["profile"] = {"name": "no-such-profile", "source": None}
+    with pytest.raises(DesignError, match=r"layout profile 'no-such-profile'"):
+        Layout.from_json(raw)
+
+
+def test_joint_params_are_typed():
+    from evocad.primitives import FoldParams, LinearParams, RingParams
+
+    d = load_design({"name": "c", "target": {"curve": _zigzag_target(6), "initial": [[0, 0], [60, 0]]},
+                     "alignment": {"bars": 6, "scale": "match-length"}})
+    L = solve_layout(d)
+    for j in L.joints:
+        if j.primitive is None:
+            assert j.params is None
+        else:
+            t = j.params
+            assert isinstance(t, (FoldParams, LinearParams, RingParams)) and t.to_dict() == j.primitive

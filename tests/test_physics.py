@@ -15,7 +15,10 @@ from evocad import physics
 from evocad.chain import Chain, joint_fold_at
 from evocad.layout.model import Joint, Layout, LayoutBody
 from evocad.primitives import Bar, FoldJoint, FoldParams, LinearParams, LinearStretch, RingParams, RingStretch
-from evocad.simulate import CompiledLayout
+try:  # the simulator package is being renamed evocad.simulation (issue 7)
+    from evocad.simulation import CompiledLayout
+except ImportError:
+    from evocad.simulate import CompiledLayout
 
 FRACTIONS = (0.0, 0.37, 1.0)
 

@@ -27,7 +27,7 @@ from ..physics import joint_steps, rodrigues, walk
 from .system import Links, RigidSystem, solve_state
 from .trajectory import Trajectory
 
-__all__ = ["simulate", "compile_layout", "Trajectory", "default_times"]
+__all__ = ["simulate", "CompiledLayout", "Trajectory", "default_times"]
 
 LINK_RADIUS_MM = 5.0
 
