@@ -11,7 +11,6 @@ Beyond the table the arc-hinge model continues with the bending-line shift held 
 
 from __future__ import annotations
 
-import math
 from typing import Any, Mapping
 
 import numpy as np

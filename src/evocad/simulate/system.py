@@ -253,6 +253,49 @@ def _factor(A: sp.csc_matrix):
     return splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options=dict(SymmetricMode=True))
 
 
+def _damped_step(sys_: RigidSystem, H: sp.csc_matrix | None, J: sp.csr_matrix | None, g: np.ndarray, fi: np.ndarray,
+                 n6: int, cost: float, lam: float, lu: Any, age: int, refactor_every: int):
+    """One Levenberg-Marquardt step with a backtracking line search: factorize ``H + lam diag(H)`` (``H``
+    the Newton matrix, or ``J^T J`` formed when first needed), or reuse ``lu`` while
+    ``age < refactor_every``; refuse non-descent directions by damping more.
+    Returns (accepted, lam, lu, age, (dx, step, R, t, residual, cost) or None)."""
+    for _attempt in range(30):
+        if lu is None or age >= refactor_every:
+            if H is None:
+                H = (J.T @ J).tocsc()
+            diag = np.abs(H.diagonal())
+            A = H + sp.diags(lam * np.maximum(diag, 1e-9) + lam * 1e-9, format="csc")
+            try:
+                lu = _factor(A)
+            except RuntimeError:
+                lam *= 10
+                lu = None
+                continue
+            age = 0
+        dx = np.zeros(n6)
+        dx[fi] = -lu.solve(g)
+        if not np.all(np.isfinite(dx)) or float(dx[fi] @ g) >= 0:
+            # not a descent direction (the Newton matrix is indefinite here): damp more
+            lam = max(lam * 10, 1e-9)
+            lu = None
+            continue
+        step = 1.0
+        for _ls in range(8):
+            Rn, tn = sys_.apply(dx, step)
+            rn = sys_.residual(Rn, tn)
+            cn = float(rn @ rn)
+            if np.isfinite(cn) and cn < cost:
+                break
+            step *= 0.5
+        if np.isfinite(cn) and cn < cost:
+            return True, lam, lu, age, (dx, step, Rn, tn, rn, cn)
+        # rejected: refactor with the current Jacobian and more damping
+        if age == 0:
+            lam = max(lam * 10, 1e-9)
+        lu = None
+    return False, lam, lu, age, None
+
+
 def solve_state(sys_: RigidSystem, *, tol_grad: float = 1e-11, tol_step: float = 1e-6, tol_cost: float = 1e-24,
                 max_iter: int = 200, damping: float = 1e-6, refactor_every: int = 6, newton: bool | None = None) -> SolveInfo:
     """Minimise the system's weighted squared residual from its current state (warm start).
@@ -296,46 +339,13 @@ def solve_state(sys_: RigidSystem, *, tol_grad: float = 1e-11, tol_step: float =
         if cost <= tol_cost or gmax <= tol_grad:
             converged = True
             break
-        accepted = False
-        for attempt in range(30):
-            if lu is None or age >= refactor_every:
-                if H is None:
-                    H = (J.T @ J).tocsc()
-                diag = np.abs(H.diagonal())
-                A = H + sp.diags(lam * np.maximum(diag, 1e-9) + lam * 1e-9, format="csc")
-                try:
-                    lu = _factor(A)
-                except RuntimeError:
-                    lam *= 10
-                    lu = None
-                    continue
-                age = 0
-            dx = np.zeros(n6)
-            dx[fi] = -lu.solve(g)
-            if not np.all(np.isfinite(dx)) or float(dx[fi] @ g) >= 0:
-                # not a descent direction (the Newton matrix is indefinite here): damp more
-                lam = max(lam * 10, 1e-9)
-                lu = None
-                continue
-            step = 1.0
-            for _ls in range(8):
-                Rn, tn = sys_.apply(dx, step)
-                rn = sys_.residual(Rn, tn)
-                cn = float(rn @ rn)
-                if np.isfinite(cn) and cn < cost:
-                    break
-                step *= 0.5
-            if np.isfinite(cn) and cn < cost:
-                accepted = True
-                break
-            # rejected: refactor with the current Jacobian and more damping
-            if age == 0:
-                lam = max(lam * 10, 1e-9)
-            lu = None
+        accepted, lam, lu, age, trial = _damped_step(sys_, H, None if use_newton else J, g, fi, n6, cost, lam, lu,
+                                                     age, refactor_every)
         if not accepted:
             # no descent direction left at machine precision: a (numerical) minimum
             converged = gmax <= 1e-6 * max(1.0, math.sqrt(cost)) * scale_len
             break
+        dx, step, Rn, tn, rn, cn = trial
         sys_.R, sys_.t = Rn, tn
         smax = float(np.abs(dx * step).max())
         rel = (cost - cn) / max(cost, 1e-300)
