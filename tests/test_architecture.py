@@ -46,14 +46,9 @@ PHYSICS_MAY_IMPORT = {"profile", "errors"}
 #: names every module may take from the package root: metadata, not a dependency on the app layer
 ROOT_METADATA = {"__version__"}
 
-#: TEMPORARY: imports that break the contract only because the physics core (src/evocad/physics/, another
-#: helper's branch) has not been merged yet: chain.py and the simulator take their rotations from
-#: layout.kinematics.  The lead empties this list after merging the physics branch; keep it empty after.
-TEMPORARY = {
-    ("evocad.chain", "evocad.layout.kinematics"),  # parts -> solvers, and kinematics outside physics
-    ("evocad.simulation", "evocad.layout.kinematics"),  # simulation/__init__.py: joint_transforms, rx
-    ("evocad.simulation.system", "evocad.layout.kinematics"),  # rot_axis
-}
+#: TEMPORARY: imports allowed to break the contract for now, each with its reason.  Empty since the physics
+#: core merged; keep it empty.
+TEMPORARY: set[tuple[str, str]] = set()
 
 
 # --------------------------------------------------------------------------------------------------

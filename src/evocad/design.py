@@ -181,6 +181,8 @@ def _read_raw(path_or_dict: "str | os.PathLike[str] | Mapping[str, Any]",
         return dict(path_or_dict), None, base
     p = Path(path_or_dict)
     src = str(p)
+    if p.suffix.lower() != ".toml":  # refused before reading: a design is a TOML data file
+        raise DesignError(f"design files are TOML and end in '.toml'; refusing to read {str(p)!r}")
     if not p.is_file():
         raise DesignError(f"design file not found: {p}")
     try:
