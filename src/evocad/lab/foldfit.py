@@ -22,7 +22,7 @@ import numpy as np
 
 __all__ = ["FoldFit", "fit_fold", "table_rows", "robust_sigma", "SIGMA_FLOOR_DEG", "OUTLIER_SIGMAS"]
 
-SIGMA_FLOOR_DEG = 0.1  # robust sigma is at least this (a protractor's reading is no finer)
+SIGMA_FLOOR_DEG = 0.3  # robust sigma is at least this: an angle read off a print is no finer
 OUTLIER_SIGMAS = 3.0
 TABLE_TOLERANCE_DEG = 0.005  # PCHIP through the written rows vs the fitted model
 

@@ -1,0 +1,177 @@
+"""Rigid registration for measurements: robust (IRLS Huber) Kabsch on matched points, PCA global
+alignment with its sign ambiguities, and trimmed / Huber point-to-plane ICP against a sampled surface.
+
+All in millimetres; transforms are (R, t) with ``x -> R x + t``, proper rotations only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["weighted_kabsch", "robust_kabsch", "SurfaceSamples", "icp", "global_align", "Registration"]
+
+HUBER_K = 1.345  # Huber's constant (95 % efficiency under Gaussian noise), in robust sigmas
+
+
+@dataclass(frozen=True)
+class Registration:
+    rotation: np.ndarray
+    translation: np.ndarray
+    rms: float  # mm, over the inliers (weights > 0.5 / trimmed set)
+    inlier_fraction: float
+    iterations: int
+
+    def apply(self, p: np.ndarray) -> np.ndarray:
+        return np.asarray(p, float) @ self.rotation.T + self.translation
+
+    @property
+    def matrix(self) -> np.ndarray:
+        m = np.eye(4)
+        m[:3, :3] = self.rotation
+        m[:3, 3] = self.translation
+        return m
+
+
+def weighted_kabsch(moving: np.ndarray, fixed: np.ndarray, w: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """R, t minimising sum w |R m + t - f|^2 (proper rotation)."""
+    m = np.asarray(moving, float)
+    f = np.asarray(fixed, float)
+    w = np.ones(len(m)) if w is None else np.asarray(w, float)
+    ws = w / w.sum()
+    cm, cf = ws @ m, ws @ f
+    h = (m - cm).T @ ((f - cf) * ws[:, None])
+    u, _, vt = np.linalg.svd(h)
+    d = np.sign(np.linalg.det(vt.T @ u.T)) or 1.0
+    r = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+    return r, cf - r @ cm
+
+
+def _robust_scale(r: np.ndarray, floor: float) -> float:
+    return max(1.4826 * float(np.median(np.abs(r))), floor)
+
+
+def robust_kabsch(moving: np.ndarray, fixed: np.ndarray, floor: float = 1e-3, iterations: int = 50) -> Registration:
+    """Kabsch by iteratively reweighted least squares with Huber weights (matched points, mm)."""
+    w = np.ones(len(moving))
+    r, t = weighted_kabsch(moving, fixed, w)
+    for it in range(iterations):
+        res = np.linalg.norm(np.asarray(moving) @ r.T + t - fixed, axis=1)
+        s = _robust_scale(res, floor)
+        w_new = np.minimum(1.0, HUBER_K * s / np.maximum(res, 1e-12))
+        r_new, t_new = weighted_kabsch(moving, fixed, w_new)
+        done = np.abs(r_new - r).max() < 1e-12 and np.abs(t_new - t).max() < 1e-10
+        r, t, w = r_new, t_new, w_new
+        if done:
+            break
+    res = np.linalg.norm(np.asarray(moving) @ r.T + t - fixed, axis=1)
+    inl = w > 0.999
+    return Registration(r, t, float(np.sqrt(np.mean(res[inl] ** 2))) if inl.any() else float(np.sqrt(np.mean(res**2))),
+                        float(inl.mean()), it + 1)
+
+
+class SurfaceSamples:
+    """Area-uniform points with normals on a triangle mesh, with a KD-tree: distances to the surface."""
+
+    def __init__(self, vertices: np.ndarray, triangles: np.ndarray, count: int = 60000, seed: int = 0):
+        from scipy.spatial import cKDTree
+
+        v = np.asarray(vertices, float)
+        t = np.asarray(triangles, int)
+        c = v[t]
+        n = np.cross(c[:, 1] - c[:, 0], c[:, 2] - c[:, 0])
+        area = 0.5 * np.linalg.norm(n, axis=1)
+        keep = area > 1e-14
+        c, n, area = c[keep], n[keep], area[keep]
+        rng = np.random.default_rng(seed)
+        face = rng.choice(len(area), size=count, p=area / area.sum())
+        u, w = rng.random(count), rng.random(count)
+        flip = u + w > 1
+        u[flip], w[flip] = 1 - u[flip], 1 - w[flip]
+        cc = c[face]
+        self.points = cc[:, 0] + u[:, None] * (cc[:, 1] - cc[:, 0]) + w[:, None] * (cc[:, 2] - cc[:, 0])
+        self.normals = n[face] / np.linalg.norm(n[face], axis=1, keepdims=True)
+        self.spacing = float(np.sqrt(area.sum() / count))
+        self.tree = cKDTree(self.points)
+        self.vertices = v
+
+    def nearest(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(index of the nearest sample, approximate distance to the surface) for query points (mm)."""
+        d, i = self.tree.query(np.asarray(q, float))
+        diff = q - self.points[i]
+        plane = np.abs(np.einsum("ij,ij->i", diff, self.normals[i]))
+        tangential = np.sqrt(np.maximum(d**2 - plane**2, 0.0))
+        dist = np.where(tangential <= self.spacing, plane, d)
+        return i, dist
+
+    def diagonal(self) -> float:
+        return float(np.linalg.norm(self.vertices.max(0) - self.vertices.min(0)))
+
+
+def _point_to_plane_step(p: np.ndarray, q: np.ndarray, n: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Linearised point-to-plane update (small rotation) minimising sum w ((R p + t - q) . n)^2."""
+    from scipy.spatial.transform import Rotation
+
+    a = np.hstack([np.cross(p, n), n])
+    b = -np.einsum("ij,ij->i", p - q, n)
+    aw = a * w[:, None]
+    x = np.linalg.lstsq(aw.T @ a + 1e-12 * np.eye(6), aw.T @ b, rcond=None)[0]
+    return Rotation.from_rotvec(x[:3]).as_matrix(), x[3:]
+
+
+def icp(points: np.ndarray, surface: SurfaceSamples, r0: np.ndarray, t0: np.ndarray, *, iterations: int = 60,
+        trim: float = 0.9, point_to_plane: bool = True, floor: float = 1e-3) -> Registration:
+    """Robust ICP of ``points`` onto ``surface`` from (r0, t0): trimmed to the ``trim`` closest fraction,
+    Huber-weighted, point-to-plane (or point-to-point)."""
+    r, t = np.asarray(r0, float), np.asarray(t0, float)
+    p = np.asarray(points, float)
+    for it in range(iterations):
+        x = p @ r.T + t
+        idx, dist = surface.nearest(x)
+        cut = np.quantile(dist, trim)
+        s = _robust_scale(dist[dist <= cut], floor)
+        w = np.where(dist <= cut, np.minimum(1.0, HUBER_K * s / np.maximum(dist, 1e-12)), 0.0)
+        if point_to_plane:
+            dr, dt = _point_to_plane_step(x, surface.points[idx], surface.normals[idx], w)
+        else:
+            dr, dt = weighted_kabsch(x[w > 0], surface.points[idx][w > 0], w[w > 0])
+        r, t = dr @ r, dr @ t + dt
+        ang = np.arccos(np.clip((np.trace(dr) - 1) / 2, -1, 1))
+        if ang < 1e-9 and np.linalg.norm(dt) < 1e-7:
+            break
+    idx, dist = surface.nearest(p @ r.T + t)
+    cut = np.quantile(dist, trim)
+    inl = dist <= cut
+    return Registration(r, t, float(np.sqrt(np.mean(dist[inl] ** 2))), float(inl.mean()), it + 1)
+
+
+def _frames(p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    c = p.mean(0)
+    evals, evecs = np.linalg.eigh(np.cov((p - c).T))
+    order = np.argsort(evals)[::-1]
+    return c, evecs[:, order], evals[order]
+
+
+def global_align(points: np.ndarray, surface: SurfaceSamples, reference: np.ndarray) -> Registration:
+    """PCA alignment of ``points`` to ``reference`` (points of the surface) over the proper sign choices
+    (and the swap of the two largest axes when they are nearly equal), each start refined by a coarse
+    trimmed point-to-point ICP; then the best is refined by robust point-to-plane ICP."""
+    cp, ep, lp = _frames(points)
+    cr, er, lr = _frames(reference)
+    starts = []
+    perms = [(0, 1, 2)]
+    if lr[1] > 0.8 * lr[0] or lp[1] > 0.8 * lp[0]:
+        perms.append((1, 0, 2))
+    for perm in perms:
+        for sx in (1, -1):
+            for sy in (1, -1):
+                a = ep[:, list(perm)] * np.array([sx, sy, 1.0])
+                a[:, 2] = np.cross(a[:, 0], a[:, 1])
+                r = er @ a.T
+                starts.append((r, cr - r @ cp))
+    rng = np.random.default_rng(1)
+    sub = points[rng.choice(len(points), size=min(len(points), 3000), replace=False)]
+    coarse = [icp(sub, surface, r, t, iterations=25, trim=0.8, point_to_plane=False) for r, t in starts]
+    best = min(coarse, key=lambda g: g.rms)
+    return icp(points, surface, best.rotation, best.translation, iterations=80, trim=0.9, point_to_plane=True)
