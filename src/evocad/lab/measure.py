@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import EvocadError
-from .registration import SurfaceSamples, global_align, icp, robust_kabsch
+from .registration import FINE_POINTS, SurfaceSamples, global_align, icp, robust_kabsch
 
 __all__ = ["measure", "ScanError", "UNITS_MM", "read_markers", "read_scan_points"]
 
@@ -204,18 +204,19 @@ def _measure_markers(markers: dict[str, np.ndarray], ref: dict[str, Any], src: s
 
 
 def _measure_scan(points: np.ndarray, ref: dict[str, Any]) -> tuple[dict[str, Any], np.ndarray, np.ndarray]:
-    pred = SurfaceSamples(*ref["pred_mesh"], count=80000, seed=3)
+    pred = SurfaceSamples(*ref["pred_mesh"], count=20000, seed=3)
     reg = global_align(points, pred, pred.points)
     x = reg.apply(points)
-    _, d_pred = pred.nearest(x)
-    tgt = SurfaceSamples(*ref["target_mesh"], count=80000, seed=4)
-    reg_t = icp(points, tgt, reg.rotation, reg.translation, iterations=80, trim=0.9)
-    _, d_tgt = tgt.nearest(reg_t.apply(points))
+    d_pred = pred.distance(x)
+    tgt = SurfaceSamples(*ref["target_mesh"], count=20000, seed=4)
+    sub = points[np.random.default_rng(5).choice(len(points), size=min(len(points), FINE_POINTS), replace=False)]
+    reg_t = icp(sub, tgt, reg.rotation, reg.translation, iterations=80, trim=0.9)
+    d_tgt = tgt.distance(reg_t.apply(points))
     out = {"vs_prediction": _errors(d_pred, pred.diagonal()), "vs_target": _errors(d_tgt, tgt.diagonal())}
     out["vs_target"]["registration"] = {"method": "trimmed Huber point-to-plane ICP", "residual_rms_mm": reg_t.rms,
                                         "inlier_fraction": reg_t.inlier_fraction}
     out["registration"] = {"method": "PCA global alignment (sign ambiguities, several starts) + trimmed Huber "
-                           "point-to-plane ICP against the predicted part", "scan_points": int(len(points)),
+                           "point-to-plane ICP against the predicted part", "scan_points": int(len(points)), "icp_points": int(min(len(points), FINE_POINTS)),
                            "residual_rms_mm": reg.rms, "inlier_fraction": reg.inlier_fraction,
                            "iterations": reg.iterations, "transform": reg.matrix.round(9).tolist()}
     return out, x, d_pred

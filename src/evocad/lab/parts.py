@@ -20,7 +20,18 @@ __all__ = ["skeleton_mesh", "write_final_stl", "write_markers_csv", "marker_ids"
 TUBE_SIDES = 16
 
 
-def _tube(p0: np.ndarray, p1: np.ndarray, radius: float, sides: int) -> tuple[np.ndarray, np.ndarray]:
+def _manifold() -> Any:
+    try:
+        import manifold3d
+    except ImportError as exc:  # pragma: no cover - depends on the installation
+        from ..errors import ExportError
+
+        raise ExportError(f"the predicted part needs manifold3d ({exc}); pip install 'evocad[lab]'") from None
+    return manifold3d
+
+
+def _frame_z(p0: np.ndarray, p1: np.ndarray) -> tuple[np.ndarray, float]:
+    """3x4 transform taking +Z (from the origin) onto the segment p0 -> p1, and the segment length."""
     axis = p1 - p0
     length = float(np.linalg.norm(axis))
     z = axis / length
@@ -28,46 +39,41 @@ def _tube(p0: np.ndarray, p1: np.ndarray, radius: float, sides: int) -> tuple[np
     x = np.cross(z, ref)
     x /= np.linalg.norm(x)
     y = np.cross(z, x)
-    ang = np.linspace(0.0, 2 * np.pi, sides, endpoint=False)
-    ring = radius * (np.cos(ang)[:, None] * x + np.sin(ang)[:, None] * y)
-    v = np.vstack([p0 + ring, p1 + ring, p0, p1])
-    n = sides
-    i = np.arange(n)
-    j = (i + 1) % n
-    side = np.vstack([np.c_[i, j, n + j], np.c_[i, n + j, n + i]])
-    cap0 = np.c_[np.full(n, 2 * n), j, i]
-    cap1 = np.c_[np.full(n, 2 * n + 1), n + i, n + j]
-    return v, np.vstack([side, cap0, cap1])
+    return np.column_stack([x, y, z, p0]), length
 
 
 def skeleton_mesh(layout: Any, poses: np.ndarray, sides: int = TUBE_SIDES) -> tuple[np.ndarray, np.ndarray]:
-    """Vertices (mm) and triangles of the layout's skeleton at body poses ``poses`` (B, 4, 4)."""
+    """Vertices (mm) and triangles of the layout's skeleton at body poses ``poses`` (B, 4, 4): the union
+    (one closed, watertight surface per connected part) of a tube of the bar diameter along every bar,
+    arm and joint span and a hub disk of the node diameter at every node."""
+    from ..errors import GeometryError
     from ..render import _Skeleton  # one definition of the layout's segments (shared with the pictures)
 
+    mf = _manifold()
     sk = _Skeleton(layout)
     prof = layout.profile
-    r_bar = prof.bar.diameter / 2
-    verts, tris, off = [], [], 0
+    solids = []
     for p0, p1 in sk.segments(np.asarray(poses, float)):
         if np.linalg.norm(p1 - p0) < 1e-6:
             continue
-        v, t = _tube(p0, p1, r_bar, sides)
-        verts.append(v)
-        tris.append(t + off)
-        off += len(v)
+        m, length = _frame_z(p0, p1)
+        solids.append(mf.Manifold.cylinder(length, prof.bar.diameter / 2, prof.bar.diameter / 2, sides).transform(m))
     h = prof.bar.diameter / 2
     for i in sk.node_index:
-        m = np.asarray(poses[i], float)
-        c, z = m[:3, 3], m[:3, 2]
-        v, t = _tube(c - h * z, c + h * z, prof.bar.node_diameter / 2, sides * 2)
-        verts.append(v)
-        tris.append(t + off)
-        off += len(v)
-    if not verts:
-        from ..errors import GeometryError
-
+        pose = np.asarray(poses[i], float)
+        c, z = pose[:3, 3], pose[:3, 2]
+        m, length = _frame_z(c - h * z, c + h * z)
+        r = prof.bar.node_diameter / 2
+        solids.append(mf.Manifold.cylinder(length, r, r, 2 * sides).transform(m))
+    if not solids:
         raise GeometryError(f"layout {layout.name!r} has no bodies to mesh")
-    return np.vstack(verts), np.vstack(tris)
+    part = mf.Manifold.batch_boolean(solids, mf.OpType.Add)
+    mesh = part.to_mesh64() if hasattr(part, "to_mesh64") else part.to_mesh()
+    v = np.asarray(mesh.vert_properties, float)[:, :3]
+    t = np.asarray(mesh.tri_verts, np.int64)
+    if len(t) == 0:
+        raise GeometryError(f"the union of layout {layout.name!r}'s bodies is empty")
+    return v, t
 
 
 def final_poses(trajectory: Any) -> np.ndarray:

@@ -12,6 +12,7 @@ import numpy as np
 
 __all__ = ["weighted_kabsch", "robust_kabsch", "SurfaceSamples", "icp", "global_align", "Registration"]
 
+FINE_POINTS = 8000  # points the final ICP uses (the distances are then taken for every point)
 HUBER_K = 1.345  # Huber's constant (95 % efficiency under Gaussian noise), in robust sigmas
 
 
@@ -72,18 +73,17 @@ def robust_kabsch(moving: np.ndarray, fixed: np.ndarray, floor: float = 1e-3, it
 
 
 class SurfaceSamples:
-    """Area-uniform points with normals on a triangle mesh, with a KD-tree: distances to the surface."""
+    """A triangle mesh for distance queries (exact point-to-triangle, libigl's AABB tree) plus
+    area-uniform sample points on it (for the global alignment)."""
 
     def __init__(self, vertices: np.ndarray, triangles: np.ndarray, count: int = 60000, seed: int = 0):
-        from scipy.spatial import cKDTree
-
         v = np.asarray(vertices, float)
-        t = np.asarray(triangles, int)
+        t = np.asarray(triangles, np.int64)
         c = v[t]
         n = np.cross(c[:, 1] - c[:, 0], c[:, 2] - c[:, 0])
         area = 0.5 * np.linalg.norm(n, axis=1)
         keep = area > 1e-14
-        c, n, area = c[keep], n[keep], area[keep]
+        t, c, n, area = t[keep], c[keep], n[keep], area[keep]
         rng = np.random.default_rng(seed)
         face = rng.choice(len(area), size=count, p=area / area.sum())
         u, w = rng.random(count), rng.random(count)
@@ -91,19 +91,22 @@ class SurfaceSamples:
         u[flip], w[flip] = 1 - u[flip], 1 - w[flip]
         cc = c[face]
         self.points = cc[:, 0] + u[:, None] * (cc[:, 1] - cc[:, 0]) + w[:, None] * (cc[:, 2] - cc[:, 0])
-        self.normals = n[face] / np.linalg.norm(n[face], axis=1, keepdims=True)
-        self.spacing = float(np.sqrt(area.sum() / count))
-        self.tree = cKDTree(self.points)
-        self.vertices = v
+        self.vertices = np.ascontiguousarray(v)
+        self.triangles = np.ascontiguousarray(t)
+        self.face_normals = n / np.linalg.norm(n, axis=1, keepdims=True)
+        import igl
 
-    def nearest(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(index of the nearest sample, approximate distance to the surface) for query points (mm)."""
-        d, i = self.tree.query(np.asarray(q, float))
-        diff = q - self.points[i]
-        plane = np.abs(np.einsum("ij,ij->i", diff, self.normals[i]))
-        tangential = np.sqrt(np.maximum(d**2 - plane**2, 0.0))
-        dist = np.where(tangential <= self.spacing, plane, d)
-        return i, dist
+        self._tree = igl.AABB()
+        self._tree.init(self.vertices, self.triangles)
+
+    def closest(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(closest surface points, normals of their triangles, distances) for query points (mm)."""
+        sq, face, pts = self._tree.squared_distance(self.vertices, self.triangles, np.ascontiguousarray(q, dtype=float))
+        return np.asarray(pts), self.face_normals[np.asarray(face, np.int64)], np.sqrt(np.maximum(np.asarray(sq), 0.0))
+
+    def distance(self, q: np.ndarray) -> np.ndarray:
+        """Exact distance (mm) from each query point to the surface."""
+        return self.closest(q)[2]
 
     def diagonal(self) -> float:
         return float(np.linalg.norm(self.vertices.max(0) - self.vertices.min(0)))
@@ -128,19 +131,19 @@ def icp(points: np.ndarray, surface: SurfaceSamples, r0: np.ndarray, t0: np.ndar
     p = np.asarray(points, float)
     for it in range(iterations):
         x = p @ r.T + t
-        idx, dist = surface.nearest(x)
+        cp, cn, dist = surface.closest(x)
         cut = np.quantile(dist, trim)
         s = _robust_scale(dist[dist <= cut], floor)
         w = np.where(dist <= cut, np.minimum(1.0, HUBER_K * s / np.maximum(dist, 1e-12)), 0.0)
         if point_to_plane:
-            dr, dt = _point_to_plane_step(x, surface.points[idx], surface.normals[idx], w)
+            dr, dt = _point_to_plane_step(x, cp, cn, w)
         else:
-            dr, dt = weighted_kabsch(x[w > 0], surface.points[idx][w > 0], w[w > 0])
+            dr, dt = weighted_kabsch(x[w > 0], cp[w > 0], w[w > 0])
         r, t = dr @ r, dr @ t + dt
         ang = np.arccos(np.clip((np.trace(dr) - 1) / 2, -1, 1))
-        if ang < 1e-9 and np.linalg.norm(dt) < 1e-7:
+        if ang < 1e-8 and np.linalg.norm(dt) < 1e-6:
             break
-    idx, dist = surface.nearest(p @ r.T + t)
+    dist = surface.distance(p @ r.T + t)
     cut = np.quantile(dist, trim)
     inl = dist <= cut
     return Registration(r, t, float(np.sqrt(np.mean(dist[inl] ** 2))), float(inl.mean()), it + 1)
@@ -171,7 +174,8 @@ def global_align(points: np.ndarray, surface: SurfaceSamples, reference: np.ndar
                 r = er @ a.T
                 starts.append((r, cr - r @ cp))
     rng = np.random.default_rng(1)
-    sub = points[rng.choice(len(points), size=min(len(points), 3000), replace=False)]
-    coarse = [icp(sub, surface, r, t, iterations=25, trim=0.8, point_to_plane=False) for r, t in starts]
+    sub = points[rng.choice(len(points), size=min(len(points), 800), replace=False)]
+    coarse = [icp(sub, surface, r, t, iterations=15, trim=0.8, point_to_plane=False) for r, t in starts]
     best = min(coarse, key=lambda g: g.rms)
-    return icp(points, surface, best.rotation, best.translation, iterations=80, trim=0.9, point_to_plane=True)
+    fine = points[rng.choice(len(points), size=min(len(points), FINE_POINTS), replace=False)]
+    return icp(fine, surface, best.rotation, best.translation, iterations=80, trim=0.9, point_to_plane=True)
