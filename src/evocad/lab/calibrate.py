@@ -125,7 +125,7 @@ def _kinetics_section(sheets: list[KineticsMeasurements], base: Profile, raw: di
         return f * (1.0 - np.exp(-np.clip(times - t0, 0.0, None) / tau)) - folds
 
     x0 = [min(fmax * 1.2, 179.0), max(float(times.max()) / 2, 1e-2), 0.0]
-    sol = least_squares(resid, x0=x0, bounds=([fmax + 0.01, 1e-4, -np.inf], [179.9, np.inf, float(times[np.argmax(folds > 0)])]))
+    sol = least_squares(resid, x0=x0, bounds=([0.5 * fmax, 1e-4, -np.inf], [179.9, np.inf, float(times[-1])]))
     f_fit, tau, t0 = (float(v) for v in sol.x)
     reached = 1.0 - np.exp(-max(float(times.max()) - t0, 0.0) / tau)
     source = "fitted"
@@ -134,9 +134,18 @@ def _kinetics_section(sheets: list[KineticsMeasurements], base: Profile, raw: di
         final, source = float(base.kinetics.final_fold), "base profile (the data stop before the plateau)"
         if final <= fmax:
             final, source = f_fit, "fitted (the base profile's final fold is below the data)"
+    # the profile refits (tau, t0) with t0 <= its first time: rows before the fitted onset (fold 0 in the
+    # model) are left out so that bound does not bind
+    after = times > t0
+    if after.sum() < 3:
+        after = np.ones(len(times), bool)
+    # the profile needs every tabulated fold below the final one: noise above the plateau is clipped
+    cap = final * (1 - 1e-4)
+    clipped = int((folds[after] > cap).sum())
     raw["kinetics"] = {"model": "first-order", "final_fold_deg": round(final, 6),
-                       "table": [[float(t), float(f)] for t, f in zip(times, folds)]}
+                       "table": [[float(t), float(min(f, cap))] for t, f in zip(times[after], folds[after])]}
     return {"final_fold_deg": final, "final_fold_source": source, "activation_reached": float(reached),
+            "clipped_at_final": clipped,
             "points": int(len(t_all)), "sheets": [s.source for s in sheets]}
 
 

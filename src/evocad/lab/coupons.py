@@ -1,8 +1,8 @@
 """Coupons for a design (``evocad coupon strip --for DESIGN.toml``) and writing any coupon with its sheet.
 
 :func:`coupons_for_design` solves the design's layout, collects the realized fold primitives'
-``(stopper distance, stopper diameter)`` pairs and picks a covering subset (per diameter: the smallest
-and largest distance and evenly spaced ones between, at most :data:`MAX_DISTANCES_PER_DIAMETER`), printed
+``(stopper distance, stopper diameter)`` pairs and picks a covering subset (see
+:func:`covering_pairs`), printed
 ``repeats`` times each on one strip; plus a linear coupon (the design's largest layer count) and a ring
 coupon (its median ring radius) when the design uses them.  :func:`write_coupon` writes a coupon's STEP,
 3MF, STL per material, ``NAME.json`` and ``NAME.sheet.csv`` (fold coupons also ``NAME.kinetics.csv``)
@@ -22,9 +22,9 @@ import numpy as np
 from ..coupon import Coupon, fold_strip_coupon, linear_coupon, ring_coupon
 from .sheets import KINETICS_COLUMNS, sheet_text
 
-__all__ = ["coupons_for_design", "design_fold_geometry", "covering_pairs", "write_coupon", "MAX_DISTANCES_PER_DIAMETER"]
+__all__ = ["coupons_for_design", "design_fold_geometry", "covering_pairs", "write_coupon", "MAX_DISTANCES"]
 
-MAX_DISTANCES_PER_DIAMETER = 6
+MAX_DISTANCES = 6
 
 
 def design_fold_geometry(layout: Any) -> list[tuple[float, float]]:
@@ -33,21 +33,23 @@ def design_fold_geometry(layout: Any) -> list[tuple[float, float]]:
             for j in layout.joints if j.kind == "fold" and j.primitive is not None]
 
 
-def covering_pairs(pairs: Sequence[tuple[float, float]], per_diameter: int = MAX_DISTANCES_PER_DIAMETER,
-                   max_diameters: int = 3) -> list[tuple[float, float]]:
-    """A covering subset of (gap, diameter) pairs: for each of the most used diameters (at most
-    ``max_diameters``), its extreme gaps and evenly spaced ones between (``per_diameter`` at most)."""
-    by_d: dict[float, list[float]] = {}
-    for g, d in pairs:
-        by_d.setdefault(round(d, 9), []).append(round(g, 9))
-    used = Counter({d: len(gs) for d, gs in by_d.items()})
-    out: list[tuple[float, float]] = []
-    for d, _ in used.most_common(max_diameters):
-        gs = np.unique(by_d[d])
-        if len(gs) > per_diameter:
-            idx = np.unique(np.round(np.linspace(0, len(gs) - 1, per_diameter)).astype(int))
-            gs = gs[idx]
-        out += [(float(g), float(d)) for g in gs]
+def covering_pairs(pairs: Sequence[tuple[float, float]], max_distances: int = MAX_DISTANCES) -> list[tuple[float, float]]:
+    """A covering subset of (gap, diameter) pairs (mm).
+
+    Every distinct gap (or ``max_distances`` evenly spaced ones including the extremes), each with the
+    stopper diameter the design uses most at that gap; plus the smallest and largest diameter the design
+    uses, each at its most used gap, so the fit sees how the diameter moves the angle.
+    """
+    if not pairs:
+        return []
+    g = np.round(np.array([x for x, _ in pairs], float), 9)
+    d = np.round(np.array([y for _, y in pairs], float), 9)
+    gaps = np.unique(g)
+    if len(gaps) > max_distances:
+        gaps = gaps[np.unique(np.round(np.linspace(0, len(gaps) - 1, max_distances)).astype(int))]
+    out = {(float(x), float(Counter(d[g == x].tolist()).most_common(1)[0][0])) for x in gaps}
+    for dia in (d.min(), d.max()):
+        out.add((float(Counter(g[d == dia].tolist()).most_common(1)[0][0]), float(dia)))
     return sorted(out)
 
 
