@@ -18,6 +18,7 @@ import numpy as np
 __all__ = ["skeleton_mesh", "write_final_stl", "write_markers_csv", "marker_ids", "final_poses"]
 
 TUBE_SIDES = 16
+SIMPLIFY_MM = 5e-3  # 5 um: far below any printer voxel (30-85 um)
 
 
 def _manifold() -> Any:
@@ -67,7 +68,8 @@ def skeleton_mesh(layout: Any, poses: np.ndarray, sides: int = TUBE_SIDES) -> tu
         solids.append(mf.Manifold.cylinder(length, r, r, 2 * sides).transform(m))
     if not solids:
         raise GeometryError(f"layout {layout.name!r} has no bodies to mesh")
-    part = mf.Manifold.batch_boolean(solids, mf.OpType.Add)
+    # features below a few micrometres (slivers where tubes meet) would collapse in an STL's float32 corners
+    part = mf.Manifold.batch_boolean(solids, mf.OpType.Add).simplify(SIMPLIFY_MM)
     mesh = part.to_mesh64() if hasattr(part, "to_mesh64") else part.to_mesh()
     v = np.asarray(mesh.vert_properties, float)[:, :3]
     t = np.asarray(mesh.tri_verts, np.int64)

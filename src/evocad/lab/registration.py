@@ -153,7 +153,10 @@ def _frames(p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     c = p.mean(0)
     evals, evecs = np.linalg.eigh(np.cov((p - c).T))
     order = np.argsort(evals)[::-1]
-    return c, evecs[:, order], evals[order]
+    e = evecs[:, order]
+    if np.linalg.det(e) < 0:  # a right-handed frame: starts are proper rotations only (no mirror images)
+        e[:, 2] = -e[:, 2]
+    return c, e, evals[order]
 
 
 def global_align(points: np.ndarray, surface: SurfaceSamples, reference: np.ndarray) -> Registration:
