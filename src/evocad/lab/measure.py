@@ -90,8 +90,12 @@ def read_scan_points(path: "str | os.PathLike[str]", scale: float = 1.0, samples
     src = str(path)
     ext = Path(path).suffix.lower()
     if ext == ".xyz":
+        import warnings
+
         try:
-            pts = np.loadtxt(path, ndmin=2, usecols=(0, 1, 2), comments="#")
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)  # an empty file: reported below as no points
+                pts = np.loadtxt(path, ndmin=2, usecols=(0, 1, 2), comments="#")
         except (OSError, ValueError, IndexError) as exc:
             raise ScanError(f"cannot read the point cloud (x y z per line): {exc}", src) from None
     elif ext in MESH_EXTENSIONS:

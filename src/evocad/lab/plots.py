@@ -100,6 +100,8 @@ def plot_measure(path: "str | os.PathLike[str]", points: np.ndarray, distance: n
             sc = ax.scatter(p[:, 0], p[:, 1], p[:, 2], c=d, cmap="viridis", vmin=0.0, vmax=max(vmax, 1e-6),
                             s=4 if len(p) > 200 else 30, depthshade=False)
             ax.view_init(elev=elev, azim=azim)
+            if k == 0:
+                ax.set_zticks([])  # seen from above
             ax.set_box_aspect(np.ptp(p, axis=0) + 1e-9)
             ax.set_xlabel("x (mm)")
             ax.set_ylabel("y (mm)")
