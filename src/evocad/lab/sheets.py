@@ -111,9 +111,6 @@ class RingMeasurements:
     rows: np.ndarray
 
 
-Measurements = "FoldMeasurements | KineticsMeasurements | LinearMeasurements | RingMeasurements"
-
-
 # --------------------------------------------------------------------------------------------------
 # writing
 # --------------------------------------------------------------------------------------------------
