@@ -12,9 +12,9 @@ import pytest
 from evocad import load_profile
 from evocad.coupon import fold_strip_coupon, hexagon_coupon, linear_coupon
 from evocad.errors import EvocadError, ProfileError
-from evocad.lab.calibrate import calibrate, plot_path_for
-from evocad.lab.foldfit import fit_fold
-from evocad.lab.sheets import SheetError, read_sheet, write_sheet
+from evocad.app.lab.calibrate import calibrate, plot_path_for
+from evocad.app.lab.foldfit import fit_fold
+from evocad.app.lab.sheets import SheetError, read_sheet, write_sheet
 
 if sys.version_info >= (3, 11):
     import tomllib

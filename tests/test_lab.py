@@ -11,9 +11,9 @@ import pytest
 
 from evocad import load_profile
 from evocad.coupon import ring_coupon
-from evocad.lab.calibrate import calibrate
-from evocad.lab.commands import add_commands, design_with_profile, run
-from evocad.lab.sheets import read_sheet, write_sheet
+from evocad.app.lab.calibrate import calibrate
+from evocad.app.lab.commands import add_commands, design_with_profile, run
+from evocad.app.lab.sheets import read_sheet, write_sheet
 
 CURVED = """name = "dome"
 [target]
@@ -56,7 +56,7 @@ def _fill(path, seed=1, noise=0.25):
 
 
 def test_the_whole_loop(parser, tmp_path, capsys):
-    from evocad.layout import solve_layout
+    from evocad import solve_layout
 
     design = tmp_path / "dome.toml"
     design.write_text(CURVED)
@@ -181,7 +181,7 @@ def test_calibrate_command_bad_sheet(parser, tmp_path, capsys, case):
 @pytest.mark.parametrize("scan,data", [("e.xyz", ""), ("x.obj2", "v 0 0 0\n"), ("m.csv", "id,x,y,z\na,0,0,0\n")])
 def test_measure_command_bad_scan(parser, tmp_path, capsys, scan, data):
     from evocad.design import load_design
-    from evocad.layout import solve_layout
+    from evocad import solve_layout
 
     lay = solve_layout(load_design({"name": "c", "target": {"curve": [[0, 0], [20, 8], [40, 0]], "initial": [[0, 0], [40, 0]]},
                                     "alignment": {"bars": 4}}))
@@ -198,7 +198,7 @@ def test_measure_command_bad_scan(parser, tmp_path, capsys, scan, data):
 
 def test_measure_command_on_curve_markers(parser, tmp_path, capsys):
     from evocad.design import load_design
-    from evocad.layout import solve_layout
+    from evocad import solve_layout
 
     lay = solve_layout(load_design({"name": "c", "target": {"curve": [[0, 0], [20, 8], [40, 0], [55, 15]],
                                                            "initial": [[0, 0], [55, 0]]}, "alignment": {"bars": 6}}))
@@ -245,10 +245,7 @@ def test_profile_override_revalidates_the_design(tmp_path):
 
 
 def test_registers_on_the_application_parser(tmp_path, monkeypatch, capsys):
-    cli = pytest.importorskip("evocad.cli")
-    if not hasattr(cli, "_EXTRA_COMMANDS"):
-        pytest.skip("the application parser has no command hook")
-    monkeypatch.setattr(cli, "_EXTRA_COMMANDS", [add_commands])
+    from evocad.app import cli
     d = tmp_path / "dome.toml"
     d.write_text(CURVED)
     assert cli.main(["coupon", "strip", "--for", str(d), "-o", str(tmp_path / "o")]) == 0

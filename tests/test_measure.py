@@ -14,9 +14,9 @@ from scipy.spatial.transform import Rotation
 
 from evocad.design import load_design
 from evocad.errors import DesignError, EvocadError
-from evocad.lab.measure import ScanError, measure
-from evocad.lab.parts import marker_ids, skeleton_mesh, write_final_stl, write_markers_csv
-from evocad.lab.registration import SurfaceSamples
+from evocad.app.lab.measure import ScanError, measure
+from evocad.app.lab.parts import marker_ids, skeleton_mesh, write_final_stl, write_markers_csv
+from evocad.app.lab.registration import SurfaceSamples
 
 MOVE = Rotation.from_euler("zyx", [37.0, -21.0, 64.0], degrees=True).as_matrix()
 SHIFT = np.array([120.0, -45.0, 33.0])
@@ -29,8 +29,8 @@ def moved(p):
 @pytest.fixture(scope="module")
 def sim(tmp_path_factory):
     """An asymmetric grid, simulated; its layout, final STL and markers in one folder."""
-    from evocad.layout import solve_layout
-    from evocad.simulate import simulate
+    from evocad import solve_layout
+    from evocad.simulation import simulate
 
     d = load_design({"name": "bump", "target": {"surface": "x*x/120 + y*y*y/4000"},
                      "grid": {"size": [48.0, 36.0], "cells": [4, 3]}})
@@ -154,7 +154,7 @@ def test_mesh_scan_in_cm_reports_the_dent(sim, tmp_path):
     s = measure(folder / "bump.layout.json", path, tmp_path / "out", units="cm")
     # the truth: the same scan points, put back by the known pose, against the prediction
     ref = SurfaceSamples(mesh.vertices, mesh.faces, count=1000)
-    from evocad.lab.measure import read_scan_points
+    from evocad.app.lab.measure import read_scan_points
 
     pts = read_scan_points(path, 10.0)
     d = ref.distance((pts - SHIFT) @ MOVE)

@@ -12,7 +12,7 @@
 
 They print flat and lie on the bed (joints fold in the print plane: ``plane_rotation = 90``).  Every coupon
 has a measurement sheet (:meth:`Coupon.sheet_rows`, columns :attr:`Coupon.sheet_columns`; see
-:mod:`evocad.lab.sheets`) whose measured column the user fills in for ``evocad calibrate``.
+:mod:`evocad.app.lab.sheets`) whose measured column the user fills in for ``evocad calibrate``.
 """
 
 from __future__ import annotations

@@ -122,29 +122,37 @@ def _cmd_profile(args: argparse.Namespace) -> int:
     return 0
 
 
+def _design_arg(args: argparse.Namespace) -> Any:
+    """The design path, or the loaded design with ``--profile`` overriding the design file's profile."""
+    from .lab.commands import design_with_profile
+
+    return design_with_profile(args.design, args.profile) if getattr(args, "profile", None) else args.design
+
+
 def _cmd_build(args: argparse.Namespace) -> int:
     from .build import build_design, compare_methods, format_summary, methods_table
 
+    design = _design_arg(args)
     if args.method == "all":
-        results = compare_methods(args.design, args.output, quiet=args.quiet)
+        results = compare_methods(design, args.output, quiet=args.quiet)
         print(methods_table(results))
         print(f"wrote layouts, reports and the comparison into {args.output}")
         return 0
-    res = build_design(args.design, args.output, method=args.method, strict=True if args.strict else None, quiet=args.quiet)
+    res = build_design(design, args.output, method=args.method, strict=True if args.strict else None, quiet=args.quiet)
     print(format_summary(res.report))
     print(f"wrote {len(res.files)} files into {Path(args.output).resolve()}:")
     _print_paths(res.files)
     if getattr(args, "simulate", False):
         from .simulate_job import run_simulation_for
 
-        run_simulation_for(res.layout, args.design, args.output, frames=args.frames, quiet=args.quiet, show=args.show)
+        run_simulation_for(res.layout, design, args.output, frames=args.frames, quiet=args.quiet, show=args.show)
     return 0
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from .simulate_job import run_simulation
 
-    run_simulation(args.design, args.output, frames=args.frames, quiet=args.quiet, show=args.show)
+    run_simulation(_design_arg(args), args.output, frames=args.frames, quiet=args.quiet, show=args.show)
     return 0
 
 
@@ -230,6 +238,12 @@ def build_parser() -> argparse.ArgumentParser:
     ps.add_argument("--quiet", action="store_true", help="no progress display")
     ps.add_argument("--show", action="store_true", help="animate in the OCP CAD Viewer if one is open")
     ps.set_defaults(func=_cmd_simulate)
+
+    from .lab.commands import add_commands, add_profile_option
+
+    add_profile_option(pb)
+    add_profile_option(ps)
+    add_commands(sub)  # calibrate, measure, and coupon --for / sheets (the lab loop)
 
     pd = sub.add_parser("demo", help="build the bundled demo outputs")
     pd.add_argument("-o", "--output", default="out", help="output folder (default out)")

@@ -13,11 +13,11 @@ import os
 import shutil
 import tempfile
 from pathlib import Path
-from typing import Any, Iterator, Sequence
+from typing import Any, Callable, Iterator, Sequence
 
 from ..errors import ExportError
 
-__all__ = ["staged_outputs", "StagedOutputs", "write_outputs"]
+__all__ = ["staged_outputs", "StagedOutputs", "write_outputs", "atomic_write", "atomic_write_text"]
 
 
 class StagedOutputs:
@@ -33,6 +33,21 @@ class StagedOutputs:
         if os.sep in name or name.startswith("."):
             raise ExportError(f"output name {name!r} must be a plain file name")
         return self.staging / name
+
+
+def atomic_write(path: "str | os.PathLike[str]", write: "Callable[[Path], None]") -> Path:
+    """Call ``write(tmp_path)`` then move the result to ``path``; on failure no file is left behind
+    (see :func:`evocad.export._atomic.atomic_output`)."""
+    from ..export._atomic import atomic_output
+
+    with atomic_output(path) as tmp:
+        write(tmp)
+    return Path(path)
+
+
+def atomic_write_text(path: "str | os.PathLike[str]", text: str) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` atomically."""
+    return atomic_write(path, lambda p: p.write_text(text, encoding="utf-8"))
 
 
 @contextlib.contextmanager

@@ -1,4 +1,5 @@
-"""``evocad simulate`` (and ``evocad build --simulate``): trajectory, summary, PNG and GIF."""
+"""``evocad simulate`` (and ``evocad build --simulate``): trajectory, summary, PNG and GIF, and the predicted
+activated part (``NAME.final.stl``, world coordinates in mm) with its markers (``NAME.markers.csv``)."""
 
 from __future__ import annotations
 
@@ -30,6 +31,7 @@ def run_simulation_for(layout: Any, design: Any, outdir: "str | Path", *, frames
                        show: bool = False) -> dict[str, Any]:
     """Simulate an already solved layout and write NAME.sim.npz / .sim.json / .png / .gif into ``outdir``."""
     from ..design import Design, load_design
+    from .lab.parts import write_final_stl, write_markers_csv
     from ..render import animate_in_viewer, render_final, render_gif
     from ..simulation import simulate
     from .outputs import staged_outputs
@@ -49,6 +51,8 @@ def run_simulation_for(layout: Any, design: Any, outdir: "str | Path", *, frames
         prog.stage("writing trajectory")
         traj.save_npz(out.path(f"{name}.sim.npz"))
         out.path(f"{name}.sim.json").write_text(json.dumps(traj.metrics, indent=2, allow_nan=False) + "\n")
+        write_final_stl(traj, out.path(f"{name}.final.stl"))
+        write_markers_csv(traj, out.path(f"{name}.markers.csv"))
         prog.stage("rendering final state")
         render_final(traj, out.path(f"{name}.png"), design=design)
         prog.stage("rendering activation GIF")
@@ -65,9 +69,9 @@ def run_simulation_for(layout: Any, design: Any, outdir: "str | Path", *, frames
 def run_simulation(design_path: Any, outdir: "str | Path", *, frames: int | None = None, quiet: bool = False,
                    show: bool = False) -> dict[str, Any]:
     """``evocad simulate DESIGN -o DIR``: solve the layout, then simulate it."""
-    from ..design import load_design
+    from ..design import Design, load_design
     from .pipeline import solve_layout
 
-    design = load_design(design_path)
+    design = design_path if isinstance(design_path, Design) else load_design(design_path)
     layout = solve_layout(design)
     return run_simulation_for(layout, design, outdir, frames=frames, quiet=quiet, show=show)

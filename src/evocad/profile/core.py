@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Any, Literal, Mapping
 
@@ -34,6 +34,8 @@ class Profile:
     ring: RingSpec
     fold: FoldSpec
     kinetics: Kinetics
+    #: the record ``evocad calibrate`` writes (range, fit RMS, per-point residuals); informational, not checked
+    calibration_record: Mapping[str, Any] = field(default_factory=dict)
 
     # ---- construction -----------------------------------------------------------------------------
 
@@ -117,6 +119,7 @@ class Profile:
             ring=ring,
             fold=fold,
             kinetics=kin,
+            calibration_record=dict(r.free_table("calibration")),
         )
         prof._check_resolution(r)
         r.refuse_unknown()

@@ -27,6 +27,7 @@ class Reader:
         self.source = source
         self.known: set[str] = set()  # every dotted key asked for (present or not)
         self.missing: str | None = None  # the required key whose absence stopped the read
+        self.free: set[str] = set()  # tables read whole, whose contents are not checked key by key
 
     def err(self, key: str, msg: str) -> ProfileError:
         return ProfileError(msg, key=key, source=self.source)
@@ -45,6 +46,16 @@ class Reader:
             node = node[part]
         if not isinstance(node, Mapping):
             raise self.err(key, f"must be a table, got {type(node).__name__}")
+        return node
+
+    def free_table(self, key: str) -> Mapping[str, Any]:
+        """An optional table read whole (a record such as ``[calibration]``): ``{}`` when absent."""
+        node = self.get(key, None)
+        if node is None:
+            return {}
+        if not isinstance(node, Mapping):
+            raise self.err(key, f"must be a table, got {type(node).__name__}")
+        self.free.add(key)
         return node
 
     def get(self, key: str, default: Any = ...) -> Any:
@@ -78,7 +89,7 @@ class Reader:
                 key = f"{prefix}{k}"
                 if key not in self.known:
                     out.append(key)
-                elif isinstance(v, Mapping):
+                elif isinstance(v, Mapping) and key not in self.free:
                     walk(v, key + ".")
 
         walk(self.raw, "")

@@ -28,9 +28,11 @@ from __future__ import annotations
 from .animation import ViewerTracks, add_tracks, animate_in_viewer, assembly_placements, viewer_tracks
 from .drawing import DISTANCE_TITLE
 from .frames import final_metrics, frame_registrations, sample_frames
+from .skeleton import Skeleton
 from .writers import render_final, render_gif
 
 __all__ = [
+    "Skeleton",
     "render_final",
     "render_gif",
     "animate_in_viewer",

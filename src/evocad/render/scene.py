@@ -11,7 +11,7 @@ import numpy as np
 
 from ..errors import ExportError
 from .frames import _transform, frame_registrations
-from .skeleton import _Interpolator, _Skeleton
+from .skeleton import _Interpolator, Skeleton
 
 __all__: list[str] = []
 
@@ -79,7 +79,7 @@ class _Scene:
         # fold joints are drawn as a dark disk (like their stoppers) in the middle of their span
         self.marker_radius = max(0.85 * float(prof.fold.stopper_diameter) / 2.0, 1.25 * self.bar_radius)
         self.marker_thickness = max(0.35 * self.bar_radius * 2.0, 0.3)
-        self.skel = _Skeleton(self.layout)
+        self.skel = Skeleton(self.layout)
         self.curve = self.layout.kind == "curve"
         self.regs: dict[int, np.ndarray] = {F - 1: self.reg}
         flat = self.poses[0]

@@ -10,7 +10,7 @@ import numpy as np
 __all__: list[str] = []
 
 
-class _Skeleton:
+class Skeleton:
     """Segments and markers of a layout, each end given as (body index, point in that body's frame)."""
 
     def __init__(self, layout: Any):

@@ -8,7 +8,7 @@
 * a **mesh or point cloud** (``.stl``, ``.ply``, ``.obj``: meshes are sampled area-uniformly; ``.xyz``:
   ``x y z`` per line) in any pose.  Registration: PCA global alignment over the sign ambiguities with
   several starts, refined by trimmed, Huber-weighted point-to-plane ICP against the predicted activated
-  part (:func:`evocad.lab.parts.skeleton_mesh`), then against the target part from there.
+  part (:func:`evocad.app.lab.parts.skeleton_mesh`), then against the target part from there.
 
 The scan's unit is ``units`` (mm, cm, m or inch; converted to mm).  The prediction is the simulated final
 state when ``NAME.markers.csv`` / ``NAME.final.stl`` (written by ``evocad simulate``) sit beside the
@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import EvocadError
+from ...errors import EvocadError
 from .registration import FINE_POINTS, SurfaceSamples, global_align, icp, robust_kabsch
 
 __all__ = ["measure", "ScanError", "UNITS_MM", "read_markers", "read_scan_points"]
@@ -230,8 +230,8 @@ def measure(layout_json_path: "str | os.PathLike[str]", scan_path: "str | os.Pat
             outdir: "str | os.PathLike[str]", units: str = "mm") -> dict[str, Any]:
     """Compare a scan or markers file with the layout's target and prediction (see the module docs);
     returns the JSON summary written to ``outdir/STEM.measure.json``."""
-    from ..errors import DesignError
-    from ..layout import Layout
+    from ...errors import DesignError
+    from ...layout import Layout
     from ..outputs import staged_outputs
     from .plots import plot_measure
 

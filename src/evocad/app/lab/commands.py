@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 from typing import Any, Sequence
 
-from ..errors import EvocadError
+from ...errors import EvocadError
 
 __all__ = ["add_commands", "add_coupon_options", "add_profile_option", "design_with_profile", "run",
            "cmd_calibrate", "cmd_measure", "cmd_coupon"]
@@ -75,8 +75,8 @@ def cmd_measure(args: argparse.Namespace) -> int:
 
 
 def cmd_coupon(args: argparse.Namespace) -> int:
-    from ..coupon import fold_strip_coupon, hexagon_coupon
-    from ..profile import load_profile
+    from ...coupon import fold_strip_coupon, hexagon_coupon
+    from ...profile import load_profile
     from .coupons import write_coupon
 
     design_file = getattr(args, "for_design", None)
@@ -115,8 +115,8 @@ def cmd_coupon(args: argparse.Namespace) -> int:
 def design_with_profile(design_path: "str | os.PathLike[str]", profile: "str | os.PathLike[str] | None") -> Any:
     """The design file with its ``profile`` replaced by ``profile`` (a bundled name, or a .toml path
     relative to the current folder), every value re-validated against it; ``profile=None``: as written."""
-    from ..design import load_design
-    from ..errors import DesignError
+    from ...design import load_design
+    from ...errors import DesignError
 
     base = load_design(design_path)
     if profile is None:

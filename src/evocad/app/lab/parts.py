@@ -4,7 +4,7 @@ The part is the layout's rigid skeleton posed: every bar, node arm and joint spa
 of the bar diameter, every grid node / curve elbow as a hub disk of the node diameter (axis = the body's
 local Z), each a closed shell, so the mesh is watertight (shells touch and overlap, as the printed bodies
 do).  World coordinates, millimetres.  Used for ``NAME.final.stl`` (the simulated final state) and by
-:mod:`evocad.lab.measure` as the surface a scan is registered and compared against.
+:mod:`evocad.app.lab.measure` as the surface a scan is registered and compared against.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ def _manifold() -> Any:
     try:
         import manifold3d
     except ImportError as exc:  # pragma: no cover - depends on the installation
-        from ..errors import ExportError
+        from ...errors import ExportError
 
         raise ExportError(f"the predicted part needs manifold3d ({exc}); pip install 'evocad[lab]'") from None
     return manifold3d
@@ -47,11 +47,11 @@ def skeleton_mesh(layout: Any, poses: np.ndarray, sides: int = TUBE_SIDES) -> tu
     """Vertices (mm) and triangles of the layout's skeleton at body poses ``poses`` (B, 4, 4): the union
     (one closed, watertight surface per connected part) of a tube of the bar diameter along every bar,
     arm and joint span and a hub disk of the node diameter at every node."""
-    from ..errors import GeometryError
-    from ..render import _Skeleton  # one definition of the layout's segments (shared with the pictures)
+    from ...errors import GeometryError
+    from ...render import Skeleton  # one definition of the layout's segments (shared with the pictures)
 
     mf = _manifold()
-    sk = _Skeleton(layout)
+    sk = Skeleton(layout)
     prof = layout.profile
     solids = []
     for p0, p1 in sk.segments(np.asarray(poses, float)):
@@ -85,7 +85,7 @@ def final_poses(trajectory: Any) -> np.ndarray:
 
 def write_final_stl(trajectory: Any, path: "str | os.PathLike[str]") -> Path:
     """Write the final simulated state's bodies as one binary STL (world coordinates, mm), atomically."""
-    from ..export.stl import stl_triangles, write_binary_stl
+    from ...export.stl import stl_triangles, write_binary_stl
     from ..outputs import atomic_write
 
     v, t = skeleton_mesh(trajectory.layout, final_poses(trajectory))

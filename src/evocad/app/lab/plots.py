@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ExportError
+from ...errors import ExportError
 
 __all__ = ["plot_calibration", "plot_measure"]
 

@@ -19,7 +19,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ..coupon import Coupon, fold_strip_coupon, linear_coupon, ring_coupon
+from ...coupon import Coupon, fold_strip_coupon, linear_coupon, ring_coupon
 from .sheets import KINETICS_COLUMNS, sheet_text
 
 __all__ = ["coupons_for_design", "design_fold_geometry", "covering_pairs", "write_coupon", "MAX_DISTANCES"]
@@ -55,9 +55,9 @@ def covering_pairs(pairs: Sequence[tuple[float, float]], max_distances: int = MA
 
 def coupons_for_design(design: Any, *, repeats: int = 3, bar_length: float = 12.0) -> list[Coupon]:
     """The coupons that calibrate what ``design`` (a :class:`~evocad.design.Design` or a design file) uses."""
-    from ..design import Design, load_design
-    from ..errors import DesignError
-    from ..layout import solve_layout
+    from ...design import Design, load_design
+    from ...errors import DesignError
+    from ..pipeline import solve_layout
 
     d = design if isinstance(design, Design) else load_design(design)
     layout = solve_layout(d)
@@ -91,7 +91,7 @@ def coupon_info(c: Coupon) -> dict[str, Any]:
 def write_coupon(coupons: "Coupon | Sequence[Coupon]", outdir: "str | os.PathLike[str]", *,
                  protect: Sequence[str] = (), formats: Sequence[str] = ("step", "3mf", "stl")) -> list[Path]:
     """Write each coupon's STEP / 3MF / STL per material / JSON / sheet(s) into ``outdir`` (all or nothing)."""
-    from ..export import export_3mf, export_step, export_stl_per_material
+    from ...export import export_3mf, export_step, export_stl_per_material
     from ..outputs import staged_outputs
 
     items = [coupons] if isinstance(coupons, Coupon) else list(coupons)

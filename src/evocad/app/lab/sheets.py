@@ -29,7 +29,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from ..errors import _LocatedError
+from ...errors import _LocatedError
 from ..outputs import atomic_write_text
 
 __all__ = [

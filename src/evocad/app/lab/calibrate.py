@@ -1,8 +1,8 @@
 """``evocad calibrate``: measurement sheets -> a complete, validated material/printer profile.
 
-:func:`calibrate` reads every measured row of the given sheets (:mod:`evocad.lab.sheets`), fits
+:func:`calibrate` reads every measured row of the given sheets (:mod:`evocad.app.lab.sheets`), fits
 
-* the **fold** calibration (:mod:`evocad.lab.foldfit`: arc hinge with a fitted bending-line shift, all
+* the **fold** calibration (:mod:`evocad.app.lab.foldfit`: arc hinge with a fitted bending-line shift, all
   stopper diameters at once; Table 1 written as rows whose PCHIP reproduces the fit),
 * the **kinetics** (first-order ``fold(t) = F (1 - exp(-(t - t0) / tau))``; ``F`` from the data when the
   data reach the plateau, else the base profile's final fold),
@@ -26,8 +26,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ..errors import ProfileError
-from ..profile import Profile, load_profile
+from ...errors import ProfileError
+from ...profile import Profile, load_profile
 from . import _toml
 from .foldfit import OUTLIER_SIGMAS, FoldFit, fit_fold, table_rows
 from .sheets import (FoldMeasurements, KineticsMeasurements, LinearMeasurements, RingMeasurements, SheetError,
@@ -203,9 +203,9 @@ def _check_outputs(out: Path, plot: Path, inputs: Sequence[str]) -> None:
 def calibrate(sheets: Sequence["str | os.PathLike[str]"], base_profile: "Profile | str | os.PathLike[str] | None" = None,
               output_path: "str | os.PathLike[str]" = "my.toml", *, name: str | None = None) -> CalibrationResult:
     """Fit a profile to measurement sheets and write it (see the module docs).  Raises
-    :class:`~evocad.lab.sheets.SheetError` (file, row, column) or :class:`~evocad.errors.ProfileError`;
+    :class:`~evocad.app.lab.sheets.SheetError` (file, row, column) or :class:`~evocad.errors.ProfileError`;
     nothing is written then."""
-    from ..export._atomic import atomic_outputs
+    from ...export._atomic import atomic_outputs
     from .plots import plot_calibration
 
     if not sheets:
@@ -240,7 +240,7 @@ def calibrate(sheets: Sequence["str | os.PathLike[str]"], base_profile: "Profile
     with atomic_outputs([out, plot]) as (tmp_toml, tmp_png):
         tmp_toml.write_text(text, encoding="utf-8")
         try:
-            prof = load_profile(tmp_toml)
+            prof = Profile.from_dict(tomllib.loads(text), source=str(out))
         except ProfileError as exc:
             raise ProfileError(f"the fitted profile does not validate: {exc}", source=str(out)) from None
         if fit is not None:
