@@ -304,6 +304,7 @@ class Material:
     poisson_ratio: float
     youngs_modulus_swollen: float | None = None  # MPa, expanding materials only
     swelling_volume_ratio: float | None = None  # V_wet / V_dry, expanding materials only
+    extruder: int = 1  # 1-based slicer extruder/tool for FFF previews (3MF slicer metadata); default: table order
 
     @property
     def rgb(self) -> tuple[float, float, float]:
@@ -444,7 +445,7 @@ class Profile:
             if needed not in mats_raw:
                 raise r.err(f"materials.{needed}", "missing table (profiles need 'rigid' and 'expanding')")
         materials: dict[str, Material] = {}
-        for key in mats_raw:
+        for order, key in enumerate(mats_raw, start=1):
             p = f"materials.{key}"
             r.table(p)
             expanding = key == "expanding"
@@ -457,6 +458,7 @@ class Profile:
                 poisson_ratio=r.number(f"{p}.poisson_ratio", -1.0, 0.5),
                 youngs_modulus_swollen=r.number(f"{p}.youngs_modulus_swollen_mpa", 0.0, 1e6) if expanding else None,
                 swelling_volume_ratio=r.number(f"{p}.swelling_volume_ratio", 1.0, 100.0) if expanding else None,
+                extruder=r.integer(f"{p}.extruder", 1, 64, default=order),
             )
 
         bar = BarSpec(
