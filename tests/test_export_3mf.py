@@ -1,5 +1,6 @@
-"""3MF export: lib3mf strict reading, one material group, shared meshes, watertight meshes, placements,
-atomic writes, and PrusaSlicer 2.5 as a real client."""
+"""3MF export: lib3mf strict reading, one material group, the instanced layout (shared meshes, placements),
+the slicer layout (one object on z = 0, one volume per body, extruders), determinism and atomic writes.
+PrusaSlicer as a real client: tests/test_slicer.py."""
 
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ from evocad import Assembly, FoldJoint, LinearStretch, RingStretch
 from evocad.errors import ExportError, ParameterError
 from evocad.export import clear_mesh_cache, export_3mf, read_3mf
 from evocad.export import threemf as threemf_module
+from evocad.export.slicer_config import read_volumes
 from evocad.model import location_matrix
 
 from _helpers import hand_assembly
@@ -38,7 +40,7 @@ def written(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[Assembl
     out = {}
     for kind, make in OBJECTS.items():
         obj = make()
-        out[kind] = (evocad.as_assembly(obj), export_3mf(obj, d / f"{kind}.3mf"))
+        out[kind] = (evocad.as_assembly(obj), export_3mf(obj, d / f"{kind}.3mf", layout="instanced"))
     return out
 
 
@@ -74,8 +76,10 @@ def test_accepts_part_body_and_body_list(tmp_path: Path) -> None:
     j = FoldJoint.for_angle(109)
     bodies = j.bodies()
     for name, obj, n in (("part", j.part(), 6), ("body", bodies[3], 1), ("list", bodies[:3], 3)):
-        info = read_3mf(export_3mf(obj, tmp_path / f"{name}.3mf"))
+        info = read_3mf(export_3mf(obj, tmp_path / f"{name}.3mf", layout="instanced"))
         assert info["strict"] and len(info["placements"]) == n
+        vols = read_volumes(export_3mf(obj, tmp_path / f"{name}_s.3mf"))
+        assert len(vols["prusa"]) == len(vols["bambu"]) == n
 
 
 @pytest.mark.parametrize("kind", sorted(OBJECTS))
@@ -137,7 +141,7 @@ def test_file_size_follows_distinct_solids(tmp_path: Path) -> None:
         a = Assembly(f"g{n}")
         for i in range(n):
             a.add(proto, Location((12.0 * (i % 10), 12.0 * (i // 10), 0.0)) * j.placement, f"j{i}")
-        sizes[n] = export_3mf(a, tmp_path / f"g{n}.3mf").stat().st_size
+        sizes[n] = export_3mf(a, tmp_path / f"g{n}.3mf", layout="instanced").stat().st_size
         info = read_3mf(tmp_path / f"g{n}.3mf")
         assert sum(o["type"] == "mesh" for o in info["objects"].values()) == 4
         assert len(info["placements"]) == 6 * n
@@ -211,40 +215,60 @@ def test_read_3mf_reports_a_broken_file(tmp_path: Path) -> None:
 
 
 # --------------------------------------------------------------------------------------------------
-# PrusaSlicer 2.5 as a client
+# Slicer layout (default) and determinism
 # --------------------------------------------------------------------------------------------------
 
-from _helpers import needs_prusa, run_prusa
+
+@pytest.mark.parametrize("kind", ["fold_rotated", "hand", "ring"])
+def test_slicer_layout_one_object_on_the_bed_with_a_volume_per_body(kind: str, tmp_path: Path, profile) -> None:
+    obj = OBJECTS[kind]()
+    asm = evocad.as_assembly(obj)
+    path = export_3mf(obj, tmp_path / f"{kind}.3mf")
+    info = read_3mf(path, geometry=True)
+    assert info["strict"], (info["strict_error"], info["warnings"])
+    assert [m["name"] for m in info["material_groups"][0]["materials"]] == list(asm.materials)
+    (obj_info,) = info["objects"].values()
+    assert obj_info["type"] == "mesh" and obj_info["name"] == asm.name
+    assert len(info["build_items"]) == 1
+    v, t = obj_info["mesh"]
+    assert v[:, 2].min() == pytest.approx(0.0, abs=1e-6)
+    placements = list(asm.placements())
+    vols = read_volumes(path)
+    assert len(vols["prusa"]) == len(placements) and len(vols["bambu"]) == len(placements)
+    names = [x["name"] for x in vols["prusa"]]
+    assert len(set(names)) == len(names) and all(re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", n) for n in names)
+    assert [x["extruder"] for x in vols["bambu"]] == [x["extruder"] for x in vols["prusa"]]
+    # every volume is one closed shell of its body, at its world position (shifted onto the bed)
+    z0 = min(pl.shape.bounding_box().min.Z for pl in placements)
+    end = -1
+    for pl, vol in zip(placements, vols["prusa"]):
+        assert vol["first"] == end + 1
+        end = vol["last"]
+        assert vol["extruder"] == profile.materials[pl.body.material].extruder
+        m = trimesh.Trimesh(v, t[vol["first"]: vol["last"] + 1], process=True)
+        assert m.is_watertight and m.volume == pytest.approx(pl.body.volume, rel=0.01)
+        bb = pl.shape.bounding_box()
+        np.testing.assert_allclose(m.bounds[0], [bb.min.X, bb.min.Y, bb.min.Z - z0], atol=0.02)
+        np.testing.assert_allclose(m.bounds[1], [bb.max.X, bb.max.Y, bb.max.Z - z0], atol=0.02)
+    assert end == len(t) - 1
 
 
-@pytest.mark.slicer
-@needs_prusa
-@pytest.mark.parametrize("kind", ["fold", "linear", "ring", "hand"])
-def test_prusaslicer_reads_every_object_manifold(kind: str, written, tmp_path: Path) -> None:
-    asm, path = written[kind]
-    r = run_prusa(["--info", str(path)], tmp_path / "home")
-    assert r.returncode == 0, r.stderr[-2000:]
-    manifold = re.findall(r"^manifold = (\w+)", r.stdout, flags=re.M)
-    # PrusaSlicer 2.5 turns each component of a foreign 3MF into its own object: one per placed body
-    assert len(manifold) == len(list(asm.placements()))
-    assert set(manifold) == {"yes"}, r.stdout[-2000:]
-    volumes = sorted(float(v) for v in re.findall(r"^volume = ([\d.eE+-]+)", r.stdout, flags=re.M))
-    want = sorted(p.body.volume for p in asm.placements())
-    np.testing.assert_allclose(volumes, want, rtol=0.01)
+def test_profile_assigns_rigid_and_expanding_to_extruders(profile) -> None:
+    assert profile.materials["rigid"].extruder == 1
+    assert profile.materials["expanding"].extruder == 2
 
 
-@pytest.mark.slicer
-@needs_prusa
-@pytest.mark.parametrize("kind", ["fold", "hand"])
-def test_prusaslicer_slices_to_gcode(kind: str, written, tmp_path: Path) -> None:
-    _, path = written[kind]
-    gcode = tmp_path / f"{kind}.gcode"
-    # The hinge strips are 0.17 mm thick (PolyJet-scale).  PrusaSlicer drops each body onto the bed as
-    # its own object, so with its FDM default 0.2 mm first layer the strips would yield no layer at all
-    # ("No layers were detected"); 0.05 mm layers slice every body.
-    r = run_prusa(["--export-gcode", str(path), "--output", str(gcode),
-               "--layer-height", "0.05", "--first-layer-height", "0.05"], tmp_path / "home", timeout=300.0)
-    assert r.returncode == 0, (r.stdout[-2000:], r.stderr[-2000:])
-    assert gcode.is_file() and gcode.stat().st_size > 1000
-    text = gcode.read_text(errors="replace")
-    assert re.search(r"^G1 .*E[\d.]+", text, flags=re.M), "no extrusion moves"
+@pytest.mark.parametrize("layout", ["slicer", "instanced"])
+def test_same_input_gives_byte_identical_files(layout: str, tmp_path: Path) -> None:
+    a = export_3mf(hand_assembly(), tmp_path / "a.3mf", layout=layout)
+    clear_mesh_cache()
+    b = export_3mf(hand_assembly(), tmp_path / "b.3mf", layout=layout)
+    assert a.read_bytes() == b.read_bytes()
+    c = export_3mf(RingStretch.for_extension(8), tmp_path / "c.3mf", layout=layout)
+    assert c.read_bytes() != a.read_bytes()
+
+
+def test_unknown_layout_is_refused(tmp_path: Path) -> None:
+    with pytest.raises(ParameterError, match="layout.*slicer, instanced"):
+        export_3mf(FoldJoint.for_angle(109), tmp_path / "x.3mf", layout="flat")
+    assert not (tmp_path / "x.3mf").exists()

@@ -1,22 +1,28 @@
 """3MF export through lib3mf (one material per body), and read-back with lib3mf's strict reader.
 
-File structure (unit: millimetre):
+Two layouts (unit: millimetre), both with one ``<basematerials>`` group holding every material of the
+assembly's profile, named by key (``rigid``, ``expanding``) with ``displaycolor`` from the profile's sRGB
+colour, and exactly one build item:
 
-* one ``<basematerials>`` group holding every material of the assembly's profile, named by key
-  (``rigid``, ``expanding``) with ``displaycolor`` from the profile's sRGB colour;
-* one *mesh object* per distinct body solid (the prototype shared by all instances), tessellated once
-  (:func:`evocad.export.mesh.mesh_solid`), welded and closed, with its material as the object-level
-  property (``pid``/``pindex``), named after the first body that uses it;
-* one *components object* per distinct :class:`~evocad.model.Part`, named after the part, with one
-  component per body (transform = the body's location in the part);
-* one root *components object* named after the assembly, with one component per placed part (transform
-  = the part instance's world location; nested sub-assemblies are flattened into it);
-* exactly one *build item*: the root object, identity transform.
+``layout="slicer"`` (default; what ``evocad build`` writes)
+    One *mesh object* named after the assembly: the print as it lies on the bed.  Every placed body is a
+    closed shell of its own inside that mesh (its prototype's welded mesh, moved to its world placement),
+    every triangle carries its body's material (per-triangle ``pid``/``p1``), and the whole object is
+    shifted in z so that its lowest point is z = 0 (x and y stay where the layout put them).  Beside the
+    model, ``Metadata/Slic3r_PE_model.config`` (PrusaSlicer) and ``Metadata/model_settings.config``
+    (Bambu Studio / OrcaSlicer) declare one volume per body (its triangle range) and the extruder of its
+    material (:attr:`evocad.profile.Material.extruder`), see :mod:`evocad.export.slicer_config`.
+    PrusaSlicer 2.5 then loads one object with one part per body, in place, and slices each material
+    with its own tool.  (FFF slicers ignore basematerials and turn every mesh object into an object of
+    its own that they drop to the bed and arrange separately, so instancing cannot be used here.)
 
-So the mesh data grows with the number of distinct solids; each placement adds one ``<component>``
-line.  A single build item keeps the assembly one object in slicers: PrusaSlicer 2.5 loads it as one
-object with one part (volume) per placed body, drops it onto the bed as a whole and never arranges the
-parts apart.
+``layout="instanced"`` (for PolyJet-style tools that read the Materials extension)
+    One mesh object per distinct body solid (the prototype, tessellated once, object-level material),
+    one components object per distinct :class:`~evocad.model.Part`, one root components object with one
+    component per placed part.  The mesh data grows with the number of distinct solids only.
+
+The output is deterministic: the same assembly gives a byte-identical file (lib3mf writes no UUIDs and
+the zip entries carry fixed timestamps).
 """
 
 from __future__ import annotations
@@ -29,13 +35,16 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import EvocadError, ExportError
+from ..errors import EvocadError, ExportError, ParameterError
 from ..model import Assembly, location_matrix
 from ._atomic import atomic_output, check_destination
-from ._common import collect, materials_of, part_instances, resolve, solid_key
-from .mesh import mesh_solid
+from ._common import UniqueNames, collect, materials_of, part_instances, resolve, solid_key
+from .mesh import mesh_solid, transform_points
+from .slicer_config import BAMBU_CONFIG, PRUSA_CONFIG, Volume, bambu_config, prusa_config
 
-__all__ = ["export_3mf", "read_3mf"]
+LAYOUTS = ("slicer", "instanced")
+
+__all__ = ["export_3mf", "read_3mf", "LAYOUTS"]
 
 _WRAPPER: Any = None
 _WRAPPER_LOCK = threading.Lock()
@@ -125,25 +134,82 @@ def _rgba(hex_color: str) -> tuple[int, int, int, int]:
     return int(s[0:2], 16), int(s[2:4], 16), int(s[4:6], 16), 255
 
 
-def _build_model(asm: Assembly, tolerance: float, angular_tolerance: float):
+def _set_triangle_materials(mesh_object: Any, gid: int, pindex: np.ndarray) -> None:
+    """Per-triangle material ``(gid, pindex[i])`` for every triangle, in one C call."""
+    lib3mf = _lib3mf()
+    props = np.zeros((len(pindex), 4), dtype=np.uint32)
+    props[:, 0] = gid
+    props[:, 1:] = np.asarray(pindex, dtype=np.uint32)[:, None]
+    w = mesh_object._wrapper
+    w.checkError(mesh_object, w.lib.lib3mf_meshobject_setalltriangleproperties(
+        mesh_object._handle, ctypes.c_uint64(len(props)), props.ctypes.data_as(ctypes.POINTER(lib3mf.TriangleProperties))))
+
+
+def _new_model(asm: Assembly):
+    """A lib3mf model with unit, metadata and the basematerials group; returns (model, gid, pindex by key)."""
     from .. import __version__
 
     lib3mf = _lib3mf()
     wrapper = _wrapper()
     mats = materials_of(asm)
-    protos = collect(asm)
-    # mesh first: invalid tolerances or meshing failures surface before lib3mf work
-    meshes = {key: mesh_solid(b.solid, tolerance, angular_tolerance) for key, b in protos.solids.items()}
-
     model = wrapper.CreateModel()
     model.SetUnit(lib3mf.ModelUnit.MilliMeter)
     meta = model.GetMetaDataGroup()
     meta.AddMetaData("", "Title", asm.name, "xs:string", False)
     meta.AddMetaData("", "Application", f"evocad {__version__}", "xs:string", False)
-
     group = model.AddBaseMaterialGroup()
     pids = {key: group.AddMaterial(m.key, wrapper.RGBAToColor(*_rgba(m.color))) for key, m in mats.items()}
-    gid = group.GetUniqueResourceID()
+    return model, group.GetUniqueResourceID(), pids
+
+
+def _build_slicer_model(asm: Assembly, tolerance: float, angular_tolerance: float):
+    """The ``slicer`` layout: one mesh object, one shell per placed body, slicer volume metadata."""
+    lib3mf = _lib3mf()
+    mats = materials_of(asm)
+    protos = collect(asm)
+    meshes = {key: mesh_solid(b.solid, tolerance, angular_tolerance) for key, b in protos.solids.items()}
+    names = UniqueNames()
+    verts, tris, mat_keys, volumes = [], [], [], []
+    nv = nt = 0
+    for part, world, path in part_instances(asm):
+        for b in part.bodies:
+            v, t = meshes[solid_key(b)]
+            m = world @ location_matrix(b.location)
+            verts.append(transform_points(m, v))
+            tris.append(t + nv)
+            mat_keys.append((b.material, len(t)))
+            volumes.append(Volume(names("_".join(path[1:] + (b.name,))), b.material, mats[b.material].extruder,
+                                  nt, nt + len(t) - 1))
+            nv += len(v)
+            nt += len(t)
+    if not volumes:
+        raise ExportError(f"cannot export {asm.name!r}: the assembly places no parts")
+    vertices = np.concatenate(verts)
+    vertices[:, 2] -= vertices[:, 2].min()  # the part lies on the bed as printed
+    model, gid, pids = _new_model(asm)
+    mo = model.AddMeshObject()
+    mo.SetName(asm.name)
+    mo.SetType(lib3mf.ObjectType.Model)
+    _set_geometry(mo, vertices, np.concatenate(tris))
+    mo.SetObjectLevelProperty(gid, pids[volumes[0].material])
+    _set_triangle_materials(mo, gid, np.repeat([pids[k] for k, _ in mat_keys], [n for _, n in mat_keys]))
+    model.AddBuildItem(mo, _wrapper().GetIdentityTransform())
+    _stable_uuids(model, _content_seed(asm, {0: (vertices, np.concatenate(tris))}))
+    oid = mo.GetResourceID()
+    for uri, data in ((PRUSA_CONFIG, prusa_config(oid, asm.name, volumes)),
+                      (BAMBU_CONFIG, bambu_config(oid, asm.name, volumes))):
+        att = model.AddAttachment("/" + uri, "http://schemas.evocad.org/3mf/slicer-config")
+        att.ReadFromBuffer(data)
+    return model
+
+
+def _build_model(asm: Assembly, tolerance: float, angular_tolerance: float):
+    """The ``instanced`` layout: shared mesh objects, components per part, one root components object."""
+    lib3mf = _lib3mf()
+    protos = collect(asm)
+    # mesh first: invalid tolerances or meshing failures surface before lib3mf work
+    meshes = {key: mesh_solid(b.solid, tolerance, angular_tolerance) for key, b in protos.solids.items()}
+    model, gid, pids = _new_model(asm)
 
     mesh_objects = {}
     for key, body in protos.solids.items():
@@ -171,8 +237,42 @@ def _build_model(asm: Assembly, tolerance: float, angular_tolerance: float):
         n += 1
     if n == 0:
         raise ExportError(f"cannot export {asm.name!r}: the assembly places no parts")
-    model.AddBuildItem(root, wrapper.GetIdentityTransform())
+    model.AddBuildItem(root, _wrapper().GetIdentityTransform())
+    _stable_uuids(model, _content_seed(asm, meshes) + f"/{n}")
     return model
+
+
+def _stable_uuids(model: Any, seed: str) -> None:
+    """Replace lib3mf's random production UUIDs by name-based ones (RFC 4122 version 5) derived from
+    ``seed`` (a digest of the content), so that the same input gives a byte-identical file."""
+    import uuid
+
+    ns = uuid.uuid5(uuid.NAMESPACE_URL, "https://evocad.invalid/3mf/" + seed)
+    model.SetBuildUUID(str(uuid.uuid5(ns, "build")))
+    it = model.GetObjects()
+    while it.MoveNext():
+        o = it.GetCurrentObject()
+        oid = o.GetUniqueResourceID()
+        o.SetUUID(str(uuid.uuid5(ns, f"object/{oid}")))
+        if o.IsComponentsObject():
+            co = model.GetComponentsObjectByID(oid)
+            for k in range(co.GetComponentCount()):
+                co.GetComponent(k).SetUUID(str(uuid.uuid5(ns, f"object/{oid}/component/{k}")))
+    it = model.GetBuildItems()
+    k = 0
+    while it.MoveNext():
+        it.GetCurrent().SetUUID(str(uuid.uuid5(ns, f"item/{k}")))
+        k += 1
+
+
+def _content_seed(asm: Assembly, meshes: "dict[Any, Any]") -> str:
+    import hashlib
+
+    h = hashlib.sha256(asm.name.encode("utf-8"))
+    for v, t in meshes.values():
+        h.update(np.ascontiguousarray(v, dtype=np.float32).tobytes())
+        h.update(np.ascontiguousarray(t, dtype=np.uint32).tobytes())
+    return h.hexdigest()
 
 
 def _write_file(model: Any, tmp: Path) -> None:
@@ -182,19 +282,25 @@ def _write_file(model: Any, tmp: Path) -> None:
 
 
 def export_3mf(obj: Any, path: "str | os.PathLike[str]", *, tolerance: float = 0.01,
-               angular_tolerance: float = 0.2) -> Path:
-    """Write ``obj`` as a 3MF file: one material per body, shared meshes, one build item.
+               angular_tolerance: float = 0.2, layout: str = "slicer") -> Path:
+    """Write ``obj`` as a 3MF file: one material per body, one build item.
 
-    ``tolerance`` is the absolute linear mesh deflection in mm, ``angular_tolerance`` the angular one in
-    radians.  Geometry is written where it is (no lifting onto z = 0; slicers place the object on the bed).
+    ``obj``: anything :func:`evocad.model.as_assembly` takes (evocad objects, build123d shapes, cadquery
+    workplanes/assemblies).  ``layout`` is ``"slicer"`` (one object lying on z = 0 with one volume per body
+    and the extruder of each material; for FFF slicers) or ``"instanced"`` (shared meshes placed by
+    components, geometry where it is); see the module docs.  ``tolerance`` is the absolute linear mesh
+    deflection in mm, ``angular_tolerance`` the angular one in radians.
     The write is atomic: on failure nothing new is left at ``path`` and a previous file there is kept.
     Returns the path written.  Raises :class:`~evocad.errors.ExportError` naming the path and the cause,
     :class:`~evocad.errors.ParameterError` for a non-positive tolerance.
     """
+    if layout not in LAYOUTS:
+        raise ParameterError("layout", layout, f"valid: {', '.join(LAYOUTS)}")
     dest = check_destination(path)
     asm = resolve(obj)
+    build = _build_slicer_model if layout == "slicer" else _build_model
     try:
-        model = _build_model(asm, tolerance, angular_tolerance)
+        model = build(asm, tolerance, angular_tolerance)
     except EvocadError:
         raise
     except Exception as exc:

@@ -1,0 +1,109 @@
+"""Slicer metadata inside a 3MF: which volume of the print object goes to which extruder.
+
+FFF slicers ignore the 3MF Materials extension (PrusaSlicer issue #4503), so a multi-material print
+needs their own project metadata beside the model:
+
+* PrusaSlicer: ``Metadata/Slic3r_PE_model.config``: per object, one ``<volume firstid lastid>`` per
+  body (inclusive triangle index range inside the object's single mesh) with ``name``, ``volume_type``
+  and ``extruder`` (1-based) metadata.
+* Bambu Studio / OrcaSlicer: ``Metadata/model_settings.config``: per object, one ``<part>`` per body
+  with ``name``, ``matrix`` (identity: the triangles are in object coordinates) and ``extruder``, plus
+  the same triangle range as ``source_first_triangle``/``source_last_triangle`` metadata.
+
+Both are plain XML written here (deterministically, attribute order fixed) and read back by
+:func:`read_volumes` for tests and inspection.
+"""
+
+from __future__ import annotations
+
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+from xml.etree import ElementTree as ET
+from xml.sax.saxutils import quoteattr
+
+__all__ = ["Volume", "PRUSA_CONFIG", "BAMBU_CONFIG", "prusa_config", "bambu_config", "read_volumes"]
+
+PRUSA_CONFIG = "Metadata/Slic3r_PE_model.config"
+BAMBU_CONFIG = "Metadata/model_settings.config"
+_IDENTITY = "1 0 0 0 0 1 0 0 0 0 1 0 0 0 0 1"
+
+
+@dataclass(frozen=True)
+class Volume:
+    """One body of the print object: its triangles ``first..last`` (inclusive), name, material, extruder."""
+
+    name: str
+    material: str
+    extruder: int
+    first: int
+    last: int
+
+
+def _meta(kind: str | None, key: str, value: object, indent: str) -> str:
+    t = f" type={quoteattr(kind)}" if kind else ""
+    return f"{indent}<metadata{t} key={quoteattr(key)} value={quoteattr(str(value))}/>\n"
+
+
+def prusa_config(object_id: int, object_name: str, volumes: Sequence[Volume]) -> bytes:
+    """``Slic3r_PE_model.config`` for one object of one instance."""
+    out = ['<?xml version="1.0" encoding="UTF-8"?>\n<config>\n',
+           f' <object id="{object_id}" instances_count="1">\n', _meta("object", "name", object_name, "  ")]
+    for v in volumes:
+        out.append(f'  <volume firstid="{v.first}" lastid="{v.last}">\n')
+        out.append(_meta("volume", "name", v.name, "   "))
+        out.append(_meta("volume", "volume_type", "ModelPart", "   "))
+        out.append(_meta("volume", "extruder", v.extruder, "   "))
+        out.append(_meta("volume", "material", v.material, "   "))
+        out.append('   <mesh edges_fixed="0" degenerate_facets="0" facets_removed="0" facets_reversed="0" '
+                   'backwards_edges="0"/>\n  </volume>\n')
+    out.append(" </object>\n</config>\n")
+    return "".join(out).encode("utf-8")
+
+
+def bambu_config(object_id: int, object_name: str, volumes: Sequence[Volume]) -> bytes:
+    """``model_settings.config`` (Bambu Studio / OrcaSlicer) for one object."""
+    first_extruder = volumes[0].extruder if volumes else 1
+    out = ['<?xml version="1.0" encoding="UTF-8"?>\n<config>\n', f'  <object id="{object_id}">\n',
+           _meta(None, "name", object_name, "    "), _meta(None, "extruder", first_extruder, "    ")]
+    for i, v in enumerate(volumes, start=1):
+        out.append(f'    <part id="{i}" subtype="normal_part">\n')
+        out.append(_meta(None, "name", v.name, "      "))
+        out.append(_meta(None, "matrix", _IDENTITY, "      "))
+        out.append(_meta(None, "extruder", v.extruder, "      "))
+        out.append(_meta(None, "source_first_triangle", v.first, "      "))
+        out.append(_meta(None, "source_last_triangle", v.last, "      "))
+        out.append('      <mesh_stat edges_fixed="0" degenerate_facets="0" facets_removed="0" '
+                   'facets_reversed="0" backwards_edges="0"/>\n    </part>\n')
+    out.append("  </object>\n</config>\n")
+    return "".join(out).encode("utf-8")
+
+
+def read_volumes(path: "str | Path") -> dict[str, list[dict[str, object]]]:
+    """The volumes the slicer metadata of a 3MF declares: ``{"prusa": [...], "bambu": [...]}``.
+
+    Each entry: ``{"object": id, "name", "extruder": int, "first", "last"}`` (triangle range, inclusive).
+    A file without that metadata gives an empty list for it.
+    """
+    res: dict[str, list[dict[str, object]]] = {"prusa": [], "bambu": []}
+    with zipfile.ZipFile(path) as z:
+        names = set(z.namelist())
+        if PRUSA_CONFIG in names:
+            root = ET.fromstring(z.read(PRUSA_CONFIG))
+            for obj in root.iter("object"):
+                for vol in obj.iter("volume"):
+                    md = {m.get("key"): m.get("value") for m in vol.iter("metadata")}
+                    res["prusa"].append({"object": int(obj.get("id")), "name": md.get("name"),
+                                         "extruder": int(md.get("extruder", 0)), "first": int(vol.get("firstid")),
+                                         "last": int(vol.get("lastid"))})
+        if BAMBU_CONFIG in names:
+            root = ET.fromstring(z.read(BAMBU_CONFIG))
+            for obj in root.iter("object"):
+                for part in obj.iter("part"):
+                    md = {m.get("key"): m.get("value") for m in part.iter("metadata")}
+                    res["bambu"].append({"object": int(obj.get("id")), "name": md.get("name"),
+                                         "extruder": int(md.get("extruder", 0)),
+                                         "first": int(md.get("source_first_triangle", -1)),
+                                         "last": int(md.get("source_last_triangle", -1))})
+    return res
