@@ -18,6 +18,8 @@ from evocad.export import export_step, read_step
 from evocad.export import step as step_module
 from evocad.model import location_matrix
 
+from evocad.export._common import identifier
+
 from _helpers import hand_assembly
 
 # --------------------------------------------------------------------------------------------------
@@ -69,20 +71,27 @@ def test_round_trip_names_colours_materials_volumes(kind: str, tmp_path: Path) -
     assert len(got) == len(placements)
     assert Counter(d["material"] for d in got) == Counter(p.body.material for p in placements)
 
-    by_path = {d["path"]: d for d in got}
-    assert len(by_path) == len(got), "instance paths must be unique"
-    for pl in placements:
-        d = by_path[pl.path]
+    assert len({d["path"] for d in got}) == len(got), "instance paths must be unique"
+    names = [n for d in got for n in d["path"]] + [d["product"] for d in got]
+    assert all(re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", n) for n in names), names
+    assert len({d["name"] for d in got}) == len(got), "body instance names must be unique"
+    unused = list(got)
+    for pl in placements:  # body occurrence names: <part instance>_<body>, made identifiers (+ _2 ...)
         b = pl.body
         m = mats[b.material]
-        assert d["name"] == b.name
+        base = identifier(f"{pl.path[-2]}_{b.name}")
+        want = location_matrix(pl.location) @ solid_frame(b)
+        match = [d for d in unused if (d["name"] == base or re.fullmatch(re.escape(base) + r"_\d+", d["name"]))
+                 and np.allclose(d["matrix"], want, atol=1e-9)]
+        assert len(match) == 1, (base, [d["name"] for d in unused])
+        d = match[0]
+        unused.remove(d)
+        assert len(d["path"]) == len(pl.path)
         assert d["material"] == m.key
         assert d["material_description"] == m.printer_material
         assert d["density"] == pytest.approx(m.density, rel=1e-12)
         assert d["color"] == m.color
         assert d["volume"] == pytest.approx(b.volume, rel=1e-6)
-        want = location_matrix(pl.location) @ solid_frame(b)
-        np.testing.assert_allclose(d["matrix"], want, atol=1e-9)
 
 
 def test_one_product_per_distinct_solid_part_and_assembly(tmp_path: Path) -> None:
@@ -90,12 +99,10 @@ def test_one_product_per_distinct_solid_part_and_assembly(tmp_path: Path) -> Non
     out = export_step(asm, tmp_path / "hand.step")
     products = step_products(out.read_text())
     solids = {(id(b.solid), b.material) for p in asm.parts() for b in p.bodies}
-    n_assemblies = 2  # top and sub (placed twice, written once)
-    assert len(products) == len(solids) + len(asm.parts()) + n_assemblies
-    assert products.count("sub") == 1 and products.count("top") == 1
-    names = set(products)
-    for part in asm.parts():
-        assert part.name in names
+    # one product per distinct solid, one per placed part or sub-assembly (readers key on product names)
+    n_placed = sum(1 for _ in _walk_instances(asm))
+    assert len(products) == len(solids) + n_placed + 1
+    assert len(set(products)) == len(products) and products.count("top") == 1
 
 
 def test_materials_land_in_the_file(tmp_path: Path) -> None:
@@ -166,14 +173,22 @@ def placed_many(n: int) -> Assembly:
     return a
 
 
+def _walk_instances(a: Assembly):
+    for inst in a.instances:
+        yield inst
+        if isinstance(inst.item, Assembly):
+            yield from _walk_instances(inst.item)
+
+
 def test_instancing_keeps_files_small(tmp_path: Path) -> None:
     sizes = {n: export_step(placed_many(n), tmp_path / f"g{n}.step").stat().st_size for n in (1, 10, 100)}
-    # measured: 1 -> ~51 KB, 10 -> ~56 KB, 100 -> ~108 KB (one part ~50 KB, one placement ~0.6 KB)
-    assert sizes[100] < 3 * sizes[10]
-    assert sizes[100] < 0.05 * 100 * sizes[1]
+    # geometry is written once per distinct solid; a placement of the 6-body joint costs its own assembly
+    # product (cadquery's importStep needs unique product names) and 6 occurrences: ~5 KB, against ~50 KB
+    # for the joint's geometry
+    assert sizes[100] < 0.15 * 100 * sizes[1]
     per_placement = (sizes[100] - sizes[10]) / 90
-    assert per_placement < 0.05 * sizes[1], f"{per_placement:.0f} bytes per placement"
-    assert len(step_products((tmp_path / "g100.step").read_text())) == 4 + 1 + 1
+    assert per_placement < 0.15 * sizes[1], f"{per_placement:.0f} bytes per placement"
+    assert len(step_products((tmp_path / "g100.step").read_text())) == 4 + 100 + 1
     assert len(read_step(tmp_path / "g100.step")) == 600
 
 
@@ -188,7 +203,9 @@ def test_accepts_part_body_and_body_list(tmp_path: Path) -> None:
     for name, obj, n in (("part", j.part(), 6), ("body", bodies[0], 1), ("list", bodies[:3], 3)):
         got = read_step(export_step(obj, tmp_path / f"{name}.step"))
         assert len(got) == n
-        assert [d["name"] for d in got] == [b.name for b in (bodies[:n] if name != "part" else bodies)]
+        want = [b for b in (bodies[:n] if name != "part" else bodies)]
+        assert Counter(d["material"] for d in got) == Counter(b.material for b in want)
+        assert {d["product"] for d in got} <= {identifier(b.name) for b in want}
 
 
 def test_unknown_material_is_an_export_error(tmp_path: Path) -> None:
@@ -244,7 +261,7 @@ def test_overwrite_replaces_previous_output(tmp_path: Path) -> None:
     target = tmp_path / "x.step"
     export_step(FoldJoint.for_angle(109), target)
     export_step(RingStretch.for_extension(8), target)
-    assert {d["name"] for d in read_step(target)} == {"ring_rigid", "ring_expanding"}
+    assert {d["product"] for d in read_step(target)} == {"ring_rigid", "ring_expanding"}
 
 
 def test_path_that_is_a_directory(tmp_path: Path) -> None:

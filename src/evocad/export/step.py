@@ -29,6 +29,7 @@ profile's hex colour, and the writer puts those sRGB values into ``COLOUR_RGB``.
 from __future__ import annotations
 
 import os
+import re
 import threading
 from contextlib import contextmanager
 from pathlib import Path
@@ -39,7 +40,8 @@ import numpy as np
 from ..errors import EvocadError, ExportError, ParameterError
 from ..model import Assembly
 from ._atomic import atomic_output, check_destination
-from ._common import collect, materials_of, resolve, solid_key
+from .step_canon import canonical_step
+from ._common import UniqueNames, collect, materials_of, resolve, solid_key
 
 __all__ = ["export_step", "read_step", "SCHEMAS", "step_schema"]
 
@@ -134,7 +136,8 @@ def step_schema(schema: str) -> str:
 
 
 def _build_document(asm: Assembly):
-    """An XCAF document holding ``asm``: products per distinct solid / part / assembly, components per placement."""
+    """An XCAF document holding ``asm``: one product per distinct solid, one assembly product per placed
+    part or sub-assembly, a component per placement; every product and component name a unique identifier."""
     from OCP.TCollection import TCollection_HAsciiString
     from OCP.TopLoc import TopLoc_Location
     from OCP.XCAFDoc import XCAFDoc_ColorType, XCAFDoc_DocumentTool
@@ -146,6 +149,7 @@ def _build_document(asm: Assembly):
     st = XCAFDoc_DocumentTool.ShapeTool_s(main)
     ct = XCAFDoc_DocumentTool.ColorTool_s(main)
     mt = XCAFDoc_DocumentTool.MaterialTool_s(main)
+    names = UniqueNames()
 
     mat_labels = {}
     colors = {}
@@ -156,37 +160,65 @@ def _build_document(asm: Assembly):
         )
         colors[key] = _srgb_color(m.color)
 
+    root = st.NewShape()
+    _set_name(root, names(asm.name))
+    designations: dict[str, str] = {}
     solid_labels = {}
     for key, body in protos.solids.items():
         shape = body.solid.wrapped
         bare = shape.Located(TopLoc_Location()) if not shape.Location().IsIdentity() else shape
         lab = st.AddShape(bare, False, False)
-        _set_name(lab, body.name)
+        solid_name = names(body.name)
+        designations[solid_name] = body.material
+        _set_name(lab, solid_name)
         ct.SetColor(lab, colors[body.material], XCAFDoc_ColorType.XCAFDoc_ColorSurf)
         mt.SetMaterial(lab, mat_labels[body.material])
         solid_labels[key] = lab
 
-    part_labels = {}
-    for pid, part in protos.parts.items():
-        lab = st.NewShape()
-        _set_name(lab, part.name)
-        for b in part.bodies:
-            loc = b.location.wrapped.Multiplied(b.solid.wrapped.Location())
-            comp = st.AddComponent(lab, solid_labels[solid_key(b)], loc)
-            _set_name(comp, b.name)
-        part_labels[pid] = lab
-
-    asm_labels = {}
-    for aid, a in protos.assemblies.items():  # children first
-        lab = st.NewShape()
-        _set_name(lab, a.name)
+    def place(parent: Any, a: Assembly, world: Any) -> None:
+        # Each placed part / sub-assembly gets its own product, at identity, and every body component
+        # carries its location relative to the root: OCCT's writer maps located shapes to occurrences, so
+        # a solid at the same local location in two products would lose one occurrence name.
         for inst in a.instances:
-            child = asm_labels[id(inst.item)] if isinstance(inst.item, Assembly) else part_labels[id(inst.item)]
-            comp = st.AddComponent(lab, child, inst.location.wrapped)
-            _set_name(comp, inst.name)
-        asm_labels[aid] = lab
+            lab = st.NewShape()  # one product per placement: readers key sub-assemblies on product names
+            _set_name(lab, names(inst.name))
+            wl = world.Multiplied(inst.location.wrapped)
+            if isinstance(inst.item, Assembly):
+                place(lab, inst.item, wl)
+            else:
+                for b in inst.item.bodies:
+                    loc = wl.Multiplied(b.location.wrapped).Multiplied(b.solid.wrapped.Location())
+                    comp = st.AddComponent(lab, solid_labels[solid_key(b)], loc)
+                    _set_name(comp, names(f"{inst.name}_{b.name}"))
+            comp = st.AddComponent(parent, lab, TopLoc_Location())
+            _set_name(comp, _get_name(lab))
+
+    place(root, asm, TopLoc_Location())
     st.UpdateAssemblies()
-    return doc
+    return doc, designations
+
+
+def _add_material_designations(model: Any, designations: "dict[str, str]") -> int:
+    """Add ``MATERIAL_DESIGNATION(<material key>, <product definition>)`` for every solid product (the
+    form AP214/AP242 readers look for), beside OCCT's XCAF material properties; returns how many."""
+    from OCP.StepBasic import StepBasic_ProductDefinition
+    from OCP.StepRepr import StepRepr_CharacterizedDefinition, StepRepr_MaterialDesignation
+    from OCP.TCollection import TCollection_HAsciiString
+
+    found = []
+    for i in range(1, model.NbEntities() + 1):
+        ent = model.Value(i)
+        if isinstance(ent, StepBasic_ProductDefinition):
+            name = ent.Formation().OfProduct().Name().ToCString()
+            if name in designations:
+                found.append((name, ent))
+    for name, pd in found:
+        of = StepRepr_CharacterizedDefinition()
+        of.SetValue(pd)
+        md = StepRepr_MaterialDesignation()
+        md.Init(TCollection_HAsciiString(designations[name]), of)
+        model.AddWithRefs(md)
+    return len(found)
 
 
 def _fix_density_units(model: Any) -> int:
@@ -211,7 +243,24 @@ def _fix_density_units(model: Any) -> int:
     return fixed
 
 
-def _set_header(model: Any, file_name: str, asm_name: str) -> None:
+def file_timestamp(timestamp: "str | None" = None) -> "str | None":
+    """The FILE_NAME time stamp to write: ``timestamp`` if given (ISO 8601, e.g. ``2026-01-01T00:00:00``),
+    else ``$SOURCE_DATE_EPOCH`` (reproducible builds) as UTC, else None (OCCT writes the current time)."""
+    import datetime
+    import re
+
+    if timestamp is not None:
+        if not isinstance(timestamp, str) or not re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\d", timestamp):
+            raise ParameterError("timestamp", timestamp, "must be an ISO 8601 time 'YYYY-MM-DDThh:mm:ss'")
+        return timestamp
+    env = os.environ.get("SOURCE_DATE_EPOCH", "").strip()
+    if env.isdigit():
+        t = datetime.datetime.fromtimestamp(int(env), tz=datetime.timezone.utc)
+        return t.strftime("%Y-%m-%dT%H:%M:%S")
+    return None
+
+
+def _set_header(model: Any, file_name: str, asm_name: str, timestamp: "str | None" = None) -> None:
     from OCP.APIHeaderSection import APIHeaderSection_MakeHeader
     from OCP.TCollection import TCollection_HAsciiString
 
@@ -223,18 +272,27 @@ def _set_header(model: Any, file_name: str, asm_name: str) -> None:
     h.SetDescriptionValue(1, TCollection_HAsciiString(asm_name))
     h.SetAuthorValue(1, TCollection_HAsciiString(""))
     h.SetOrganizationValue(1, TCollection_HAsciiString(""))
+    if timestamp is not None:
+        h.SetTimeStamp(TCollection_HAsciiString(timestamp))
 
 
 def _write_file(writer: Any, tmp: Path) -> None:
-    """Write the transferred model to ``tmp`` (separate so tests can inject a failure)."""
+    """Write the transferred model to ``tmp`` in canonical entity order (separate so tests can inject a
+    failure)."""
     from OCP.IFSelect import IFSelect_ReturnStatus
 
     status = writer.Write(os.fspath(tmp))
     if status != IFSelect_ReturnStatus.IFSelect_RetDone:
         raise ExportError(f"OCCT STEP writer returned {status.name}")
+    text = tmp.read_text(encoding="latin-1")
+    # occurrence ids come from a process-wide counter in OCCT: number them in (deterministic) file order
+    counter = iter(range(1, 1 << 62))
+    text = re.sub(r"NEXT_ASSEMBLY_USAGE_OCCURRENCE\('\d+'", lambda _m: f"NEXT_ASSEMBLY_USAGE_OCCURRENCE('{next(counter)}'", text)
+    tmp.write_text(canonical_step(text), encoding="latin-1")
 
 
-def export_step(obj: Any, path: "str | os.PathLike[str]", schema: Schema = "AP214") -> Path:
+def export_step(obj: Any, path: "str | os.PathLike[str]", schema: Schema = "AP214", *,
+                timestamp: "str | None" = None) -> Path:
     """Write ``obj`` as a STEP file with names, colours, materials and shared prototypes.
 
     ``obj``: a primitive, :class:`~evocad.model.Part`, :class:`~evocad.model.Body`, list of bodies or
@@ -242,7 +300,14 @@ def export_step(obj: Any, path: "str | os.PathLike[str]", schema: Schema = "AP21
     (``AP242_MANAGED_MODEL_BASED_3D_ENGINEERING``).  Units: millimetres.  The write is atomic: on failure
     nothing new is left at ``path`` and a previous file there is kept.  Returns the path written.
 
-    Raises :class:`~evocad.errors.ParameterError` for an unknown schema and
+    The file is deterministic: the same input gives the same bytes except the FILE_NAME time stamp, which
+    ``timestamp`` (``'YYYY-MM-DDThh:mm:ss'``) or ``$SOURCE_DATE_EPOCH`` fixes (:func:`file_timestamp`).
+    Product and component names are unique identifiers (letters, digits, ``_``; no leading digit), one
+    product per distinct solid and one assembly product per placed part or sub-assembly (readers such as
+    ``cadquery.Assembly.importStep`` key sub-assemblies on product names).  Materials: XCAF material
+    (OCCT) and ``MATERIAL_DESIGNATION`` per solid product.
+
+    Raises :class:`~evocad.errors.ParameterError` for an unknown schema or time stamp and
     :class:`~evocad.errors.ExportError` (naming the path and the cause) if the file cannot be written,
     including when ``path``'s directory does not exist.
     """
@@ -251,10 +316,11 @@ def export_step(obj: Any, path: "str | os.PathLike[str]", schema: Schema = "AP21
     from OCP.STEPControl import STEPControl_StepModelType
 
     occt_schema = step_schema(schema)
+    stamp = file_timestamp(timestamp)
     dest = check_destination(path)
     asm = resolve(obj)
     try:
-        doc = _build_document(asm)
+        doc, designations = _build_document(asm)
     except EvocadError:
         raise
     except Exception as exc:  # OCCT failure while building the document
@@ -277,7 +343,8 @@ def export_step(obj: Any, path: "str | os.PathLike[str]", schema: Schema = "AP21
                 raise ExportError(f"cannot write {dest}: OCCT could not transfer the document to STEP")
             model = writer.ChangeWriter().Model()
             _fix_density_units(model)
-            _set_header(model, dest.name, asm.name)
+            _add_material_designations(model, designations)
+            _set_header(model, dest.name, asm.name, stamp)
             _write_file(writer, tmp)
     return dest
 
