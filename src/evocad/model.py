@@ -12,6 +12,7 @@ Exporters and the viewer accept any of: a primitive (anything with ``.part()``),
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Hashable, Iterable, Iterator, Mapping, Sequence, Union
 
@@ -33,9 +34,45 @@ __all__ = [
     "location_from_matrix",
     "location_matrix",
     "IDENTITY",
+    "identifier",
+    "UniqueNames",
 ]
 
 IDENTITY = Location()
+
+_NON_IDENT = re.compile(r"[^A-Za-z0-9_]+")
+
+
+def identifier(text: str) -> str:
+    """``text`` as an identifier CAD tools accept: letters, digits and ``_`` only, no leading digit.
+
+    Runs of other characters (``/``, ``@``, ``.``, ``-``, spaces) become one ``_``; a leading digit gets a
+    ``n`` prefix; an empty result is ``"item"``.  cadquery's selectors and constraints parse such names.
+    """
+    s = _NON_IDENT.sub("_", str(text)).strip("_")
+    if not s:
+        return "item"
+    return f"n{s}" if s[0].isdigit() else s
+
+
+class UniqueNames:
+    """Hands out unique identifiers: the first use of a name keeps it, later ones get ``_2``, ``_3`` ..."""
+
+    def __init__(self) -> None:
+        self._used: set[str] = set()
+        self._next: dict[str, int] = {}
+
+    def __call__(self, text: str) -> str:
+        base = identifier(text)
+        name = base
+        k = self._next.get(base, 1)
+        while name in self._used:
+            k += 1
+            name = f"{base}_{k}"
+        self._next[base] = k
+        self._used.add(name)
+        return name
+
 
 
 def location_matrix(loc: Location) -> np.ndarray:
@@ -66,7 +103,9 @@ def location_from_matrix(m: "np.ndarray | Sequence[Sequence[float]]") -> Locatio
 class Body:
     """One named solid of one material.
 
-    ``material`` is a key of the profile's materials (``"rigid"`` or ``"expanding"``).
+    ``material`` is a key of the profile's materials (``"rigid"`` or ``"expanding"``).  ``solid`` is the
+    *prototype*: the unplaced geometry in the body's own coordinates, shared by every instance (never
+    copied); ``location`` places it in its part, and :attr:`shape` is the placed shape.
     """
 
     name: str
@@ -76,7 +115,7 @@ class Body:
 
     @property
     def shape(self) -> Shape:
-        """The placed build123d shape (shares the prototype's topology)."""
+        """The placed build123d shape, ``solid`` moved by ``location`` (shares the prototype's topology)."""
         if self.location is IDENTITY:
             return self.solid
         return self.solid.moved(self.location)
@@ -244,25 +283,42 @@ class Assembly:
         return rec(self, IDENTITY)
 
     def to_cadquery(self):
-        """A :class:`cadquery.Assembly` with one entry per placed body (names, colours, locations).
+        """A :class:`cadquery.Assembly` with the same hierarchy (e.g. ``nodes``/``bars``/``joints``, one
+        sub-assembly per placed part, one leaf per body), locations, colours and materials.
 
-        cadquery keys its parts on (colour, shape), so material data beyond the colour travels in the
-        part names (``<body>@<material>``); use :func:`evocad.export_step` for files with materials.
+        Every name is a unique identifier (letters, digits, ``_``; :func:`identifier`), so cadquery's
+        selectors and constraints accept them, e.g. ``asm.constrain("joints/j3/j3_bar_a@faces@>Z", ...)``.
+        Leaf names are ``<part instance>_<body>``.
         """
         import cadquery as cq
 
         mats = self.materials
-        root = cq.Assembly(name=self.name)
-        for i, pl in enumerate(self.placements()):
-            m = mats.get(pl.body.material)
-            color = cq.Color(*m.rgb) if m is not None else None
-            name = "/".join(pl.path[1:]) + f"@{pl.body.material}"
-            root.add(
-                cq.Shape.cast(pl.body.solid.wrapped),
-                name=name if name not in root.objects else f"{name}#{i}",
-                loc=cq.Location(pl.location.wrapped),
-                color=color,
-            )
+        names = UniqueNames()
+        cq_mats: dict[str, Any] = {}
+
+        def material(key: str):
+            m = mats.get(key)
+            if m is None:
+                return None, None
+            if key not in cq_mats:
+                cq_mats[key] = cq.Material(name=key, description=m.printer_material, density=m.density * 1000.0,
+                                           densityUnit="kg/m^3")
+            return cq.Color(*m.rgb), cq_mats[key]
+
+        def rec(a: "Assembly", node: Any) -> None:
+            for inst in a.instances:
+                sub = cq.Assembly(name=names(inst.name), loc=cq.Location(inst.location.wrapped))
+                if isinstance(inst.item, Assembly):
+                    rec(inst.item, sub)
+                else:
+                    for b in inst.item.bodies:
+                        color, mat = material(b.material)
+                        sub.add(cq.Shape.cast(b.solid.wrapped), name=names(f"{inst.name}_{b.name}"),
+                                loc=cq.Location(b.location.wrapped), color=color, material=mat)
+                node.add(sub)
+
+        root = cq.Assembly(name=names(self.name))
+        rec(self, root)
         return root
 
 
@@ -290,6 +346,9 @@ def as_assembly(obj: Any, name: str | None = None, profile: "Profile | None" = N
         a = Assembly(name or part.name, dict(prof.materials) if prof is not None else mats)
         a.add(part, IDENTITY, part.name)
         return a
+    foreign = _from_foreign(obj, name, mats)
+    if foreign is not None:
+        return foreign
     if isinstance(obj, (list, tuple)) and obj and all(isinstance(b, Body) for b in obj):
         part = Part(name or "bodies", tuple(obj))
         a = Assembly(name or "bodies", mats)
@@ -297,5 +356,125 @@ def as_assembly(obj: Any, name: str | None = None, profile: "Profile | None" = N
         return a
     raise ParameterError(
         "obj", type(obj).__name__,
-        "expected a primitive, a Part, a Body, a non-empty list of Body or an Assembly",
+        "expected a primitive, a Part, a Body, a non-empty list of Body, an Assembly, a build123d shape "
+        "(Solid, Part, Compound) or a cadquery Workplane/Assembly",
     )
+
+
+def _material_key(shape: Any, color: Any, mats: "Mapping[str, Material]") -> str:
+    """The material of a foreign solid: its ``material`` (a key or an object with ``.name``) or label if
+    that names a profile material, else the material whose colour is nearest, else the first material."""
+    for cand in (getattr(shape, "material", None), getattr(shape, "label", None)):
+        key = getattr(cand, "name", cand)
+        if isinstance(key, str) and key in mats:
+            return key
+    if color is not None and mats:
+        rgb = np.asarray(color[:3], dtype=float)
+        return min(mats, key=lambda k: float(np.sum((np.asarray(mats[k].rgb) - rgb) ** 2)))
+    return next(iter(mats))
+
+
+def _b3d_color(shape: Any) -> "tuple[float, ...] | None":
+    c = getattr(shape, "color", None)
+    if c is None:
+        return None
+    try:
+        return tuple(c)
+    except TypeError:
+        return tuple(c.to_tuple()) if hasattr(c, "to_tuple") else None
+
+
+def _from_foreign(obj: Any, name: str | None, mats: "dict[str, Material] | None") -> "Assembly | None":
+    """build123d shapes (labelled trees kept as sub-assemblies) and cadquery Workplanes/Assemblies."""
+    mod = type(obj).__module__ or ""
+    if not (isinstance(obj, Shape) or mod.startswith("cadquery")):
+        return None
+    if mats is None:
+        from .profile import load_profile
+
+        mats = dict(load_profile().materials)
+    names = UniqueNames()
+    if isinstance(obj, Shape):
+        return _from_build123d(obj, name, mats, names)
+    if mod.startswith("cadquery"):
+        import cadquery as cq
+
+        if isinstance(obj, cq.Workplane):
+            solids = [s for v in obj.vals() if isinstance(v, cq.Shape) for s in v.Solids()]
+            if not solids:
+                raise ParameterError("obj", "Workplane", "the cadquery Workplane holds no solids")
+            from build123d import Solid
+
+            bodies = tuple(Body(names(f"solid_{i}"), _material_key(None, None, mats), Solid(s.wrapped))
+                           for i, s in enumerate(solids))
+            a = Assembly(name or "workplane", mats)
+            a.add(Part(name or "workplane", bodies), IDENTITY, name or "workplane")
+            return a
+        if isinstance(obj, cq.Assembly):
+            return _from_cq_assembly(obj, name, mats, names)
+    return None
+
+
+def _from_build123d(shape: Shape, name: str | None, mats: "dict[str, Material]", names: UniqueNames) -> Assembly:
+    from build123d import Solid
+
+    root = Assembly(name or identifier(getattr(shape, "label", "") or "shape"), mats)
+
+    def leaf_bodies(s: Shape, prefix: str) -> tuple[Body, ...]:
+        color = _b3d_color(s)
+        return tuple(Body(names(f"{prefix}_{i}" if len(s.solids()) > 1 else prefix),
+                          _material_key(s, color, mats), Solid(sol.wrapped)) for i, sol in enumerate(s.solids()))
+
+    def rec(s: Shape, into: Assembly) -> None:
+        kids = list(getattr(s, "children", ()) or ())
+        if not kids:
+            bodies = leaf_bodies(s, s.label or "solid")
+            if bodies:
+                into.add(Part(names(s.label or "part"), bodies), IDENTITY, names(f"{s.label or 'part'}_i"))
+            return
+        for k in kids:
+            if list(getattr(k, "children", ()) or ()):
+                sub = Assembly(names(k.label or "group"), mats)
+                rec(k, sub)
+                into.add(sub, IDENTITY, sub.name)
+            else:
+                rec(k, into)
+
+    rec(shape, root)
+    if not root.instances:
+        raise ParameterError("obj", type(shape).__name__, "the build123d shape holds no solids")
+    return root
+
+
+def _from_cq_assembly(cqa: Any, name: str | None, mats: "dict[str, Material]", names: UniqueNames) -> Assembly:
+    from build123d import Solid
+
+    def part_of(node: Any) -> "Part | None":
+        if node.obj is None:
+            return None
+        shapes = node.obj.vals() if hasattr(node.obj, "vals") else [node.obj]
+        solids = [sol for sh in shapes for sol in sh.Solids()]
+        color = node.color.toTuple() if node.color is not None else None
+        key = _material_key(node, color, mats)
+        bodies = tuple(Body(names(f"{node.name}_{k}" if len(solids) > 1 else node.name), key, Solid(s.wrapped))
+                       for k, s in enumerate(solids))
+        return Part(node.name, bodies) if bodies else None
+
+    def rec(node: Any) -> Assembly:
+        a = Assembly(names(node.name), mats)
+        own = part_of(node)
+        if own is not None:
+            a.add(own, IDENTITY, names(f"{node.name}_part"))
+        for ch in node.children:
+            leaf = part_of(ch) if not ch.children else None
+            if leaf is not None:
+                a.add(leaf, Location(ch.loc.wrapped), names(f"{ch.name}_i"))
+            else:
+                a.add(rec(ch), Location(ch.loc.wrapped), names(ch.name))
+        return a
+
+    root = rec(cqa)
+    root.name = name or root.name
+    if not any(True for _ in root.placements()):
+        raise ParameterError("obj", "cadquery.Assembly", "the cadquery Assembly holds no solids")
+    return root

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, Any, Iterator, Mapping
 import numpy as np
 
 from ..errors import ExportError
-from ..model import Assembly, Body, Part, as_assembly, location_matrix
+from ..model import Assembly, Body, Part, UniqueNames, as_assembly, identifier, location_matrix
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..profile import Material
@@ -117,36 +117,3 @@ def safe_name(text: str) -> str:
     s = _UNSAFE.sub("_", text).strip("._")
     return s or "model"
 
-
-_NON_IDENT = re.compile(r"[^A-Za-z0-9_]+")
-
-
-def identifier(text: str) -> str:
-    """``text`` as an identifier CAD tools accept: letters, digits and ``_`` only, no leading digit.
-
-    Runs of other characters (``/``, ``@``, ``.``, ``-``, spaces) become one ``_``; a leading digit gets a
-    ``n`` prefix; an empty result is ``"item"``.  cadquery's selectors and constraints parse such names.
-    """
-    s = _NON_IDENT.sub("_", str(text)).strip("_")
-    if not s:
-        return "item"
-    return f"n{s}" if s[0].isdigit() else s
-
-
-class UniqueNames:
-    """Hands out unique identifiers: the first use of a name keeps it, later ones get ``_2``, ``_3`` ..."""
-
-    def __init__(self) -> None:
-        self._used: set[str] = set()
-        self._next: dict[str, int] = {}
-
-    def __call__(self, text: str) -> str:
-        base = identifier(text)
-        name = base
-        k = self._next.get(base, 1)
-        while name in self._used:
-            k += 1
-            name = f"{base}_{k}"
-        self._next[base] = k
-        self._used.add(name)
-        return name
