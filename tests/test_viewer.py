@@ -1,4 +1,5 @@
-"""evocad.show never hangs and says in one line why nothing was shown."""
+"""evocad.show never hangs, says in one line why nothing was shown, and returns True only when a real
+viewer's browser reports the model (standalone ``ocp_viewer`` + headless chromium)."""
 
 import socket
 import time
@@ -47,7 +48,46 @@ def test_to_build123d_and_cadquery_interop():
     assert {leaf.label for leaf in leaves} == {b.name for b in j.bodies()}
     asm = as_assembly(j).to_cadquery()
     assert isinstance(asm, cq.Assembly)
-    names = [n for n in asm.objects if n != asm.name]
-    assert any(n.endswith("@expanding") for n in names) and any(n.endswith("@rigid") for n in names)
+    leaves = [o for o in asm.objects.values() if o.obj is not None]
+    assert {o.material.name for o in leaves} == {"rigid", "expanding"}
     vol = sum(o.obj.Volume() for o in asm.objects.values() if o.obj is not None)
     assert abs(vol - sum(b.shape.volume for b in j.bodies())) < 1e-6
+
+
+# --------------------------------------------------------------------------------------------------
+# Against the real standalone viewer
+# --------------------------------------------------------------------------------------------------
+
+from _browser import browser, needs_browser, standalone_viewer  # noqa: E402
+
+
+def test_show_is_confirmed_by_a_real_viewer_with_a_browser(capsys):
+    needs_browser()
+    with standalone_viewer() as port, browser() as b:
+        page = b.new_page()
+        errors = []
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        page.goto(f"http://127.0.0.1:{port}/viewer")
+        page.wait_for_function("() => document.querySelector('canvas') !== null", timeout=20000)
+        time.sleep(1.0)  # the page registers itself with the viewer over its websocket
+        assert show(FoldJoint.for_angle(110), port=port, timeout=20.0, name="joint", fit_camera=True) is True
+        # the same name again: the new model gets a fresh root label and is confirmed on its own
+        assert show(FoldJoint.for_angle(120), port=port, timeout=20.0, name="joint") is True
+        assert capsys.readouterr().err == ""
+        assert errors == []
+
+
+def test_show_without_a_browser_says_so(capsys):
+    with standalone_viewer() as port:
+        t0 = time.perf_counter()
+        assert show(FoldJoint.for_angle(110), port=port, timeout=3.0) is False
+        assert time.perf_counter() - t0 < 15
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "no browser" in err[0] and f"port {port}" in err[0]
+
+
+def test_public_names():
+    import evocad.viewer as v
+
+    assert v._run_bounded is v.run_bounded
+    assert v.run_bounded(lambda: 1 / 0, 1.0)[1].__class__ is ZeroDivisionError
