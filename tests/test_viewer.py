@@ -4,6 +4,8 @@ viewer's browser reports the model (standalone ``ocp_viewer`` + headless chromiu
 import socket
 import time
 
+import pytest
+
 from evocad import FoldJoint, show
 
 from _helpers import silent_server
@@ -61,6 +63,7 @@ def test_to_build123d_and_cadquery_interop():
 from _browser import browser, needs_browser, standalone_viewer  # noqa: E402
 
 
+@pytest.mark.browser
 def test_show_is_confirmed_by_a_real_viewer_with_a_browser(capsys):
     needs_browser()
     with standalone_viewer() as port, browser() as b:

@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Any, Hashable, Iterable, Iterator, Mapping, Se
 import numpy as np
 from build123d import Location, Shape
 
+from ._notebook import NotebookDisplay
 from .errors import ParameterError
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -36,6 +37,7 @@ __all__ = [
     "IDENTITY",
     "identifier",
     "UniqueNames",
+    "NotebookDisplay",
 ]
 
 IDENTITY = Location()
@@ -134,7 +136,7 @@ class Body:
 
 
 @dataclass(frozen=True, eq=False)
-class Part:
+class Part(NotebookDisplay):
     """A named group of bodies built once and placed many times (a prototype)."""
 
     name: str
@@ -172,7 +174,7 @@ class Placement:
         return self.body.solid.moved(self.location)
 
 
-class Assembly:
+class Assembly(NotebookDisplay):
     """A tree of placed parts.  ``materials`` maps the bodies' material keys to their properties."""
 
     def __init__(self, name: str, materials: "Mapping[str, Material] | None" = None,

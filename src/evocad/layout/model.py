@@ -27,6 +27,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from .._notebook import NotebookDisplay
 from ..errors import DesignError
 from ..profile import Profile, load_profile
 from .kinematics import joint_transforms, rx4 as _rx4, tx4 as _tx, vertex_distances
@@ -228,7 +229,7 @@ class Issue:
 
 
 @dataclass
-class Layout:
+class Layout(NotebookDisplay):
     """A solved layout (see the module docs).  ``kind`` is ``"grid"`` or ``"curve"``."""
 
     name: str

@@ -7,6 +7,7 @@ import threading
 from typing import Any, Callable, Hashable
 
 from ..errors import ParameterError, ResolutionError
+from .._notebook import NotebookDisplay
 from ..model import IDENTITY, Body, Part
 from ..profile import Profile, load_profile
 
@@ -80,7 +81,7 @@ def integer(name: str, value: Any, lo: int, hi: int | None = None) -> int:
     return value
 
 
-class Primitive:
+class Primitive(NotebookDisplay):
     """Base of the primitives: immutable parameters, predictions, and a cached prototype.
 
     Subclasses set ``kind`` and implement ``_key()`` (hashable, from the quantized parameters) and
