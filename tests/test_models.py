@@ -86,7 +86,11 @@ def test_3mf_reads_strict(name: str, built) -> None:
     res, out = built(name)
     info = read_3mf(out / f"{name}.3mf")
     assert info["strict"], (info["strict_error"], info["warnings"])
-    assert len(info["placements"]) == len(list(res.assembly.placements()))
+    from evocad.export.slicer_config import read_volumes
+
+    vols = read_volumes(out / f"{name}.3mf")  # one object for slicers, one volume per placed body
+    assert len(info["placements"]) == 1
+    assert len(vols["prusa"]) == len(vols["bambu"]) == len(list(res.assembly.placements()))
 
 
 
@@ -98,10 +102,10 @@ def test_prusaslicer_reads_every_object_manifold(name: str, built, tmp_path: Pat
     res, out = built(name)
     r = run_prusa(["--info", str(out / f"{name}.3mf")], tmp_path / "home")
     assert r.returncode == 0, r.stderr[-2000:]
-    manifold = re.findall(r"^manifold = (\w+)", r.stdout, flags=re.M)
-    # PrusaSlicer 2.5 turns each component of a foreign 3MF into its own object: one per placed body
-    assert len(manifold) == len(list(res.assembly.placements()))
-    assert set(manifold) == {"yes"}, r.stdout[-2000:]
+    # one object (the flat part) with one part per placed body
+    assert re.findall(r"^manifold = (\w+)", r.stdout, flags=re.M) == ["yes"], r.stdout[-2000:]
+    parts = re.findall(r"^number_of_parts =\s*(\d+)", r.stdout, flags=re.M)
+    assert parts == [str(len(list(res.assembly.placements())))]
 
 
 # --------------------------------------------------------------------------------------------------

@@ -14,9 +14,9 @@ for a missing or silent viewer.
 from __future__ import annotations
 
 from .core import DEFAULT_PORT, run_bounded, viewer_listening, viewer_port, viewer_ready, viewer_status
-from .display import show
+from .display import confirm_shown, fresh_label, show, shown_roots
 
 #: Old private name, kept for the renderer's animation code.
 _run_bounded = run_bounded
 
-__all__ = ["show", "viewer_port", "viewer_listening", "viewer_ready", "viewer_status", "run_bounded", "DEFAULT_PORT"]
+__all__ = ["show", "confirm_shown", "fresh_label", "shown_roots", "viewer_port", "viewer_listening", "viewer_ready", "viewer_status", "run_bounded", "DEFAULT_PORT"]

@@ -7,16 +7,16 @@ from typing import Any
 
 from .core import run_bounded, viewer_ready, viewer_status
 
-__all__ = ["show"]
+__all__ = ["show", "confirm_shown", "shown_roots", "fresh_label"]
 
 
-def _shown_roots(status: "dict[str, Any] | None") -> set[str]:
+def shown_roots(status: "dict[str, Any] | None") -> set[str]:
     """Root labels of the object tree the viewer's browser reports (``states`` keys are ``/root/...``)."""
     states = (status or {}).get("states") or {}
     return {k.split("/")[1] for k in states if isinstance(k, str) and k.startswith("/") and len(k) > 1}
 
 
-def _fresh_label(label: str, shown: set[str]) -> str:
+def fresh_label(label: str, shown: set[str]) -> str:
     """``label``, or ``label_2``, ``label_3`` ... if the viewer already shows a model with that root, so
     that the new model's tree can be told from the old one."""
     if label not in shown:
@@ -25,6 +25,19 @@ def _fresh_label(label: str, shown: set[str]) -> str:
     while f"{label}_{k}" in shown:
         k += 1
     return f"{label}_{k}"
+
+
+def confirm_shown(port: int, label: str, timeout: float) -> bool:
+    """Poll the viewer's status for up to ``timeout`` seconds until its browser reports an object tree
+    whose root is ``label``; True when it did (the model is on screen)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        status = viewer_status(port, max(0.5, deadline - time.monotonic()))
+        if label in shown_roots(status):
+            return True
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.2)
 
 
 def show(obj: Any, port: int | None = None, timeout: float = 15.0, name: str | None = None, quiet: bool = False,
@@ -53,7 +66,7 @@ def show(obj: Any, port: int | None = None, timeout: float = 15.0, name: str | N
         return False
     assembly = as_assembly(obj)
     tree = assembly.to_build123d()
-    label = _fresh_label(name or tree.label or assembly.name, _shown_roots(before))
+    label = fresh_label(name or tree.label or assembly.name, shown_roots(before))
     tree.label = label
     if fit_camera:
         from ocp_vscode import Camera
@@ -73,14 +86,8 @@ def show(obj: Any, port: int | None = None, timeout: float = 15.0, name: str | N
         first = str(exc).splitlines()[0] if str(exc) else ""
         say(f"the viewer on port {p} refused the model: {type(exc).__name__}: {first}")
         return False
-    deadline = time.monotonic() + timeout
-    while True:
-        status = viewer_status(p, max(0.5, deadline - time.monotonic()))
-        if label in _shown_roots(status):
-            return True
-        if time.monotonic() >= deadline:
-            break
-        time.sleep(0.2)
+    if confirm_shown(p, label, timeout):
+        return True
     say(f"the viewer on port {p} took the model, but no browser reported showing it within {timeout:g} s "
         "(is the viewer page open? refresh it)")
     return False
