@@ -11,6 +11,7 @@ distinct prototype solid is written (or tessellated) once, however often it is p
 """
 
 from .gltf import export_gltf, read_glb
+from .html import write_report_html
 from .mesh import MeshData, clear_mesh_cache, mesh_solid
 from .step import SCHEMAS, export_step, read_step
 from .stl import export_stl_per_material
@@ -21,6 +22,7 @@ __all__ = [
     "export_3mf",
     "export_gltf",
     "read_glb",
+    "write_report_html",
     "export_stl_per_material",
     "read_step",
     "read_3mf",
