@@ -35,9 +35,11 @@ def viewer_listening(port: int, host: str = "127.0.0.1", timeout: float = 0.5) -
 def viewer_ready(port: int | None, verb: str, quiet: bool = False) -> tuple[int | None, "Callable[[str], None]"]:
     """Resolve the port and check that a viewer listens; returns ``(port, say)`` or ``(None, say)`` after
     saying in one line on stderr that nothing was ``verb`` (e.g. "shown")."""
+    from .. import viewer as package  # looked up on the package, so callers and tests can substitute it
+
     p = viewer_port(port)
     say = (lambda msg: None) if quiet else (lambda msg: print(f"evocad: {msg}", file=sys.stderr))
-    if not viewer_listening(p):
+    if not package.viewer_listening(p):
         say(f"no OCP CAD Viewer is listening on port {p}; nothing {verb} "
             "(open it in VS Code with 'OCP CAD Viewer: Open Viewer', run 'python -m ocp_viewer', or pass port=)")
         return None, say
