@@ -10,13 +10,15 @@ from __future__ import annotations
 
 from typing import Any, Callable
 
+import numpy as np
+
 
 from .errors import DesignError
-from .model import Assembly, IDENTITY, Part, location_from_matrix
+from .model import Assembly, IDENTITY, Part, location_from_matrix, location_matrix
 from .primitives import Bar, CrossNode, FoldJoint, FoldParams, LinearParams, LinearStretch, RingParams, RingStretch
 from .primitives import params_from_dict
 
-__all__ = ["build_assembly", "joint_primitive", "stretch_primitive"]
+__all__ = ["build_assembly", "joint_primitive", "stretch_primitive", "assembly_placements"]
 
 
 def joint_primitive(j: Any, profile) -> FoldJoint | None:
@@ -83,3 +85,22 @@ def build_assembly(layout: Any, progress: Callable[[int, int], None] | None = No
         if g.instances:
             root.add(g, IDENTITY, k)
     return root
+
+
+def assembly_placements(layout: Any, assembly: Any) -> dict[str, tuple[str, np.ndarray]]:
+    """Objects of :func:`evocad.assembly.build_assembly`'s assembly to animate: ``"<group>/<instance>"``
+    -> (id of the layout body that carries it, its 4x4 location in the shown tree).  Nodes and bars move
+    with their own body; joint and stretch primitives with their joint's body ``a``."""
+    bodies = {b.id for b in layout.bodies}
+    carrier = {j.id: j.a for j in layout.joints}
+    out: dict[str, tuple[str, np.ndarray]] = {}
+    for g in assembly.instances:
+        if not isinstance(g.item, Assembly):
+            continue
+        gl = location_matrix(g.location)
+        for inst in g.item.instances:
+            body = inst.name if inst.name in bodies else carrier.get(inst.name)
+            if body is None:
+                continue
+            out[f"{g.name}/{inst.name}"] = (body, gl @ location_matrix(inst.location))
+    return out

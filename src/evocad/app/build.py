@@ -83,7 +83,8 @@ def build_design(design_path: Any, outdir: "str | Path", *, method: str | None =
 
     from ..assembly import build_assembly
     from ..design import Design, load_design
-    from ..export import export_3mf, export_step, export_stl_per_material
+    from ..export import export_3mf, export_step, export_stl_per_material, write_report_html
+    from ..export.gltf import gltf_bytes
     from .outputs import staged_outputs
     from .pipeline import solve_layout
 
@@ -127,6 +128,8 @@ def build_design(design_path: Any, outdir: "str | Path", *, method: str | None =
             sizes[f.name] = f.stat().st_size
         rep = report(layout, asm, sizes, timing)
         out.path(f"{design.name}.report.json").write_text(json.dumps(rep, indent=2) + "\n")
+        # a page to look at without a CAD program: the report's tables and the flat part in 3D
+        write_report_html(out.path(f"{design.name}.report.html"), rep, glb=gltf_bytes(asm))
     prog.done(f"wrote {len(out.committed)} files")
     return BuildResult(layout, rep, out.committed, asm)
 

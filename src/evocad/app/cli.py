@@ -145,7 +145,8 @@ def _cmd_build(args: argparse.Namespace) -> int:
     if getattr(args, "simulate", False):
         from .simulate_job import run_simulation_for
 
-        run_simulation_for(res.layout, design, args.output, frames=args.frames, quiet=args.quiet, show=args.show)
+        run_simulation_for(res.layout, design, args.output, frames=args.frames, quiet=args.quiet, show=args.show,
+                           build_report=res.report, assembly=res.assembly)
     return 0
 
 

@@ -27,6 +27,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from .._notebook import NotebookDisplay
 from ..errors import DesignError, EvocadError
 from ..physics import JointSet, effective_plane, joint_steps, tree_plan, walk
 from ..primitives.params import PrimitiveParams, params_from_dict
@@ -221,7 +222,7 @@ class Issue:
 
 
 @dataclass
-class Layout:
+class Layout(NotebookDisplay):
     """A solved layout (see the module docs).  ``kind`` is ``"grid"`` or ``"curve"``."""
 
     name: str

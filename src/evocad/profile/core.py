@@ -352,7 +352,7 @@ def read_materials(r: Reader) -> dict[str, Material]:
         if needed not in mats_raw:
             raise r.err(f"materials.{needed}", "missing table (profiles need 'rigid' and 'expanding')")
     materials: dict[str, Material] = {}
-    for key in mats_raw:
+    for order, key in enumerate(mats_raw, start=1):
         p = f"materials.{key}"
         r.table(p)
         expanding = key == "expanding"
@@ -365,5 +365,6 @@ def read_materials(r: Reader) -> dict[str, Material]:
             poisson_ratio=r.number(f"{p}.poisson_ratio", -1.0, 0.5),
             youngs_modulus_swollen=r.number(f"{p}.youngs_modulus_swollen_mpa", 0.0, 1e6) if expanding else None,
             swelling_volume_ratio=r.number(f"{p}.swelling_volume_ratio", 1.0, 100.0) if expanding else None,
+            extruder=r.integer(f"{p}.extruder", 1, 64, default=order),
         )
     return materials

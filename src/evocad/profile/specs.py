@@ -60,6 +60,7 @@ class Material:
     poisson_ratio: float
     youngs_modulus_swollen: float | None = None  # MPa, expanding materials only
     swelling_volume_ratio: float | None = None  # V_wet / V_dry, expanding materials only
+    extruder: int = 1  # 1-based slicer extruder/tool for FFF previews (3MF slicer metadata); default: table order
 
     @property
     def rgb(self) -> tuple[float, float, float]:
