@@ -17,7 +17,9 @@ def test_build_writes_all_outputs(tmp_path, capsys):
     assert main(["build", str(d), "-o", str(out), "--quiet"]) == 0
     names = sorted(p.name for p in out.iterdir())
     assert names == sorted(["sine.step", "sine.3mf", "sine_rigid.stl", "sine_expanding.stl", "sine.layout.json",
-                            "sine.report.json"])
+                            "sine.report.json", "sine.report.html"])
+    page = (out / "sine.report.html").read_text()
+    assert "sine" in page and "evocadGlbView" in page and "http://" not in page and "https://" not in page
     rep = json.loads((out / "sine.report.json").read_text())
     for k in ("primitives", "infeasible", "uncalibrated", "predicted", "method"):
         assert k in rep

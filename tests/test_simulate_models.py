@@ -65,7 +65,21 @@ def test_build_simulate_does_both(tmp_path):
     assert main(["build", str(MODELS / "hexagon.toml"), "-o", str(out), "--simulate", "--frames", "5", "--quiet"]) == 0
     names = {p.name for p in out.iterdir()}
     assert {"hexagon.step", "hexagon.3mf", "hexagon.layout.json", "hexagon.report.json", "hexagon.sim.npz",
-            "hexagon.sim.json", "hexagon.png", "hexagon.gif"} <= names
+            "hexagon.sim.json", "hexagon.png", "hexagon.gif", "hexagon.final.glb", "hexagon.final.stl",
+            "hexagon.markers.csv", "hexagon.report.html"} <= names
+    import trimesh
+
+    from evocad.export import read_glb
+
+    gltf, _blob = read_glb(out / "hexagon.final.glb")
+    assert gltf["meshes"] and gltf["materials"]
+    part = trimesh.load(out / "hexagon.final.stl")
+    assert part.is_watertight and part.volume > 0
+    rows = (out / "hexagon.markers.csv").read_text().splitlines()
+    assert rows[0] == "id,x,y,z" and len(rows) == 1 + 7  # the hexagon's seven curve vertices
+    page = (out / "hexagon.report.html").read_text()
+    # both reports (build and simulation), the pictures inline and the 3D view, nothing from the network
+    assert page.count("data:image/") >= 2 and "evocadGlbView" in page and "https://" not in page
 
 
 @pytest.mark.slow  # two CLI subprocesses, ~6 s
