@@ -1,0 +1,225 @@
+"""Equilibrium states and the activation path (see :mod:`evocad.mechanics`)."""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from ..errors import ParameterError
+from ..metrics import rigid_register, shape_error
+from .model import MechanicsModel
+from .solver import SolveResult, _Assembler, evaluate, solve
+
+__all__ = ["Equilibrium", "equilibrium", "simulate_mechanics", "Path"]
+
+KINDS = ("fold", "linear", "ring", "rigid")
+
+
+@dataclass
+class Equilibrium:
+    """One solved activation state.
+
+    ``poses`` (n, 4, 4) world pose of every layout body (order of ``layout.bodies``, mm; the root body keeps
+    its printed pose); ``energy_by_kind`` elastic energy (N mm) per element kind (``fold`` split into
+    ``fold_hinge`` and ``fold_other``); ``contacts`` per engaged stop: joint id, contact moment (N mm), rim
+    force (N, moment / contact radius); ``fold_deg`` every fold joint's hinge angle (deg from straight).
+    """
+
+    fraction: float
+    poses: np.ndarray
+    energy_by_kind: dict[str, float]
+    stops_engaged: int
+    stops_total: int
+    contacts: list[dict[str, Any]]
+    fold_deg: np.ndarray
+    info: SolveResult
+    lam: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))
+
+    @property
+    def converged(self) -> bool:
+        return self.info.converged
+
+    def summary(self) -> dict[str, Any]:
+        forces = [c["force_N"] for c in self.contacts]
+        return {"fraction": float(self.fraction), "energy_by_kind": dict(self.energy_by_kind),
+                "stops_engaged": int(self.stops_engaged), "stops_total": int(self.stops_total),
+                "contact_force_max_N": float(max(forces)) if forces else 0.0,
+                "contact_force_sum_N": float(sum(forces)), **self.info.to_dict()}
+
+
+class Path:
+    """Warm-started solves along the activation path of one model."""
+
+    def __init__(self, layout: Any, profile: Any = None, **solver_options: Any):
+        self.model = MechanicsModel(layout, profile)
+        self.asm = _Assembler(self.model)
+        self.options = solver_options
+        m = self.model
+        self.lam = np.zeros(len(m.fold_ids))
+        self.R = np.array([b.flat[:3, :3] for b in layout.bodies])
+        self.t = np.array([b.flat[:3, 3] for b in layout.bodies])
+        self.f = 0.0
+        self.prev: tuple[float, np.ndarray] | None = None
+
+    def _poses(self, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+        P = np.broadcast_to(np.eye(4), (len(t), 4, 4)).copy()
+        P[:, :3, :3] = R
+        P[:, :3, 3] = t
+        return P
+
+    def solve(self, f: float) -> Equilibrium:
+        """Solve the state at activation ``f`` from the current one (best of: current poses, current poses
+        moved by the kinematic increment, the kinematic guess)."""
+        m = self.model
+        st = m.state(f)
+        cur = self._poses(self.R, self.t)
+        root = cur[m.root]
+        k0, k1 = m.tree_poses(self.f, root), m.tree_poses(f, root)
+        cands = [cur, cur @ np.linalg.inv(k0) @ k1, k1]
+        rho = self.options.get("rho_factor", 1e4) * st.k_hinge
+        best = min(cands, key=lambda P: _finite(evaluate(m, st, P[:, :3, :3], P[:, :3, 3], self.lam, rho).phi))
+        R, t, lam, info = solve(m, st, best[:, :3, :3].copy(), best[:, :3, 3].copy(), self.lam, assembler=self.asm,
+                                **self.options)
+        self.R, self.t, self.lam, self.f = R, t, lam, f
+        return self._result(f, st, info)
+
+    def _result(self, f: float, st: Any, info: SolveResult) -> Equilibrium:
+        m = self.model
+        rho = self.options.get("rho_factor", 1e4) * st.k_hinge
+        ev = evaluate(m, st, self.R, self.t, self.lam, rho)
+        kinds = m.kind[m.other_ids]
+        energy = {"fold_hinge": ev.energy_fold_hinge, "fold_other": ev.energy_fold_other,
+                  "fold": ev.energy_fold_hinge + ev.energy_fold_other}
+        for k in ("linear", "ring", "rigid"):
+            energy[k] = float(ev.energy_other[kinds == k].sum()) if len(kinds) else 0.0
+        energy["total"] = ev.energy
+        contacts = []
+        ids = [self.model.layout.joints[k].id for k in m.fold_ids]
+        for i in np.flatnonzero(self.lam > 0):
+            contacts.append({"joint": ids[i], "moment_Nmm": float(self.lam[i]),
+                             "force_N": float(self.lam[i] / m.contact_radius[i]),
+                             "gap_deg": float(math.degrees(ev.gap[i]))})
+        return Equilibrium(f, self._poses(self.R, self.t), energy, len(contacts), len(m.fold_ids), contacts,
+                           np.degrees(ev.q_eff), info, self.lam.copy())
+
+
+def _finite(x: float) -> float:
+    return x if np.isfinite(x) else np.inf
+
+
+def equilibrium(layout: Any, fraction: float = 1.0, *, profile: Any = None, steps: int = 1,
+                **solver_options: Any) -> Equilibrium:
+    """The layout's equilibrium at activation ``fraction`` (one static solve from the kinematic guess, or
+    ``steps`` warm-started solves along the path).  ``profile`` overrides the layout's materials
+    (e.g. another wet modulus); ``solver_options``: ``tol_grad`` (N, N mm), ``tol_contact`` (rad),
+    ``rho_factor``."""
+    if isinstance(fraction, bool) or not isinstance(fraction, (int, float)) or not 0.0 <= fraction <= 1.0:
+        raise ParameterError("fraction", fraction, "must be an activation fraction in 0..1")
+    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
+        raise ParameterError("steps", steps, "must be an integer >= 1")
+    path = Path(layout, profile, **solver_options)
+    out = None
+    for k in range(1, steps + 1):
+        out = path.solve(fraction * k / steps)
+    if not out.converged and steps == 1:
+        return equilibrium(layout, fraction, profile=profile, steps=4, **solver_options)
+    return out
+
+
+def _joint_angles(layout: Any, model: MechanicsModel, poses: np.ndarray) -> np.ndarray:
+    """Angle between the bars (deg) at the fold joints: between the two anchor X axes."""
+    J = [layout.joints[k] for k in model.fold_ids]
+    if not J:
+        return np.zeros(0)
+    xa = np.einsum("nij,nj->ni", poses[model.ia_f, :3, :3], np.array([j.anchor_a[:3, 0] for j in J]))
+    xb = np.einsum("nij,nj->ni", poses[model.ib_f, :3, :3], np.array([j.anchor_b[:3, 0] for j in J]))
+    fold = np.degrees(np.arctan2(np.linalg.norm(np.cross(xa, xb), axis=1), np.einsum("ni,ni->n", xa, xb)))
+    return 180.0 - fold
+
+
+def simulate_mechanics(layout: Any, times: Sequence[float] | None = None, frames: int = 25, *,
+                       final_fraction: float = 0.999, design: Any = None, profile: Any = None,
+                       progress: Callable[[int, int], None] | None = None, **solver_options: Any):
+    """Follow the activation of ``layout`` over ``times`` (minutes; default ``frames`` times up to
+    ``final_fraction`` activation, the last frame fully activated): one equilibrium per frame, warm-started
+    from the previous one.  Returns a :class:`~evocad.simulate.trajectory.Trajectory` whose metrics have
+    the simulator's JSON shape plus ``energy_by_kind``, ``stops_engaged`` and the contact forces."""
+    from ..simulate.trajectory import Trajectory
+
+    p = profile if profile is not None else layout.profile
+    if times is None:
+        if isinstance(frames, bool) or not isinstance(frames, int) or frames < 2:
+            raise ParameterError("frames", frames, "must be an integer >= 2")
+        if not 0.0 < final_fraction < 1.0:
+            raise ParameterError("final_fraction", final_fraction, "must satisfy 0 < final_fraction < 1")
+        ts = np.linspace(0.0, p.kinetics.time_at(final_fraction), frames)
+        fr = np.asarray(p.kinetics.fraction(ts), float)
+        fr[-1] = 1.0
+    else:
+        ts = np.asarray(times, float)
+        if ts.ndim != 1 or ts.size < 1 or not np.all(np.isfinite(ts)) or np.any(ts < 0) or np.any(np.diff(ts) <= 0):
+            raise ParameterError("times", list(np.ravel(ts)), "must be finite, >= 0 and strictly increasing (minutes)")
+        fr = np.asarray(p.kinetics.fraction(ts), float)
+    t_start = time.perf_counter()
+    path = Path(layout, profile, **solver_options)
+    ids = [b.id for b in layout.bodies]
+    P_all, pos, ang, log, states = [], [], [], [], []
+    for k, (tk, fk) in enumerate(zip(ts, fr)):
+        eq = path.solve(float(fk))
+        states.append(eq)
+        log.append({"fraction": float(fk), "time_min": float(tk), **eq.summary()})
+        P_all.append(eq.poses)
+        pos.append(layout.points({bid: eq.poses[i] for i, bid in enumerate(ids)}))
+        ang.append(_joint_angles(layout, path.model, eq.poses))
+        if progress:
+            progress(k + 1, len(ts))
+    positions = np.array(pos)
+    target = layout.target_points
+    R, t = rigid_register(positions[-1], target)
+    reg = np.eye(4)
+    reg[:3, :3], reg[:3, 3] = R, t
+    fold_ids = [layout.joints[k].id for k in path.model.fold_ids]
+    traj = Trajectory(layout, ts, fr, np.array(P_all), positions, np.array(ang).reshape(len(ts), -1), fold_ids, target,
+                      reg, log=log)
+    traj.metrics = _metrics(traj, path.model, states, design, time.perf_counter() - t_start)
+    return traj
+
+
+def _metrics(traj: Any, model: MechanicsModel, states: list[Equilibrium], design: Any, seconds: float) -> dict[str, Any]:
+    layout = traj.layout
+    last = states[-1]
+    fin: dict[str, Any] = dict(shape_error(traj.positions[-1], traj.target, register=True))
+    J = [layout.joints[k] for k in model.fold_ids]
+    if J:
+        err = traj.joint_angles[-1] - np.array([180.0 - j.fold_required for j in J])
+        fin.update(joint_angle_error_max_deg=float(np.abs(err).max()), joint_angle_error_rms_deg=float(np.sqrt(np.mean(err**2))))
+    else:
+        fin.update(joint_angle_error_max_deg=0.0, joint_angle_error_rms_deg=0.0)
+    if design is not None and getattr(design, "kind", None) == "surface":
+        _, dist = design.target.closest(traj.registered_positions(-1))
+        fin["surface_distance_max_mm"] = float(dist.max())
+        fin["surface_distance_rms_mm"] = float(np.sqrt(np.mean(dist**2)))
+    fin["energy_by_kind"] = dict(last.energy_by_kind)
+    fin["stops_engaged"] = last.stops_engaged
+    fin["stops_total"] = last.stops_total
+    forces = [c["force_N"] for c in last.contacts]
+    fin["contact_force_max_N"] = float(max(forces)) if forces else 0.0
+    return {
+        "format": "evocad-simulation", "version": 1, "name": layout.name, "kind": layout.kind,
+        "profile": model.profile.name, "frames": traj.frames, "steps": len(states),
+        "converged": bool(all(s.converged for s in states)),
+        "time_to_full_activation_min": float(traj.times[-1]), "final": fin,
+        "energy_by_kind": dict(last.energy_by_kind), "stops_engaged": last.stops_engaged,
+        "contacts": last.contacts,
+        "predicted": {k: v for k, v in layout.predicted.items() if k != "points_mm"},
+        "solver": {"method": "elastic equilibrium: Gauss-Newton on SE(3), stops by augmented Lagrangian",
+                   "iterations": int(sum(s.info.iterations for s in states)), "seconds": seconds,
+                   "bodies": len(layout.bodies), "elements": len(layout.joints),
+                   "final_gradient_max": float(last.info.gradient_max),
+                   "final_penetration_max_deg": math.degrees(last.info.penetration_max)},
+        "joint_ids": traj.joint_ids, "log": traj.log,
+    }

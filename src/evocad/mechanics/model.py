@@ -1,0 +1,245 @@
+"""A layout compiled into rigid bodies and elastic elements (mm, rad, N, N mm).
+
+Every layout body (node, elbow, bar piece) is a rigid body; every joint an elastic element between body
+``a`` (frame ``pose_a @ anchor_a``) and body ``b`` (``pose_b @ anchor_b``).  Its strain is the relative
+transform against the element's natural transform, measured at the element's mid frame ``M`` (rotation
+vector + translation, components in ``M``):
+
+* ``fold`` (a disk-stopped fold joint): a one-parameter family ``X(q)`` of arc-hinge transforms (the
+  primitive's own kinematics; ``q`` the fold, rad).  For the current relative rotation the family member
+  ``q*`` with the same hinge rotation is taken, the strain ``e`` is measured against ``X(q*)`` at its mid
+  gap frame ``M(q*)``, and ``q_eff = q* - e_y`` is the hinge coordinate.  Energy
+  ``1/2 k_h (q_eff - q_nat(f))^2 + 1/2 sum_{i != y} k_i e_i^2`` plus the stop, a unilateral contact
+  ``q_eff <= q_stop`` (no penetration, no tension);
+* ``linear`` / ``ring`` (stretch primitives) and ``rigid`` (a rigid connection): natural transform
+  ``X(f)`` (translation by the natural length), energy ``1/2 sum k_i e_i^2`` at mid length.
+
+Stiffnesses come from :mod:`evocad.physics.elements`, natural shapes from :mod:`evocad.physics.swelling`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..physics.elements import (LayeredStrip, arc_axial_compliance, arc_chord, segment_compliance,
+                                stack_compliance)
+from ..physics.swelling import mechanics_settings, swelling
+
+__all__ = ["MechanicsModel", "fold_family", "joint_transforms_adapter"]
+
+
+def joint_transforms_adapter(gap, diameter, offset, thickness, gaps, fold_deg) -> np.ndarray:
+    """The fold joint's arc-hinge kinematics (one import point: repoint it when the physics core moves)."""
+    from ..layout.kinematics import joint_transforms
+
+    return joint_transforms(gap, diameter, offset, thickness, gaps, fold_deg)
+
+
+def _rx4(deg: np.ndarray) -> np.ndarray:
+    a = np.radians(np.asarray(deg, float))
+    out = np.broadcast_to(np.eye(4), a.shape + (4, 4)).copy()
+    c, s = np.cos(a), np.sin(a)
+    out[..., 1, 1], out[..., 1, 2], out[..., 2, 1], out[..., 2, 2] = c, -s, s, c
+    return out
+
+
+def _tx4(x: np.ndarray) -> np.ndarray:
+    x = np.asarray(x, float)
+    out = np.broadcast_to(np.eye(4), x.shape + (4, 4)).copy()
+    out[..., 0, 3] = x
+    return out
+
+
+def fold_family(gap, diameter, offset, thickness, gaps, psi_deg, q_rad) -> tuple[np.ndarray, np.ndarray]:
+    """``X(q)`` (anchor a -> anchor b) and the mid frame ``M(q)`` (anchor a -> middle of the central gap,
+    axes: x along the strip, y the hinge axis, z toward the stoppers' contact side) of fold joints."""
+    g = np.asarray(gap, float)
+    q = np.degrees(np.asarray(q_rad, float))
+    length = (gaps + 1) * thickness + gaps * g
+    T = joint_transforms_adapter(g, diameter, offset, thickness, gaps, q)
+    j = gaps // 2
+    half = joint_transforms_adapter(g / 2, diameter, offset, thickness, 1, q / (2 * gaps))
+    mid = half @ _tx4(thickness + g / 2)
+    if j:
+        pre = joint_transforms_adapter(g, diameter, offset, thickness, j, q * j / gaps) @ _tx4(j * (g + thickness))
+        mid = pre @ mid
+    R1, R2 = _rx4(-np.asarray(psi_deg, float)), _rx4(psi_deg)
+    X = R1 @ T @ R2 @ _tx4(length)
+    M = R1 @ mid
+    return X, M
+
+
+@dataclass
+class ElementState:
+    """Per-element data at one activation fraction."""
+
+    fraction: float
+    q_nat: np.ndarray  # (nf,) natural fold (rad) of the fold elements
+    k_hinge: np.ndarray  # (nf,) N mm / rad
+    k_fold: np.ndarray  # (nf, 6) off-hinge stiffnesses of the fold elements (y entry unused)
+    Ca: np.ndarray  # (ns, 4, 4) anchor_a @ M of the other elements
+    Cb: np.ndarray  # (ns, 4, 4) anchor_b @ X^-1 @ M
+    k_other: np.ndarray  # (ns, 6)
+    X_other: np.ndarray  # (ns, 4, 4) natural transforms
+
+
+class MechanicsModel:
+    """The bodies and elements of a layout (see the module docs); ``profile`` overrides the layout's."""
+
+    def __init__(self, layout: Any, profile: Any = None):
+        self.layout = layout
+        self.profile = p = profile if profile is not None else layout.profile
+        self.swelling = swelling(p)
+        self.overdrive = mechanics_settings(p)["fold_overdrive"]
+        self.index = {b.id: i for i, b in enumerate(layout.bodies)}
+        self.n = len(layout.bodies)
+        self.root = self.index[layout.meta.get("root") or layout.bodies[0].id]
+        J = layout.joints
+        fold = [k for k, j in enumerate(J) if j.kind == "fold" and j.primitive is not None]
+        other = [k for k, j in enumerate(J) if k not in set(fold)]
+        self.fold_ids, self.other_ids = np.array(fold, int), np.array(other, int)
+        self.kind = np.array(["fold" if k in set(fold) else self._other_kind(J[k]) for k in range(len(J))])
+        ia = np.array([self.index[j.a] for j in J], int)
+        ib = np.array([self.index[j.b] for j in J], int)
+        Aa = np.array([j.anchor_a for j in J]).reshape(-1, 4, 4)
+        Ab = np.array([j.anchor_b for j in J]).reshape(-1, 4, 4)
+        self.ia_f, self.ib_f, self.Aa_f, self.Ab_f = ia[fold], ib[fold], Aa[fold], Ab[fold]
+        self.ia_o, self.ib_o, self.Aa_o, self.Ab_o = ia[other], ib[other], Aa[other], Ab[other]
+        f = p.fold
+        self.gaps, self.thick = f.gaps, f.stopper_thickness
+        pr = [J[k].primitive for k in fold]
+        self.gap = np.array([x["gap_mm"] for x in pr], float)
+        self.dia = np.array([x["stopper_diameter_mm"] for x in pr], float)
+        self.off = np.array([x["offset_mm"] for x in pr], float)
+        self.psi = np.array([J[k].psi_eff for k in fold], float)
+        self.q0 = np.radians([J[k].fold_printed for k in fold])
+        self.q_stop = np.radians([J[k].fold_realized for k in fold])
+        self.contact_radius = self.dia / 2 - self.off
+        # the hinge strip's geometry: the profile's calibration joint's
+        self.strip = (f.strip_width, f.strip_rigid, f.strip_expanding)
+        self._other = [J[k] for k in other]
+
+    @staticmethod
+    def _other_kind(j: Any) -> str:
+        if j.kind == "stretch" and j.primitive is not None:
+            return str(j.primitive["kind"])
+        return "rigid"
+
+    # ---- natural shapes and stiffnesses --------------------------------------------------------------
+
+    def _fold_section(self, f: float) -> LayeredStrip:
+        w, tr, te = self.strip
+        sw = self.swelling
+        return LayeredStrip(w, [(-tr / 2, tr / 2, sw.e_rigid, sw.nu_rigid),
+                                (-tr / 2 - te, -tr / 2, sw.modulus(f), sw.nu_expanding)])
+
+    def fold_drive(self, f: float) -> tuple[np.ndarray, np.ndarray]:
+        """Natural (stop-free) fold (rad) at ``f`` and the free-bilayer (Timoshenko) part of it."""
+        w, tr, te = self.strip
+        timo = self.gaps * self.gap * self.swelling.bilayer_curvature(te, tr, f)
+        calibrated = f * (1.0 + self.overdrive) * (self.q_stop - self.q0)
+        return self.q0 + np.maximum(timo, calibrated), timo
+
+    def state(self, f: float) -> ElementState:
+        """Element data at activation fraction ``f`` (0 printed .. 1 fully activated)."""
+        sec = self._fold_section(f)
+        L = self.gaps * self.gap
+        c = segment_compliance(L, sec.ea, sec.ei_y, sec.ei_z, sec.gj, sec.ga, sec.ga)
+        k_fold = 1.0 / c
+        q_nat, _ = self.fold_drive(f)
+        k_h = sec.ei_y / L
+        n = len(self._other)
+        length = np.zeros(n)
+        comp = np.zeros((n, 6))
+        sw = self.swelling
+        p = self.profile
+        for i, j in enumerate(self._other):
+            length[i], comp[i] = self._other_element(j, f, sw, p)
+        X = _tx4(length)
+        M = _tx4(length / 2)
+        Ca = self.Aa_o @ M
+        Cb = self.Ab_o @ np.linalg.inv(X) @ M
+        return ElementState(f, q_nat, np.broadcast_to(k_h, q_nat.shape).astype(float), k_fold, Ca, Cb, 1.0 / comp, X)
+
+    def _other_element(self, j: Any, f: float, sw: Any, p: Any) -> tuple[float, np.ndarray]:
+        """Natural length (mm) and mid-frame compliances of a stretch primitive or rigid connection."""
+        pr = j.primitive
+        if j.kind == "stretch" and pr is not None and pr["kind"] == "linear":
+            n = pr["layers"]
+            t = p.linear.layer_dry * sw.constrained_thickness_ratio(f)
+            length = n * t + (n + 1) * pr["rigid_thickness_mm"]
+            comp = stack_compliance(n, t, pr["rigid_thickness_mm"], pr["diameter_mm"], sw.modulus(f), sw.nu_expanding,
+                                    sw.e_rigid, sw.nu_rigid)
+            return float(length), comp
+        if j.kind == "stretch" and pr is not None and pr["kind"] == "ring":
+            return ring_element(pr["radius_mm"], pr["t_expanding_mm"], pr["t_rigid_mm"], pr["height_mm"], f, sw)
+        # a rigid connection: a piece of the rigid bar, at least a bar radius long
+        r = p.bar.diameter / 2
+        length = max(float(j.printed_length), r)
+        sec = LayeredStrip(p.bar.diameter * math.pi / 4, [(-r, r, sw.e_rigid, sw.nu_rigid)])
+        comp = segment_compliance(length, sec.ea, sec.ei_y, sec.ei_y, sec.gj, sec.ga, sec.ga)
+        return (float(j.printed_length) if j.kind == "stretch" else 0.0), comp
+
+    # ---- kinematic guess -------------------------------------------------------------------------------
+
+    def tree_poses(self, f: float, root_pose: np.ndarray | None = None) -> np.ndarray:
+        """Poses (n, 4, 4) by forward kinematics over a spanning tree with every fold at
+        ``min(natural, stop)`` and every other element at its natural length (a chain's exact answer; for
+        grids only a starting guess)."""
+        st = self.state(f)
+        X = np.broadcast_to(np.eye(4), (len(self.layout.joints), 4, 4)).copy()
+        if self.fold_ids.size:
+            q = np.minimum(st.q_nat, self.q_stop)
+            Xf, _ = fold_family(self.gap, self.dia, self.off, self.thick, self.gaps, self.psi, q)
+            X[self.fold_ids] = Xf
+        if self.other_ids.size:
+            X[self.other_ids] = st.X_other
+        poses = np.full((self.n, 4, 4), np.nan)
+        poses[self.root] = self.layout.bodies[self.root].flat if root_pose is None else root_pose
+        J = self.layout.joints
+        ia = np.array([self.index[j.a] for j in J], int)
+        ib = np.array([self.index[j.b] for j in J], int)
+        A = np.array([j.anchor_a for j in J])
+        B = np.array([j.anchor_b for j in J])
+        step = A @ X @ np.linalg.inv(B)
+        adj: dict[int, list[tuple[int, int, bool]]] = {}
+        for k in range(len(J)):
+            adj.setdefault(ia[k], []).append((k, ib[k], True))
+            adj.setdefault(ib[k], []).append((k, ia[k], False))
+        done = np.zeros(self.n, bool)
+        done[self.root] = True
+        queue = [self.root]
+        while queue:
+            nxt = []
+            for u in queue:
+                for k, v, fwd in adj.get(u, []):
+                    if not done[v]:
+                        poses[v] = poses[u] @ (step[k] if fwd else np.linalg.inv(step[k]))
+                        done[v] = True
+                        nxt.append(v)
+            queue = nxt
+        if not done.all():
+            poses[~done] = np.array([b.flat for b in self.layout.bodies])[~done]
+        return poses
+
+
+def ring_element(radius: float, t_e: float, t_r: float, height: float, f: float, sw: Any) -> tuple[float, np.ndarray]:
+    """Natural length (mm) and mid-frame compliances of a ring primitive at activation ``f``.
+
+    Two half rings of centre-line length ``pi R``, pinned at the tabs, each a bilayer wall (expanding inside,
+    rigid outside) whose natural curvature ``1/R - k_T(f)`` (Timoshenko, :mod:`evocad.physics.swelling`)
+    sets its chord ``2 sin(k s/2)/k``; the primitive spans chord + wall thickness.  Axial compliance: two
+    pinned arcs in parallel; the other directions: the two walls in parallel over the chord."""
+    S = math.pi * radius
+    k = 1.0 / radius - float(sw.bilayer_curvature(t_e, t_r, f))
+    chord = float(arc_chord(k, S))
+    wall = LayeredStrip(height, [(0.0, t_e, sw.modulus(f), sw.nu_expanding), (t_e, t_e + t_r, sw.e_rigid, sw.nu_rigid)])
+    axial = float(arc_axial_compliance(k, S, wall.ei_y, wall.ea)) / 2
+    wall_z = LayeredStrip(t_e + t_r, [(0.0, height, (sw.modulus(f) * t_e + sw.e_rigid * t_r) / (t_e + t_r), sw.nu_rigid)])
+    c = segment_compliance(chord, 2 * wall.ea, 2 * wall_z.ei_y, 2 * wall.ei_y, 2 * wall.gj, 2 * wall.ga, 2 * wall.ga)
+    c[3] = axial
+    return chord + t_e + t_r, c
