@@ -66,6 +66,16 @@ def jr_inv(phi: np.ndarray) -> np.ndarray:
     return np.eye(3) + 0.5 * K + c[..., None, None] * (K @ K)
 
 
+def rigid_inverse(X: np.ndarray) -> np.ndarray:
+    """Inverse of rigid transforms (..., 4, 4)."""
+    out = np.zeros_like(X)
+    RT = np.swapaxes(X[..., :3, :3], -1, -2)
+    out[..., :3, :3] = RT
+    out[..., :3, 3] = -np.einsum("...ij,...j->...i", RT, X[..., :3, 3])
+    out[..., 3, 3] = 1.0
+    return out
+
+
 def _strain(R, t, ia, ib, Ca, Cb):
     """Strain e (m, 6) = (rotation vector, translation) of frame b against frame a, in frame a, and the
     pieces of its Jacobian."""
@@ -109,6 +119,7 @@ class Evaluation:
     gap: np.ndarray  # q_stop - q_eff (rad)
     mu: np.ndarray  # contact multiplier estimate max(0, lam - rho g) (N mm)
     load_scale: float = 0.0  # largest element force (N) or moment (N mm), contact moments included
+    roundoff: float = 0.0  # gradient at round-off: 1e-14 x largest stiffness x model size
     grad_blocks: np.ndarray | None = None  # (m, 12)
     hess_blocks: np.ndarray | None = None  # (m, 12, 12)
 
@@ -127,7 +138,7 @@ def evaluate(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarr
 
         def strain_at(qq):
             X, M = fold_family(mo.gap, mo.dia, mo.off, mo.thick, mo.gaps, mo.psi, qq)
-            return _strain(R, t, mo.ia_f, mo.ib_f, mo.Aa_f @ M, mo.Ab_f @ np.linalg.inv(X) @ M)
+            return _strain(R, t, mo.ia_f, mo.ib_f, mo.Aa_f @ M, mo.Ab_f @ rigid_inverse(X) @ M)
 
         e, parts_f = strain_at(q)
         q_eff = q - e[:, 1]
@@ -154,6 +165,8 @@ def evaluate(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarr
     if mo.other_ids.size:
         loads.append(np.abs(st.k_other * eo).ravel())
     out.load_scale = float(max(x.max(initial=0.0) for x in loads))
+    kmax = max(float(st.k_fold.max(initial=0.0)), float(st.k_other.max(initial=0.0)))
+    out.roundoff = 1e-14 * kmax * max(1.0, float(np.abs(t).max(initial=0.0)))
     if not derivatives:
         return out
     blocks_g, blocks_h = [], []
@@ -246,7 +259,7 @@ class SolveResult:
 
 
 def _tolerance(ev: Evaluation, tol_grad: float, tol_rel: float) -> float:
-    return max(tol_grad, tol_rel * ev.load_scale)
+    return max(tol_grad, tol_rel * ev.load_scale, ev.roundoff)
 
 
 def _apply(R, t, dx_free, fi, n, scale):
@@ -257,7 +270,7 @@ def _apply(R, t, dx_free, fi, n, scale):
 
 
 def solve(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarray, lam: np.ndarray, *,
-          tol_grad: float = 1e-12, tol_rel: float = 1e-8, tol_contact: float = 1e-10, rho_factor: float = 1e4, max_iter: int = 500,
+          tol_grad: float = 1e-12, tol_rel: float = 1e-6, tol_contact: float = 1e-10, rho_factor: float = 1e4, max_iter: int = 500,
           assembler: _Assembler | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, SolveResult]:
     """Minimise from the poses ``R``, ``t`` (warm start) with multipliers ``lam``; returns the new poses,
     multipliers and a :class:`SolveResult`.  The gradient (N, N mm) is converged at ``tol_grad`` or at
