@@ -113,19 +113,30 @@ def test_ring_half_circumference_rule(profile):
     assert r.printed_length == pytest.approx(2 * r.radius + r.thickness)
     assert abs(r.extension - 8.0) <= (math.pi - 2) * profile.printer.xy_resolution / 4 + 1e-9
     assert r.opening_ratio >= 1.0
-    # the chosen bilayer really opens the ring: Timoshenko curvature >= 1/R
-    assert profile.timoshenko_curvature(r.t_expanding, r.t_rigid) >= 1 / r.radius
+    # the chosen bilayer really opens the ring: Timoshenko curvature (one swelling model) >= 1/R
+    from evocad.physics.swelling import swelling
+
+    sw = swelling(profile)
+    assert sw.bilayer_curvature(r.t_expanding, r.t_rigid) >= 1 / r.radius
     bodies = r.bodies()
     assert {b.material for b in bodies} == {"rigid", "expanding"}
     assert_bodies_ok(bodies)
-    bb = bodies[0].shape.bounding_box()
-    assert bb.min.X == pytest.approx(0, abs=1e-5) and bb.max.X == pytest.approx(r.printed_length, abs=1e-5)
-    exp = [b for b in bodies if b.material == "expanding"][0].shape
-    ri, ro = r.radius - r.thickness / 2, r.radius - r.thickness / 2 + r.t_expanding
-    assert exp.volume == pytest.approx(math.pi * (ro**2 - ri**2) * r.height, rel=1e-9)
+    boxes = [b.shape.bounding_box() for b in bodies]
+    assert min(bb.min.X for bb in boxes) == pytest.approx(0, abs=1e-5)
+    assert max(bb.max.X for bb in boxes) == pytest.approx(r.printed_length, abs=1e-5)
+    # pin-like ends: each half ring hangs from both tabs by a slender expanding neck, nothing else
+    from evocad.geometry import min_distance
+
+    by = {b.name: b.shape for b in bodies}
+    touching = {n: {m for m in by if m != n and min_distance(by[n], by[m]) < 1e-7} for n in by}
+    assert touching["tab_a"] == {"neck_a_upper", "neck_a_lower"} and touching["tab_b"] == {"neck_b_upper", "neck_b_lower"}
+    for side in ("upper", "lower"):
+        assert {f"neck_a_{side}", f"neck_b_{side}", f"ring_expanding_{side}"} <= touching[f"ring_rigid_{side}"]
+        assert not touching[f"ring_rigid_{side}"] & {"tab_a", "tab_b"}
+    assert all(by[n].volume > 0 for n in by)
 
 
-@given(st.floats(min_value=2.3, max_value=30.0))
+@given(st.floats(min_value=3.8, max_value=30.0))
 def test_ring_sweep(profile, ext):
     r = RingStretch.for_extension(ext)
     assert abs(r.extension - ext) <= (math.pi - 2) * profile.printer.xy_resolution / 4 + 1e-9
@@ -136,7 +147,7 @@ def test_ring_sweep(profile, ext):
 
 def test_ring_refuses_rings_that_cannot_open(profile):
     rmin = RingStretch.min_radius(profile)
-    with pytest.raises(RingCannotOpenError, match=r"extension=1.*at least 2\.2"):
+    with pytest.raises(RingCannotOpenError, match=r"extension=1.*at least 3\.77"):
         RingStretch.for_extension(1.0)
     with pytest.raises(RingCannotOpenError, match="radius"):
         RingStretch(rmin * 0.9)

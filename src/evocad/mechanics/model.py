@@ -176,13 +176,15 @@ class MechanicsModel:
                                     sw.e_rigid, sw.nu_rigid)
             return float(length), comp
         if j.kind == "stretch" and pr is not None and pr["kind"] == "ring":
-            return ring_element(pr["radius_mm"], pr["t_expanding_mm"], pr["t_rigid_mm"], pr["height_mm"], f, sw)
-        # a rigid connection: a piece of the rigid bar, at least a bar radius long
+            return ring_element(pr["radius_mm"], pr["t_expanding_mm"], pr["t_rigid_mm"], pr["height_mm"], f, sw,
+                                ring_neck(p, pr["t_expanding_mm"] + pr["t_rigid_mm"]))
+        # a rigid connection (or a stretch without primitive): a piece of the rigid bar, >= a bar radius long
         r = p.bar.diameter / 2
         length = max(float(j.printed_length), r)
+        natural = float(j.printed_length + f * j.extension_realized) if j.kind == "stretch" else 0.0
         sec = LayeredStrip(p.bar.diameter * math.pi / 4, [(-r, r, sw.e_rigid, sw.nu_rigid)])
         comp = segment_compliance(length, sec.ea, sec.ei_y, sec.ei_y, sec.gj, sec.ga, sec.ga)
-        return (float(j.printed_length) if j.kind == "stretch" else 0.0), comp
+        return natural, comp
 
     # ---- kinematic guess -------------------------------------------------------------------------------
 
@@ -227,19 +229,41 @@ class MechanicsModel:
         return poses
 
 
-def ring_element(radius: float, t_e: float, t_r: float, height: float, f: float, sw: Any) -> tuple[float, np.ndarray]:
+def ring_neck(profile: Any, wall: float) -> tuple[float, float]:
+    """(length, width) mm of a ring's compliant necks (:attr:`RingStretch.neck`)."""
+    from ..primitives.ring import NECK_LENGTH_VOXELS, NECK_WIDTH_VOXELS
+
+    res = profile.printer.xy_resolution
+    return NECK_LENGTH_VOXELS * res, min(NECK_WIDTH_VOXELS * res, wall)
+
+
+def ring_element(radius: float, t_e: float, t_r: float, height: float, f: float, sw: Any,
+                 neck: tuple[float, float] | None = None) -> tuple[float, np.ndarray]:
     """Natural length (mm) and mid-frame compliances of a ring primitive at activation ``f``.
 
-    Two half rings of centre-line length ``pi R``, pinned at the tabs, each a bilayer wall (expanding inside,
-    rigid outside) whose natural curvature ``1/R - k_T(f)`` (Timoshenko, :mod:`evocad.physics.swelling`)
-    sets its chord ``2 sin(k s/2)/k``; the primitive spans chord + wall thickness.  Axial compliance: two
-    pinned arcs in parallel; the other directions: the two walls in parallel over the chord."""
+    Two half rings of centre-line length ``S = pi R``, each a bilayer wall (expanding inside, rigid outside)
+    hanging from the tabs by compliant necks (``neck`` = (length, width) mm; the primitive's own).  The
+    swelling's curvature change ``dk = k_T(f)`` (Timoshenko, :mod:`evocad.physics.swelling`) is resisted at
+    the ends by the necks' bending stiffness ``k_n = E H b^3 / (12 L)``: with a uniform moment along the
+    half ring, the realised change is ``dk / (1 + k_n S / (2 EI))`` (``EI`` the wall's), the natural
+    curvature ``1/R`` minus that, the chord ``2 sin(k S/2) / k``; the primitive spans chord + wall.
+    Axial compliance: the two pinned arcs in parallel, in series with the necks (guided cantilevers,
+    ``L^3 / (12 E I_n)``, two per end); the other directions: the two walls in parallel over the chord."""
     S = math.pi * radius
-    k = 1.0 / radius - float(sw.bilayer_curvature(t_e, t_r, f))
+    e_f = float(sw.modulus(f))
+    wall = LayeredStrip(height, [(0.0, t_e, e_f, sw.nu_expanding), (t_e, t_e + t_r, sw.e_rigid, sw.nu_rigid)])
+    dk = float(sw.bilayer_curvature(t_e, t_r, f))
+    neck_c = 0.0
+    if neck is not None:
+        ln, bn = neck
+        i_n = height * bn**3 / 12
+        k_n = e_f * i_n / ln
+        dk /= 1.0 + k_n * S / (2 * float(wall.ei_y))
+        neck_c = ln**3 / (12 * e_f * i_n)  # two ends in series, two necks in parallel at each
+    k = 1.0 / radius - dk
     chord = float(arc_chord(k, S))
-    wall = LayeredStrip(height, [(0.0, t_e, sw.modulus(f), sw.nu_expanding), (t_e, t_e + t_r, sw.e_rigid, sw.nu_rigid)])
-    axial = float(arc_axial_compliance(k, S, wall.ei_y, wall.ea)) / 2
-    wall_z = LayeredStrip(t_e + t_r, [(0.0, height, (sw.modulus(f) * t_e + sw.e_rigid * t_r) / (t_e + t_r), sw.nu_rigid)])
+    axial = float(arc_axial_compliance(k, S, wall.ei_y, wall.ea)) / 2 + neck_c
+    wall_z = LayeredStrip(t_e + t_r, [(0.0, height, (e_f * t_e + sw.e_rigid * t_r) / (t_e + t_r), sw.nu_rigid)])
     c = segment_compliance(chord, 2 * wall.ea, 2 * wall_z.ei_y, 2 * wall.ei_y, 2 * wall.gj, 2 * wall.ga, 2 * wall.ga)
     c[3] = axial
     return chord + t_e + t_r, c

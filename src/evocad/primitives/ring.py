@@ -10,7 +10,7 @@ length ``pi R``) straightens, so the primitive grows from ``2R + h`` to ``pi R +
 ``(pi - 2) R``.
 
 Sizing (Timoshenko 1925): straightening a ring of radius ``R`` takes a swelling-induced curvature change of
-``1/R``.  evocad searches the printable layer thicknesses (multiples of the XY voxel between the
+``1/R``; the swelling strain is the one swelling model's free strain (:mod:`evocad.physics.swelling`).  evocad searches the printable layer thicknesses (multiples of the XY voxel between the
 profile's ``ring.min_layer_mm`` and ``ring.max_layer_mm``) for the bilayer whose free curvature ``k`` is
 at least ``1/R`` with the smallest overshoot (``k R`` just above 1), and refuses rings no printable
 bilayer can open (:class:`RingCannotOpenError`, which names the smallest ring that opens).
@@ -25,8 +25,9 @@ from typing import Any
 import numpy as np
 
 from ..errors import ParameterError, RingCannotOpenError
-from ..geometry import check_solid, cut, fuse, x_cylinder, z_cylinder
+from ..geometry import check_solid, cut, x_box, z_cylinder
 from ..model import Body
+from ..physics.swelling import swelling, timoshenko_curvature
 from ..profile import Profile
 from ._base import Primitive, positive, printable, resolve_profile
 
@@ -38,6 +39,18 @@ def _layer_grid(profile_id: int, lo: float, hi: float, res: float) -> np.ndarray
     n0 = max(1, math.ceil(lo / res - 1e-9))
     n1 = max(n0, math.floor(hi / res + 1e-9))
     return np.arange(n0, n1 + 1) * res
+
+
+def bilayer_curvature(profile: Profile, t_expanding: "float | np.ndarray", t_rigid: "float | np.ndarray") -> "float | np.ndarray":
+    """Curvature change (1/mm) of the ring's swollen bilayer: Timoshenko's formula with the swelling model's
+    free strain and the modulus ``ring.expanding_modulus`` names."""
+    sw = swelling(profile)
+    e = sw.e_wet if profile.ring.expanding_modulus == "swollen" else sw.e_dry
+    return timoshenko_curvature(t_expanding, t_rigid, e, sw.e_rigid, sw.free_strain(1.0))
+
+
+NECK_LENGTH_VOXELS = 12  # ~1.0 mm: neck length between tab and half ring
+NECK_WIDTH_VOXELS = 3  # ~0.25 mm: neck width (in the ring plane)
 
 
 class RingStretch(Primitive):
@@ -90,7 +103,7 @@ class RingStretch(Primitive):
         p = profile
         grid = _layer_grid(id(p), p.ring.min_layer, p.ring.max_layer, p.printer.xy_resolution)
         te, tr = np.meshgrid(grid, grid, indexing="ij")
-        k = np.asarray(p.timoshenko_curvature(te, tr))
+        k = np.asarray(bilayer_curvature(p, te, tr))
         fits = (te + tr) / 2 + p.bar.diameter / 2 <= radius
         ok = (k * radius >= 1.0) & fits
         if not ok.any():
@@ -113,7 +126,7 @@ class RingStretch(Primitive):
         p = profile
         grid = _layer_grid(id(p), p.ring.min_layer, p.ring.max_layer, p.printer.xy_resolution)
         te, tr = np.meshgrid(grid, grid, indexing="ij")
-        k = np.asarray(p.timoshenko_curvature(te, tr))
+        k = np.asarray(bilayer_curvature(p, te, tr))
         # need k >= 1/R and R >= h/2 + bar/2
         r_needed = np.maximum(1.0 / k, (te + tr) / 2 + p.bar.diameter / 2)
         return float(r_needed.min())
@@ -146,7 +159,7 @@ class RingStretch(Primitive):
     @property
     def curvature(self) -> float:
         """Free curvature change of the swollen bilayer (1/mm, Timoshenko)."""
-        return float(self.profile.timoshenko_curvature(self.t_expanding, self.t_rigid))
+        return float(bilayer_curvature(self.profile, self.t_expanding, self.t_rigid))
 
     @property
     def opening_ratio(self) -> float:
@@ -177,7 +190,22 @@ class RingStretch(Primitive):
     def _key(self):
         return (round(self.radius, 9), round(self.t_expanding, 9), round(self.t_rigid, 9), round(self.height, 9))
 
+    @property
+    def neck(self) -> tuple[float, float]:
+        """(length, width) in mm of the four compliant necks that pin the half rings to the tabs."""
+        res = self.profile.printer.xy_resolution
+        return NECK_LENGTH_VOXELS * res, min(NECK_WIDTH_VOXELS * res, self.thickness)
+
     def _build(self) -> list[Body]:
+        """Two tabs, two half-ring bilayer walls (rigid outside, expanding inside) and four expanding necks.
+
+        Pin-like ends (mechanics, docs/physics.md "Mechanics"): a half ring clamped at both ends cannot
+        open by a uniform change of natural curvature, so the wall is cut away within ``|y| < y_cut`` of
+        both ends and each half ring hangs from its tab by a slender neck of expanding material
+        (``NECK_WIDTH_VOXELS`` wide, ``NECK_LENGTH_VOXELS`` long, ring-high), whose bending stiffness is
+        a few per cent of the half ring's ``2 EI / (pi R)``: the ends turn freely through the 90 degrees
+        each half ring needs to straighten.
+        """
         p = self.profile
         h = self.thickness
         r_in = self.radius - h / 2
@@ -186,18 +214,29 @@ class RingStretch(Primitive):
         xc = r_out
         z0, z1 = -self.height / 2, self.height / 2
         rb = p.bar.diameter / 2
+        length, width = self.neck
+        y_cut = rb + length
+        x_o = r_out - math.sqrt(r_out**2 - y_cut**2)  # outer face of the wall at the cut
+        x_tab = x_o + width
 
         def annulus(a: float, b: float):
             return cut(z_cylinder(b, z0, z1, (xc, 0.0)), [z_cylinder(a, z0 - 1, z1 + 1, (xc, 0.0))])
 
-        rigid_ring = annulus(r_mid, r_out)
-        # tabs: bar-diameter stubs from the end planes into the rigid layer (never into the expanding one:
-        # every tab point is at least t_rigid inside the outer face, i.e. outside radius r_mid)
-        tab_a = x_cylinder(rb, 0.0, self.t_rigid)
-        tab_b = x_cylinder(rb, 2 * r_out - self.t_rigid, 2 * r_out)
-        rigid = check_solid(fuse([rigid_ring, tab_a, tab_b]), "ring rigid layer")
-        expanding = check_solid(annulus(r_in, r_mid), "ring expanding layer")
-        return [Body("ring_rigid", "rigid", rigid), Body("ring_expanding", "expanding", expanding)]
+        slots = [x_box(-1.0, r_out, -y_cut, y_cut, z0 - 1, z1 + 1), x_box(r_out, 2 * r_out + 1.0, -y_cut, y_cut, z0 - 1, z1 + 1)]
+        upper = x_box(-1.0, 2 * r_out + 1.0, 0.0, r_out + 1.0, z0 - 1, z1 + 1)
+        lower = x_box(-1.0, 2 * r_out + 1.0, -r_out - 1.0, 0.0, z0 - 1, z1 + 1)
+        bodies = []
+        for nm, mat, (a, b) in (("rigid", "rigid", (r_mid, r_out)), ("expanding", "expanding", (r_in, r_mid))):
+            wall = annulus(a, b)
+            for side, other in (("upper", lower), ("lower", upper)):
+                half = check_solid(cut(wall, slots + [other]), f"ring {nm} {side} half")
+                bodies.append(Body(f"ring_{nm}_{side}", mat, half))
+        for end, (xa, xb) in (("a", (0.0, x_tab)), ("b", (2 * r_out - x_tab, 2 * r_out))):
+            bodies.append(Body(f"tab_{end}", "rigid", check_solid(x_box(xa, xb, -rb, rb, z0, z1), "ring tab")))
+            n0, n1 = (x_o, x_tab) if end == "a" else (2 * r_out - x_tab, 2 * r_out - x_o)
+            for side, (ya, yb) in (("upper", (rb, y_cut)), ("lower", (-y_cut, -rb))):
+                bodies.append(Body(f"neck_{end}_{side}", "expanding", check_solid(x_box(n0, n1, ya, yb, z0, z1), "ring neck")))
+        return bodies
 
     def describe(self) -> dict[str, Any]:
         return {
