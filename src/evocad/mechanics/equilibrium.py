@@ -54,8 +54,9 @@ class Equilibrium:
 class Path:
     """Warm-started solves along the activation path of one model."""
 
-    def __init__(self, layout: Any, profile: Any = None, **solver_options: Any):
-        self.model = MechanicsModel(layout, profile)
+    def __init__(self, layout: Any, profile: Any = None, stiffness_scale: dict[str, float] | None = None,
+                 **solver_options: Any):
+        self.model = MechanicsModel(layout, profile, stiffness_scale)
         self.asm = _Assembler(self.model)
         self.options = solver_options
         m = self.model
@@ -112,21 +113,21 @@ def _finite(x: float) -> float:
 
 
 def equilibrium(layout: Any, fraction: float = 1.0, *, profile: Any = None, steps: int = 1,
-                **solver_options: Any) -> Equilibrium:
+                stiffness_scale: dict[str, float] | None = None, **solver_options: Any) -> Equilibrium:
     """The layout's equilibrium at activation ``fraction`` (one static solve from the kinematic guess, or
     ``steps`` warm-started solves along the path).  ``profile`` overrides the layout's materials
     (e.g. another wet modulus); ``solver_options``: ``tol_grad`` (N, N mm), ``tol_contact`` (rad),
-    ``rho_factor``."""
+    ``rho_factor``; ``stiffness_scale`` see :class:`~evocad.mechanics.model.MechanicsModel`."""
     if isinstance(fraction, bool) or not isinstance(fraction, (int, float)) or not 0.0 <= fraction <= 1.0:
         raise ParameterError("fraction", fraction, "must be an activation fraction in 0..1")
     if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
         raise ParameterError("steps", steps, "must be an integer >= 1")
-    path = Path(layout, profile, **solver_options)
+    path = Path(layout, profile, stiffness_scale, **solver_options)
     out = None
     for k in range(1, steps + 1):
         out = path.solve(fraction * k / steps)
     if not out.converged and steps == 1:
-        return equilibrium(layout, fraction, profile=profile, steps=4, **solver_options)
+        return equilibrium(layout, fraction, profile=profile, steps=4, stiffness_scale=stiffness_scale, **solver_options)
     return out
 
 

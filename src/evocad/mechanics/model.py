@@ -88,9 +88,22 @@ class ElementState:
 
 
 class MechanicsModel:
-    """The bodies and elements of a layout (see the module docs); ``profile`` overrides the layout's."""
+    """The bodies and elements of a layout (see the module docs); ``profile`` overrides the layout's.
 
-    def __init__(self, layout: Any, profile: Any = None):
+    ``stiffness_scale`` (for studies and limit checks) multiplies fold stiffness components:
+    ``{"fold_torsion": s}`` the torsion about the strip, ``{"fold_off_hinge": s}`` every component but the
+    hinge."""
+
+    def __init__(self, layout: Any, profile: Any = None, stiffness_scale: dict[str, float] | None = None):
+        from ..errors import ParameterError
+
+        scale = dict(stiffness_scale or {})
+        for key, v in scale.items():
+            if key not in ("fold_torsion", "fold_off_hinge"):
+                raise ParameterError("stiffness_scale", key, "keys must be 'fold_torsion' or 'fold_off_hinge'")
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise ParameterError(f"stiffness_scale[{key!r}]", v, "must be a finite number > 0")
+        self.stiffness_scale = scale
         self.layout = layout
         self.profile = p = profile if profile is not None else layout.profile
         self.swelling = swelling(p)
@@ -150,6 +163,8 @@ class MechanicsModel:
         L = self.gaps * self.gap
         c = segment_compliance(L, sec.ea, sec.ei_y, sec.ei_z, sec.gj, sec.ga, sec.ga)
         k_fold = 1.0 / c
+        k_fold[..., 0] *= self.stiffness_scale.get("fold_torsion", 1.0)
+        k_fold[..., [0, 2, 3, 4, 5]] *= self.stiffness_scale.get("fold_off_hinge", 1.0)
         q_nat, _ = self.fold_drive(f)
         k_h = sec.ei_y / L
         n = len(self._other)

@@ -110,6 +110,15 @@ class LayeredStrip:
         corr = 1.0 - 0.63 * np.minimum(t, w) / np.maximum(t, w)
         return 4.0 * w * self._second_moment(_shear_modulus) * corr
 
+    def eigen_curvature(self, strains: Sequence) -> np.ndarray:
+        """Curvature (1/mm, about the width axis) a free strip takes when layer ``i`` grows by the free
+        strain ``strains[i]``: the eigen-moment ``w sum E_i eps_i int (z - z_n) dz`` over ``EI_y`` (the
+        axial force it also causes only stretches the strip about its neutral axis)."""
+        zn = self.neutral_axis
+        m = sum(np.asarray(e, float) * np.asarray(eps, float) * ((z1 - zn) ** 2 - (z0 - zn) ** 2) / 2
+                for (z0, z1, e, _), eps in zip(self.layers, strains))
+        return self.width * m / self.ei_y
+
     @property
     def ga(self) -> np.ndarray:
         """Shear stiffness k G A (N), k = 5/6."""
