@@ -211,8 +211,13 @@ def test_hexagon_reaches_table_1_stops(layouts):
     assert np.all(tr.joint_angles[1] > stops + 1.0)
 
 
-def test_raising_torsion_stiffness_converges_to_the_pure_hinge_solution(layouts):
-    L = layouts("hyperbolic_grid")
+SADDLE4 = {"name": "saddle4", "target": {"surface": "(x**2 - y**2)/60"}, "grid": {"size": [40.0, 40.0], "cells": [4, 4]},
+           "alignment": {"method": "length"}, "layout": {"stretch": "none"}}
+
+
+@pytest.mark.slow
+def test_raising_torsion_stiffness_converges_to_the_pure_hinge_solution():
+    L = solve_layout(load_design(SADDLE4))
     pts = {}
     for s in (1.0, 1e2, 1e4, 1e6):
         eq = equilibrium(L, 1.0, stiffness_scale={"fold_off_hinge": s})

@@ -72,7 +72,7 @@ class Path:
         P[:, :3, 3] = t
         return P
 
-    def solve(self, f: float) -> Equilibrium:
+    def solve(self, f: float, **overrides: Any) -> Equilibrium:
         """Solve the state at activation ``f`` from the current one (best of: current poses, current poses
         moved by the kinematic increment, the kinematic guess)."""
         m = self.model
@@ -84,7 +84,7 @@ class Path:
         rho = self.options.get("rho_factor", 1e4) * st.k_hinge
         best = min(cands, key=lambda P: _finite(evaluate(m, st, P[:, :3, :3], P[:, :3, 3], self.lam, rho).phi))
         R, t, lam, info = solve(m, st, best[:, :3, :3].copy(), best[:, :3, 3].copy(), self.lam, assembler=self.asm,
-                                **self.options)
+                                **{**self.options, **overrides})
         self.R, self.t, self.lam, self.f = R, t, lam, f
         return self._result(f, st, info)
 
@@ -144,11 +144,14 @@ def _joint_angles(layout: Any, model: MechanicsModel, poses: np.ndarray) -> np.n
 
 def simulate_mechanics(layout: Any, times: Sequence[float] | None = None, frames: int = 25, *,
                        final_fraction: float = 0.999, design: Any = None, profile: Any = None,
-                       progress: Callable[[int, int], None] | None = None, **solver_options: Any):
+                       progress: Callable[[int, int], None] | None = None, frame_tol_rel: float = 1e-4,
+                       **solver_options: Any):
     """Follow the activation of ``layout`` over ``times`` (minutes; default ``frames`` times up to
     ``final_fraction`` activation, the last frame fully activated): one equilibrium per frame, warm-started
     from the previous one.  Returns a :class:`~evocad.simulate.trajectory.Trajectory` whose metrics have
-    the simulator's JSON shape plus ``energy_by_kind``, ``stops_engaged`` and the contact forces."""
+    the simulator's JSON shape plus ``energy_by_kind``, ``stops_engaged`` and the contact forces.  Frames
+    before the last are solved to ``frame_tol_rel`` (gradient relative to the largest element load; a
+    preview), the last one to the solver's default (1e-6), so its final state is the equilibrium's."""
     from ..simulate.trajectory import Trajectory
 
     p = profile if profile is not None else layout.profile
@@ -170,7 +173,8 @@ def simulate_mechanics(layout: Any, times: Sequence[float] | None = None, frames
     ids = [b.id for b in layout.bodies]
     P_all, pos, ang, log, states = [], [], [], [], []
     for k, (tk, fk) in enumerate(zip(ts, fr)):
-        eq = path.solve(float(fk))
+        last = k == len(ts) - 1
+        eq = path.solve(float(fk)) if last else path.solve(float(fk), tol_rel=max(frame_tol_rel, solver_options.get("tol_rel", 0.0)))
         states.append(eq)
         log.append({"fraction": float(fk), "time_min": float(tk), **eq.summary()})
         P_all.append(eq.poses)
