@@ -3,7 +3,8 @@
 The grids are the simulator benchmark's double-curvature shape at a fixed cell size (15 mm).  Prints one
 row per grid (bodies, elements, one static equilibrium at full activation, a ``frames``-frame
 simulation) and the exponent of time ~ elements^p; and the machine load, which other jobs share.
-Run: ``PYTHONPATH=src .venv/bin/python benchmarks/bench_mechanics.py [sizes...]``.
+Run: ``PYTHONPATH=src .venv/bin/python benchmarks/bench_mechanics.py [--frames N] [sizes...]``
+(``--frames 0``: equilibrium only).
 """
 
 from __future__ import annotations
@@ -40,22 +41,34 @@ def main(sizes=(10, 40), frames: int = 25) -> None:
         t0 = time.perf_counter()
         eq = equilibrium(L, 1.0)
         t1 = time.perf_counter()
-        tr = simulate_mechanics(L, frames=frames, design=d)
-        t2 = time.perf_counter()
-        m = tr.metrics
         el = len(L.joints)
+        if frames:
+            tr = simulate_mechanics(L, frames=frames, design=d)
+            m = tr.metrics
+            sim = f"{time.perf_counter() - t1:11.2f} {m['solver']['iterations']:6d} {str(m['converged']):>5s}"
+        else:
+            sim = f"{'-':>11s} {'-':>6s} {'-':>5s}"
+        t2 = time.perf_counter()
         rows.append((el, t1 - t0, t2 - t1))
+        from evocad.metrics import shape_error
+
+        rms = shape_error(L.points({b.id: eq.poses[i] for i, b in enumerate(L.bodies)}), L.target_points)["rms_pct_diag"]
         print(f"{n:>3d}x{n:<3d} {len(L.bodies):7d} {el:8d} {t1 - t0:8.2f} {eq.info.iterations:6d} {str(eq.converged):>5s} "
-              f"{t2 - t1:11.2f} {m['solver']['iterations']:6d} {str(m['converged']):>5s} {m['final']['rms_pct_diag']:10.3f} "
-              f"{m['stops_engaged']:4d}/{m['final']['stops_total']:<4d}")
+              f"{sim} {rms:10.3f} {eq.stops_engaged:4d}/{eq.stops_total:<4d}")
         sys.stdout.flush()
     if len(rows) >= 2:
         x = np.log([r[0] for r in rows])
-        for col, label in ((1, "equilibrium"), (2, "simulation")):
+        for col, label in ((1, "equilibrium"), (2, "simulation"))[: 2 if frames else 1]:
             p = np.polyfit(x, np.log([r[col] for r in rows]), 1)[0]
             print(f"growth exponent, {label} (time ~ elements^p): p = {p:.2f}  (goal <= 1.27)")
     print(f"load average after: {os.getloadavg()[0]:.2f}; goals: 10x10 < 5 s, 40x40 < 60 s")
 
 
 if __name__ == "__main__":
-    main(tuple(int(a) for a in sys.argv[1:]) or (10, 40))
+    args = sys.argv[1:]
+    frames = 25
+    if "--frames" in args:
+        i = args.index("--frames")
+        frames = int(args[i + 1])
+        del args[i:i + 2]
+    main(tuple(int(a) for a in args) or (10, 40), frames)

@@ -244,7 +244,7 @@ def test_overwrite_replaces_previous_output(tmp_path: Path) -> None:
     target = tmp_path / "x.step"
     export_step(FoldJoint.for_angle(109), target)
     export_step(RingStretch.for_extension(8), target)
-    assert {d["name"] for d in read_step(target)} == {"ring_rigid", "ring_expanding"}
+    assert {d["name"] for d in read_step(target)} == {b.name for b in RingStretch.for_extension(8).bodies()}
 
 
 def test_path_that_is_a_directory(tmp_path: Path) -> None:

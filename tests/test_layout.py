@@ -141,7 +141,8 @@ def test_random_smooth_surfaces(a, b, c, cells, method):
 
 
 def test_double_curvature_uses_rings_beyond_the_linear_limit(profile):
-    d = _surface("30*exp(-(u*u+v*v)*7) - 8*exp(-((u-0.33)**2+(v+0.3)**2)*30)", 120.0, 6, "sectional")
+    # (amplitude 40 mm: with the one swelling model rings extend by >= 3.77 mm, so the bump must ask that much)
+    d = _surface("40*exp(-(u*u+v*v)*7) - 8*exp(-((u-0.33)**2+(v+0.3)**2)*30)", 120.0, 6, "sectional")
     L = solve_layout(d)
     res = profile.resolution
     c = L.counts()

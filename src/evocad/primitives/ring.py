@@ -140,6 +140,9 @@ class RingStretch(Primitive):
         diameter = p.printer.snap(2 * r, "nearest")
         r_q = max(diameter, p.resolution) / 2
         r_min = cls.min_radius(p)
+        if r_q < r_min - 1e-12 and r >= r_min - 1e-9:
+            # asked for (at least) the smallest ring: the nearest grid diameter fell just below it
+            r_q = p.printer.snap(2 * r_min, "up") / 2
         if r_q < r_min - 1e-12:
             raise RingCannotOpenError(
                 "extension", e,
