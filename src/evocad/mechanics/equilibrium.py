@@ -151,7 +151,8 @@ def simulate_mechanics(layout: Any, times: Sequence[float] | None = None, frames
     from the previous one.  Returns a :class:`~evocad.simulate.trajectory.Trajectory` whose metrics have
     the simulator's JSON shape plus ``energy_by_kind``, ``stops_engaged`` and the contact forces.  Frames
     before the last are solved to ``frame_tol_rel`` (gradient relative to the largest element load; a
-    preview), the last one to the solver's default (1e-6), so its final state is the equilibrium's."""
+    preview; contacts to ``100 frame_tol_rel^1.5`` rad), the last one to the solver's defaults, so its final
+    state is the equilibrium's."""
     from ..simulate.trajectory import Trajectory
 
     p = profile if profile is not None else layout.profile
@@ -174,7 +175,9 @@ def simulate_mechanics(layout: Any, times: Sequence[float] | None = None, frames
     P_all, pos, ang, log, states = [], [], [], [], []
     for k, (tk, fk) in enumerate(zip(ts, fr)):
         last = k == len(ts) - 1
-        eq = path.solve(float(fk)) if last else path.solve(float(fk), tol_rel=max(frame_tol_rel, solver_options.get("tol_rel", 0.0)))
+        preview = {"tol_rel": max(frame_tol_rel, solver_options.get("tol_rel", 0.0)),
+                   "tol_contact": max(100 * frame_tol_rel ** 1.5, solver_options.get("tol_contact", 0.0))}
+        eq = path.solve(float(fk)) if last else path.solve(float(fk), **preview)
         states.append(eq)
         log.append({"fraction": float(fk), "time_min": float(tk), **eq.summary()})
         P_all.append(eq.poses)
