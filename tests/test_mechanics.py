@@ -59,8 +59,6 @@ def test_thin_strip_torsion_is_st_venant(w, t, rel):
     strip = LayeredStrip(w, [(-t / 2, t / 2, 2 * g * 1.4, 0.4)])  # E = 2 G (1 + nu)
     assert strip.gj == pytest.approx(g * torsion_constant_thin(w, t), rel=1e-12)
     assert strip.gj == pytest.approx(g * torsion_constant_exact(w, t), rel=rel)
-    # and through the solver: a fold element twisted by 2 degrees stores 1/2 (GJ/L) phi^2
-    assert 0.5 * strip.gj / 1.5 * math.radians(2) ** 2 == pytest.approx(0.5 * g * torsion_constant_exact(w, t) / 1.5 * math.radians(2) ** 2, rel=rel)
 
 
 def test_fold_element_energy_under_twist_is_st_venant(layouts):
@@ -122,7 +120,7 @@ def test_linear_stack_extends_within_half_a_layer_step():
     # the swelling model's volume ratio is the stack's measured thickness ratio (laterally constrained)
     assert p.linear.layer_dry * sw.constrained_thickness_ratio(1.0) == pytest.approx(p.linear.layer_wet)
     assert sw.volume_ratio <= p.materials["expanding"].swelling_volume_ratio
-    assert sw.free_strain(1.0) == pytest.approx(1.2453 / 0.813 ** (1 / 3) * 0 + (1.245 / 0.813) ** (1 / 3) - 1)
+    assert sw.free_strain(1.0) == pytest.approx((1.245 / 0.813) ** (1 / 3) - 1)
     for want in (0.5, 1.3, 2.6, 4.0):
         s = LinearStretch.for_extension(want)
         prim = {"kind": "linear", "layers": s.layers, "rigid_thickness_mm": s.rigid_thickness, "diameter_mm": s.diameter}
