@@ -109,7 +109,7 @@ def test_cad_readers_get_names_and_colours(kind: str, reader, steps) -> None:
 @pytest.mark.parametrize("model", sorted(p.stem for p in MODELS_DIR.glob("*.toml")))
 def test_bundled_models_read_in_cad_tools(model: str, tmp_path: Path) -> None:
     from evocad.assembly import build_assembly
-    from evocad.layout import solve_layout
+    from evocad import solve_layout
 
     asm = build_assembly(solve_layout(MODELS_DIR / f"{model}.toml"))
     path = export_step(asm, tmp_path / f"{model}.step")

@@ -47,8 +47,8 @@ def test_glb_structure_colours_and_bounds(tmp_path: Path, profile) -> None:
 def test_simulated_state_and_posed_bodies(tmp_path: Path) -> None:
     from evocad.assembly import build_assembly
     from evocad.design import load_design
-    from evocad.layout import solve_layout
-    from evocad.simulate import simulate
+    from evocad import solve_layout
+    from evocad.simulation import simulate
 
     lay = solve_layout(load_design({"name": "g2", "target": {"surface": "3*sin(2*pi*x/40)"},
                                     "grid": {"size": [20.0, 20.0], "cells": [2, 2]},

@@ -82,7 +82,7 @@ def test_report_page_loads_and_draws_the_model(tmp_path: Path) -> None:
 def test_notebook_views_of_primitive_assembly_and_layout(tmp_path: Path) -> None:
     needs_browser()
     from evocad.design import load_design
-    from evocad.layout import solve_layout
+    from evocad import solve_layout
 
     j = FoldJoint.for_angle(109, plane_rotation=30.0)
     lay = solve_layout(load_design({"name": "g1", "target": {"surface": "2*sin(2*pi*x/40)"},

@@ -19,13 +19,26 @@ def _sim(name, frames=9):
     return L, simulate(L, frames=frames, design=d)
 
 
-@pytest.mark.parametrize("name,limit", [("sine_grid", 1.0), ("mit_sal", 1.0), ("double_curvature", 3.0)])
+@pytest.mark.parametrize("name,limit", [("sine_grid", 1.0), ("mit_sal", 1.0)])
 def test_models_end_within_their_limits(name, limit):
-    L, tr = _sim(name)
+    L, tr = _sim(name, frames=3)
     m = tr.metrics
-    assert m["converged"]
+    assert m["converged"] and m["model"] == "mechanics"
     assert m["final"]["rms_pct_diag"] < limit and m["final"]["max_pct_diag"] < limit, m["final"]
-    assert m["final"]["max_bar_strain"] <= 1e-6
+    # every fold joint of these models reaches its stop: the mechanics says they fold as designed
+    assert m["final"]["stops_engaged"] == m["final"]["stops_total"] > 0
+    assert set(m["final"]["energy_by_kind"]) >= {"fold_hinge", "fold_other"}
+
+
+@pytest.mark.slow  # the double-curvature grid's activation path, ~1 min
+def test_double_curvature_is_predicted_to_miss_its_target():
+    """The mechanics says the bundled double-curvature grid will NOT reach its target: its hydrogel stacks
+    bend and twist like extra joints and hold most folds off their stops (README, "Bundled models")."""
+    L, tr = _sim("double_curvature", frames=3)
+    f = tr.metrics["final"]
+    assert f["rms_pct_diag"] > 1.5 and f["stops_engaged"] < f["stops_total"] / 2, f
+    # the build report predicts the same final shape (one prediction)
+    assert abs(L.predicted["rms_pct_diag"] - f["rms_pct_diag"]) < 0.05
 
 
 def test_hyperbolic_folding_only_error_is_reported():
@@ -50,8 +63,9 @@ def test_simulate_cli_writes_trajectory_summary_and_pictures(tmp_path):
     s = json.loads((out / "hexagon.sim.json").read_text())
     for k in ("steps", "converged"):
         assert k in s
-    for k in ("rms_pct_diag", "max_pct_diag", "max_bar_strain"):
+    for k in ("rms_pct_diag", "max_pct_diag", "energy_by_kind", "stops_engaged", "contact_force_max_N"):
         assert k in s["final"]
+    assert "max_bar_strain" not in s["final"] and s["model"] == "mechanics"
     png = iio.imread(out / "hexagon.png")
     assert png.ndim == 3 and png.std() > 5
     gif = iio.imread(out / "hexagon.gif", index=None)

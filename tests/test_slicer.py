@@ -33,7 +33,7 @@ def small_grid():
     """A 2 x 2 cell, 20 mm grid folding onto a sine wave, built through the API (fast)."""
     from evocad.assembly import build_assembly
     from evocad.design import load_design
-    from evocad.layout import solve_layout
+    from evocad import solve_layout
 
     d = load_design({"name": "grid2", "target": {"surface": "3*sin(2*pi*x/40)"},
                      "grid": {"size": [20.0, 20.0], "cells": [2, 2]},

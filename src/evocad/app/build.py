@@ -63,8 +63,11 @@ def format_summary(rep: dict[str, Any]) -> str:
         f"  primitives   {c['fold']} fold joints ({len(rep['uncalibrated'])} uncalibrated), {c['linear']} linear, "
         f"{c['ring']} ring, {c['bar']} bars, {c['node'] + c['elbow']} nodes, {c['rigid_connection']} rigid connections",
         f"  predicted    RMS {p['rms_mm']:.3f} mm ({p['rms_pct_diag']:.2f} % of diagonal), "
-        f"max {p['max_mm']:.3f} mm ({p['max_pct_diag']:.2f} %)",
+        f"max {p['max_mm']:.3f} mm ({p['max_pct_diag']:.2f} %) at the elastic equilibrium",
     ]
+    if "stops_engaged" in p:
+        lines.append(f"  mechanics    {p['stops_engaged']}/{p['stops_total']} fold stops engaged"
+                     + ("" if p.get("converged", True) else "; EQUILIBRIUM NOT CONVERGED"))
     if rep["infeasible"]:
         ids = ", ".join(i["element"] for i in rep["infeasible"][:8])
         more = f" (+{len(rep['infeasible']) - 8} more)" if len(rep["infeasible"]) > 8 else ""

@@ -20,8 +20,11 @@ def format_metrics(m: dict[str, Any]) -> str:
         f"  final shape  RMS {f['rms_mm']:.3f} mm ({f['rms_pct_diag']:.2f} % of diagonal), "
         f"max {f['max_mm']:.3f} mm ({f['max_pct_diag']:.2f} %)",
         f"  joints       angle error max {f['joint_angle_error_max_deg']:.2f} deg, RMS {f['joint_angle_error_rms_deg']:.2f} deg",
-        f"  bars         max strain {f['max_bar_strain']:.1e}",
     ]
+    if "energy_by_kind" in f:
+        energy = ", ".join(f"{k} {v:.3g}" for k, v in f["energy_by_kind"].items() if v)
+        lines.append(f"  mechanics    {f['stops_engaged']}/{f['stops_total']} stops engaged "
+                     f"(max rim force {f['contact_force_max_N']:.3g} N); elastic energy N mm: {energy or 'none'}")
     if "surface_distance_max_mm" in f:
         lines.append(f"  surface      max distance {f['surface_distance_max_mm']:.3f} mm")
     return "\n".join(lines)

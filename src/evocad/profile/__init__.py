@@ -40,7 +40,7 @@ from __future__ import annotations
 from .calibration import INCH_MM
 from .core import Column, Profile
 from .files import DEFAULT_PROFILE, bundled_profiles, load_profile, profile_dirs
-from .specs import BarSpec, FoldSpec, Kinetics, LinearSpec, Material, Printer, RingSpec
+from .specs import BarSpec, FoldSpec, Kinetics, LinearSpec, Material, MechanicsSpec, Printer, RingSpec
 
 __all__ = [
     "Profile",
@@ -51,6 +51,7 @@ __all__ = [
     "RingSpec",
     "FoldSpec",
     "Kinetics",
+    "MechanicsSpec",
     "Column",
     "load_profile",
     "bundled_profiles",

@@ -12,7 +12,7 @@ from ..errors import ParameterError, ProfileError
 from . import calibration
 from .calibration import COLUMNS, INCH_MM, read_fold, read_kinetics
 from .reader import Reader
-from .specs import BarSpec, FoldSpec, Kinetics, LinearSpec, Material, Printer, RingSpec
+from .specs import BarSpec, FoldSpec, Kinetics, LinearSpec, Material, MechanicsSpec, Printer, RingSpec
 
 __all__ = ["Profile", "Column", "DPI_TOLERANCE"]
 
@@ -34,6 +34,8 @@ class Profile:
     ring: RingSpec
     fold: FoldSpec
     kinetics: Kinetics
+    #: settings of the mechanics model (``[mechanics]``)
+    mechanics: MechanicsSpec = field(default_factory=MechanicsSpec)
     #: the record ``evocad calibrate`` writes (range, fit RMS, per-point residuals); informational, not checked
     calibration_record: Mapping[str, Any] = field(default_factory=dict)
 
@@ -119,6 +121,8 @@ class Profile:
             ring=ring,
             fold=fold,
             kinetics=kin,
+            mechanics=MechanicsSpec(fold_overdrive=r.number("mechanics.fold_overdrive", 0.0, 10.0, lo_open=False,
+                                                             default=MechanicsSpec.fold_overdrive)),
             calibration_record=dict(r.free_table("calibration")),
         )
         prof._check_resolution(r)
@@ -164,8 +168,14 @@ class Profile:
 
     @cached_property
     def free_swelling_strain(self) -> float:
-        """Free (unconstrained, isotropic) linear swelling strain of the expanding material."""
-        return self.materials["expanding"].swelling_volume_ratio ** (1.0 / 3.0) - 1.0  # type: ignore[operator]
+        """Free (unconstrained, isotropic) linear swelling strain of the expanding material at full activation.
+
+        One swelling model for every primitive (:mod:`evocad.physics.swelling`): the volume ratio is the
+        linear stack's layer ratio ``J = t_wet / t_dry`` (a layer bonded between rigid disks grows only in
+        thickness; 1.531 for the paper's 0.813 -> 1.245 mm), so the free strain is ``J^(1/3) - 1`` (15.3 %);
+        the paper's "up to 200 %" volume is an upper bound, not the working value.
+        """
+        return (self.linear.layer_wet / self.linear.layer_dry) ** (1.0 / 3.0) - 1.0
 
     def expanding_modulus(self, state: str | None = None) -> float:
         """Young's modulus of the expanding material (MPa) in ``state`` 'dry' or 'swollen'."""

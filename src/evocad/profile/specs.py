@@ -155,3 +155,11 @@ class Kinetics:
         ff = self.final_fold if final_fold_deg is None else final_fold_deg
         return ff * self.fraction(t_min)
 
+
+@dataclass(frozen=True)
+class MechanicsSpec:
+    """Settings of the mechanics model (``[mechanics]``; see :mod:`evocad.physics.swelling`)."""
+
+    #: how far past its stop a calibrated fold joint's natural (stop-free) fold lies, as a fraction of its
+    #: activation fold (an assumption: Table 1 shows only that the stops engage)
+    fold_overdrive: float = 0.10

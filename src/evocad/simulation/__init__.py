@@ -27,7 +27,7 @@ from ..physics import joint_steps, rodrigues, walk
 from .system import Links, RigidSystem, solve_state
 from .trajectory import Trajectory
 
-__all__ = ["simulate", "CompiledLayout", "Trajectory", "default_times"]
+__all__ = ["simulate", "simulate_links", "MODELS", "CompiledLayout", "Trajectory", "default_times"]
 
 LINK_RADIUS_MM = 5.0
 
@@ -187,13 +187,38 @@ def _joint_angles(c: CompiledLayout, poses: np.ndarray, ids: list[int]) -> np.nd
     return 180.0 - fold
 
 
+MODELS = ("mechanics", "links")
+
+
 def simulate(layout: Any, *, times: Sequence[float] | None = None, frames: int = 25, final_fraction: float = 0.999,
-             design: Any = None,
-             progress: Callable[[int, int], None] | None = None, tol_grad: float = 1e-11,
-             max_split: int = 6) -> Trajectory:
+             design: Any = None, progress: Callable[[int, int], None] | None = None,
+             model: str = "mechanics", **options: Any) -> Trajectory:
     """Simulate the activation of ``layout`` (as quantized) over ``times`` (minutes; default: ``frames``
     times up to ``final_fraction`` (99.9 %) activation, the last frame fully activated).  Returns a
-    :class:`Trajectory`."""
+    :class:`Trajectory`.
+
+    ``model="mechanics"`` (default): elastic equilibrium of the rigid bodies held by the primitives'
+    elastic elements, stiffnesses from their printed geometry and the profile's moduli, stops as contact
+    (:mod:`evocad.simulation.mechanics`, docs/physics.md "Mechanics").  ``model="links"``: the paper's
+    geometric link model (twelve links per joint whose rest lengths follow the joint kinematics; a
+    least-squares compromise where loops disagree, with no material stiffness): kept for comparison.
+    """
+    if model == "mechanics":
+        from .mechanics import simulate_mechanics
+
+        return simulate_mechanics(layout, times=times, frames=frames, final_fraction=final_fraction, design=design,
+                                  progress=progress, **options)
+    if model == "links":
+        return simulate_links(layout, times=times, frames=frames, final_fraction=final_fraction, design=design,
+                              progress=progress, **options)
+    raise ParameterError("model", model, f"must be one of {', '.join(MODELS)}")
+
+
+def simulate_links(layout: Any, *, times: Sequence[float] | None = None, frames: int = 25, final_fraction: float = 0.999,
+                   design: Any = None,
+                   progress: Callable[[int, int], None] | None = None, tol_grad: float = 1e-11,
+                   max_split: int = 6) -> Trajectory:
+    """The paper's geometric link model (see :func:`simulate` with ``model="links"``)."""
     p = layout.profile
     if times is None:
         if isinstance(frames, bool) or not isinstance(frames, int) or frames < 2:
@@ -273,17 +298,6 @@ def simulate(layout: Any, *, times: Sequence[float] | None = None, frames: int =
 def _metrics(traj: Trajectory, c: CompiledLayout, design: Any, steps: int, converged: bool, seconds: float) -> dict[str, Any]:
     layout = traj.layout
     final = shape_error(traj.positions[-1], traj.target, register=True)
-    bars = [i for i, b in enumerate(layout.bodies) if b.kind == "bar"]
-    # bar strain measured from the bars' sampled end and surface points
-    strain = 0.0
-    if bars:
-        L = np.array([layout.bodies[i].length for i in bars])
-        r = layout.profile.bar.diameter / 2
-        for F in range(traj.frames):
-            Rm = traj.poses[F, bars, :3, :3]
-            ends = np.linalg.norm(Rm[:, :, 0] * L[:, None], axis=1) / L
-            side = np.linalg.norm(Rm[:, :, 0] * L[:, None] - Rm[:, :, 1] * r, axis=1) / np.hypot(L, r)
-            strain = max(strain, float(np.abs(ends - 1).max()), float(np.abs(side - 1).max()))
     fold_j = [j for j in layout.joints if j.kind == "fold" and j.primitive is not None]
     if fold_j:
         req = np.array([180.0 - j.fold_required for j in fold_j])
@@ -291,7 +305,8 @@ def _metrics(traj: Trajectory, c: CompiledLayout, design: Any, steps: int, conve
         ang = {"joint_angle_error_max_deg": float(np.abs(err).max()), "joint_angle_error_rms_deg": float(np.sqrt(np.mean(err**2)))}
     else:
         ang = {"joint_angle_error_max_deg": 0.0, "joint_angle_error_rms_deg": 0.0}
-    fin: dict[str, Any] = {**final, "max_bar_strain": strain, **ang}
+    # bars are rigid bodies by construction: no "bar strain" is reported (it would be zero by construction)
+    fin: dict[str, Any] = {**final, **ang}
     if design is not None and getattr(design, "kind", None) == "surface":
         reg = traj.registered_positions(-1)
         _, dist = design.target.closest(reg)
@@ -309,7 +324,7 @@ def _metrics(traj: Trajectory, c: CompiledLayout, design: Any, steps: int, conve
         "converged": bool(converged),
         "time_to_full_activation_min": float(traj.times[-1]),
         "final": fin,
-        "max_bar_strain": strain,
+        "model": "links",
         "predicted": {k: v for k, v in layout.predicted.items() if k != "points_mm"},
         "solver": {"method": "sparse Gauss-Newton / Levenberg-Marquardt, quasi-static", "iterations": iters,
                    "seconds": seconds, "bodies": len(layout.bodies), "links": int(c.system.links.size),
