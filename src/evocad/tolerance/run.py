@@ -33,6 +33,7 @@ import numpy as np
 from evocad.errors import EvocadError, ParameterError, ProfileError
 from evocad.metrics import bbox_diagonal, shape_error
 
+from .address import check_scheduler_address
 from .perturb import Element, Perturbation, draw, elements, perturbed_layout
 from .spec import ToleranceSpec, spec_for
 
@@ -44,6 +45,7 @@ else:  # pragma: no cover
 __all__ = ["tolerance", "ToleranceResult", "SampleResult", "Job", "run_sample", "full_activation_time", "activation_times"]
 
 TOP_ELEMENTS = 10
+CONNECT_TIMEOUT_S = 10.0
 
 
 # --------------------------------------------------------------------------------------------------
@@ -191,28 +193,35 @@ def _run_pool(job: Job, draws: Sequence[Perturbation], workers: int, tick: Calla
     return results  # type: ignore[return-value]
 
 
-def _run_dask(job: Job, draws: Sequence[Perturbation], address: str, tick: Callable[[], None]) -> list[SampleResult]:
+def _connect(address: str) -> Any:
+    """A ``distributed.Client`` for the scheduler at ``address`` (one-line error if none answers)."""
     try:
-        from distributed import Client, as_completed as dask_completed
+        from distributed import Client
     except ImportError:  # pragma: no cover - the cluster extra
         raise ParameterError("scheduler", address, "needs the 'cluster' extra: pip install 'evocad[cluster]'") from None
     try:
-        client = Client(address, timeout="10s")
+        return Client(address, timeout=f"{CONNECT_TIMEOUT_S}s")
     except (OSError, ValueError, TypeError) as exc:
-        raise ParameterError("scheduler", address, f"no Dask scheduler reachable there ({type(exc).__name__}: "
-                             f"{' '.join(str(exc).split())})", "give tcp://HOST:PORT of a running scheduler") from None
+        raise ParameterError("scheduler", address, f"no Dask scheduler answered there within {CONNECT_TIMEOUT_S:g} s "
+                             f"({type(exc).__name__}: {' '.join(str(exc).split())[:160]})",
+                             "start one with `dask scheduler` and `dask worker ADDRESS`") from None
+
+
+def _run_dask(job: Job, draws: Sequence[Perturbation], client: Any, tick: Callable[[], None]) -> list[SampleResult]:
+    from distributed import as_completed as dask_completed
+
+    job_f = client.scatter(job, broadcast=True, hash=False)
+    futs = [client.submit(run_sample, job_f, p, pure=False) for p in draws]
+    index = {f.key: k for k, f in enumerate(futs)}
+    results: list[SampleResult | None] = [None] * len(draws)
     try:
-        job_f = client.scatter(job, broadcast=True, hash=False)
-        futs = [client.submit(run_sample, job_f, p, pure=False)
-                for p in draws]
-        index = {f.key: k for k, f in enumerate(futs)}
-        results: list[SampleResult | None] = [None] * len(draws)
         for f in dask_completed(futs):
             results[index[f.key]] = f.result()
             tick()
-        return results  # type: ignore[return-value]
-    finally:
-        client.close()
+    except BaseException:
+        client.cancel(futs)
+        raise
+    return results  # type: ignore[return-value]
 
 
 # --------------------------------------------------------------------------------------------------
@@ -312,16 +321,11 @@ def _job_for(layout: Any, steps: int) -> Job:
 def _check_scheduler(scheduler: Any) -> str | None:
     if scheduler is None:
         return None
-    if not isinstance(scheduler, str) or not scheduler.strip() or any(c.isspace() for c in scheduler.strip()):
-        raise ParameterError("scheduler", scheduler, "must be a Dask scheduler address such as tcp://HOST:8786")
-    s = scheduler.strip()
-    rest = s.split("://", 1)[1] if "://" in s else s
-    host, _, port = rest.rpartition(":")
-    if "://" in s and not s.startswith(("tcp://", "tls://", "inproc://", "ws://", "wss://", "ucx://")):
-        raise ParameterError("scheduler", scheduler, "must use a Dask protocol (tcp://, tls://, ws://, wss://, ucx://, inproc://)")
-    if not s.startswith("inproc://") and (not host or not port.isdigit() or not 0 < int(port) < 65536):
-        raise ParameterError("scheduler", scheduler, "must be HOST:PORT (optionally with a protocol, e.g. tcp://10.0.0.5:8786)")
-    return s
+    try:
+        return check_scheduler_address(scheduler)
+    except ValueError as exc:
+        raise ParameterError("scheduler", scheduler, "must be a Dask scheduler address [PROTOCOL://]HOST:PORT "
+                             "(tcp, tls, ws, wss, ucx; or inproc://), e.g. tcp://10.0.0.5:8786") from None
 
 
 def tolerance(layout: Any, samples: int = 64, seed: int = 0, workers: int | None = None, scheduler: str | None = None,
@@ -345,6 +349,16 @@ def tolerance(layout: Any, samples: int = 64, seed: int = 0, workers: int | None
     if len(layout.target_points) == 0:
         raise ParameterError("layout", layout.name, "has no target points to measure the error against")
     t0 = time.perf_counter()
+    client = _connect(address) if address is not None else None
+    try:
+        return _tolerance(layout, n, s, w, address, client, spec, steps, progress, t0)
+    finally:
+        if client is not None:
+            client.close()
+
+
+def _tolerance(layout: Any, n: int, s: int, w: int, address: str | None, client: Any, spec: ToleranceSpec, steps: int,
+               progress: Callable[[int, int], None] | None, t0: float) -> ToleranceResult:
     job = _job_for(layout, steps)
     elems = elements(layout)
     n_gaps = sum(1 for e in elems if e.kind == "fold_gap")
@@ -360,8 +374,8 @@ def tolerance(layout: Any, samples: int = 64, seed: int = 0, workers: int | None
             if progress is not None:
                 progress(done[0], n)
 
-    if address is not None:
-        results = _run_dask(job, draws, address, tick)
+    if client is not None:
+        results = _run_dask(job, draws, client, tick)
     else:
         results = _run_pool(job, draws, w, tick)
     target = np.asarray(layout.target_points, float)
