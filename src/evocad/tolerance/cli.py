@@ -71,10 +71,14 @@ def format_result(res: Any) -> str:
         f"  samples      RMS p50 {pct['rms_mm']['p50']:.3f} mm, p95 {pct['rms_mm']['p95']:.3f} mm "
         f"({pct['rms_pct_diag']['p95']:.2f} %), max {pct['rms_mm']['max']:.3f} mm; p95 / nominal {ratio:.2f}",
     ]
-    if res.dominating:
+    floor = 2.0 / len(res.samples) ** 0.5
+    real = [d for d in res.dominating if d["above_noise_floor"]]
+    if res.dominating and not real:
+        lines.append(f"  dominating   none above the noise floor (|r| > {floor:.2f} with {len(res.samples)} samples)")
+    if real:
         top = ", ".join(f"{d['element']} ({d['kind'].replace('_', ' ')}, {d['effect_mm_per_unit']:+.3f} mm/"
                         f"{'voxel' if d['unit'] == 'voxel' else 'unit'}, r {d['correlation']:+.2f})"
-                        for d in res.dominating[:3])
+                        for d in real[:3])
         lines.append(f"  dominating   {top}")
     fused = sum(1 for s in res.samples if s.fused)
     if fused:

@@ -291,6 +291,7 @@ def dominating_elements(rms: np.ndarray, draws: Sequence[Perturbation], elems: S
     sxx = (xc**2).sum(0)
     syy = float((yc**2).sum())
     out = []
+    floor = 2.0 / math.sqrt(len(y))
     for k, e in enumerate(elems):
         if sxx[k] <= 0 or syy <= 0:
             continue
@@ -298,7 +299,7 @@ def dominating_elements(rms: np.ndarray, draws: Sequence[Perturbation], elems: S
         slope = sxy / sxx[k]
         r = sxy / math.sqrt(sxx[k] * syy)
         out.append({"element": e.id, "kind": e.kind, "unit": e.unit, "effect_mm_per_unit": float(slope),
-                    "correlation": r, "variance_share": r * r,
+                    "correlation": r, "variance_share": r * r, "above_noise_floor": bool(abs(r) > floor),
                     "perturbation_sd": float(math.sqrt(sxx[k] / len(y)))})
     out.sort(key=lambda d: (-d["variance_share"], d["element"]))
     return out[:top]
