@@ -7,9 +7,9 @@ import pytest
 
 from evocad import ParameterError
 from evocad.design import load_design
-from evocad.layout import solve_layout
-from evocad.simulate import simulate
-from evocad.simulate.system import Links, RigidSystem, Shear, Twist, solve_state
+from evocad import solve_layout
+from evocad.simulation import simulate
+from evocad.simulation.system import Links, RigidSystem, Shear, Twist, solve_state
 
 
 def _ladder(n, a, d):
@@ -52,7 +52,7 @@ def test_system_jacobian_matches_finite_differences():
     s = _ladder(5, 4.0, 3.0)
     rng = np.random.default_rng(3)
     s.t = s.t + rng.normal(0, 0.3, s.t.shape)
-    from evocad.simulate.system import rodrigues
+    from evocad.simulation.system import rodrigues
 
     s.R = rodrigues(rng.normal(0, 0.2, (5, 3))) @ s.R
     s.links.rest = np.full(s.links.size, 3.5)
@@ -141,6 +141,7 @@ def test_grid_with_loops_compromises_and_is_deterministic():
     assert len(a.log) >= m["steps"] - 1 and all("iterations" in e for e in a.log)
 
 
+@pytest.mark.slow  # a hundred simulations, ~12 s
 def test_hundred_random_designs_no_nan_no_divergence():
     rng = np.random.default_rng(7)
     for k in range(100):
