@@ -43,7 +43,7 @@ def bench_cli(samples: int, workers: int) -> dict:
 
 def bench_double_curvature(samples: int, workers: int, seed: int = 0) -> dict:
     from evocad import load_design, solve_layout
-    from evocad.tolerance import fold_sensitivity, tolerance
+    from evocad.app.tolerance import fold_sensitivity, tolerance
 
     layout = solve_layout(load_design(ROOT / "models" / "double_curvature.toml"))
     t0 = time.perf_counter()

@@ -1,4 +1,4 @@
-"""Tolerance analysis (evocad.tolerance): determinism across workers and a real Dask cluster, the
+"""Tolerance analysis (evocad.app.tolerance): determinism across workers and a real Dask cluster, the
 zero-spread identity, percentiles, the perturbation models, fold sensitivity, outputs and bad input."""
 
 from __future__ import annotations
@@ -16,10 +16,10 @@ import pytest
 
 from evocad import FoldJoint, ParameterError, ProfileError, load_design, simulate, solve_layout
 from evocad.metrics import shape_error
-from evocad.tolerance import (ToleranceSpec, draw, elements, exact_spreads, fold_sensitivity, fold_sensitivity_detail,
+from evocad.app.tolerance import (ToleranceSpec, draw, elements, exact_spreads, fold_sensitivity, fold_sensitivity_detail,
                               perturbed_layout, spec_for, tolerance, tolerance_json, write_tolerance)
-from evocad.tolerance.perturb import Perturbation, perturbed_profile, ring_extension
-from evocad.tolerance.run import activation_times
+from evocad.app.tolerance.perturb import Perturbation, perturbed_profile, ring_extension
+from evocad.app.tolerance.run import activation_times
 
 ROOT = Path(__file__).resolve().parents[1]
 SRC = ROOT / "src"
@@ -249,7 +249,7 @@ def test_outputs_are_strict_json_and_a_png(dome, dome_run_1, tmp_path):
 
 
 def test_a_failing_render_writes_nothing(dome, dome_run_1, tmp_path, monkeypatch):
-    import evocad.tolerance.report as report
+    import evocad.app.tolerance.report as report
     from evocad.errors import ExportError
 
     def boom(*a, **k):
@@ -293,7 +293,7 @@ def test_bad_arguments_give_one_line_errors(hexagon, kwargs, words):
 
 
 def test_an_unreachable_scheduler_is_a_one_line_error(hexagon, monkeypatch):
-    import evocad.tolerance.run as run
+    import evocad.app.tolerance.run as run
 
     monkeypatch.setattr(run, "CONNECT_TIMEOUT_S", 2.0)
     addr = f"tcp://127.0.0.1:{_free_port()}"
@@ -326,6 +326,83 @@ def test_the_spec_validates_itself():
         ToleranceSpec((-1, 0, 1), (0.5, 0.5), (0.25, 0.5, 0.25), 0.1, 0.05, 2.0)
     with pytest.raises(ProfileError, match="distinct integers within -3..3"):
         ToleranceSpec((0, 5), (0.5, 0.5), (0.5, 0.5), 0.1, 0.05, 2.0)
+
+
+# --------------------------------------------------------------------------------------------------
+# the command line
+# --------------------------------------------------------------------------------------------------
+
+
+def test_cli_writes_the_json_and_the_png(tmp_path, capsys):
+    from evocad.app.cli import main
+
+    out = tmp_path / "tol"
+    rc = main(["tolerance", str(ROOT / "models" / "hexagon.toml"), "-o", str(out), "--samples", "3", "--workers", "1",
+               "--seed", "4", "--quiet"])
+    text = capsys.readouterr().out
+    assert rc == 0, text
+    assert sorted(p.name for p in out.iterdir()) == ["hexagon.tolerance.json", "hexagon.tolerance.png"]
+    doc = json.loads((out / "hexagon.tolerance.json").read_text())
+    assert doc["settings"]["samples"] == 3 and doc["settings"]["seed"] == 4 and doc["settings"]["workers"] == 1
+    assert "hexagon: 3 samples (seed 4" in text and "p95" in text and "nominal" in text
+
+
+def test_cli_progress_counts_samples(tmp_path, monkeypatch, capsys):
+    """On a terminal the progress bar moves with every finished sample."""
+    import io
+
+    from evocad.app import progress as progress_mod
+    from evocad.app.cli import main
+
+    seen = []
+    orig = progress_mod.Progress.update
+
+    def update(self, done, total):
+        seen.append((done, total))
+        return orig(self, done, total)
+
+    monkeypatch.setattr(progress_mod.Progress, "update", update)
+    rc = main(["tolerance", str(ROOT / "models" / "hexagon.toml"), "-o", str(tmp_path / "o"), "--samples", "3",
+               "--workers", "1"])
+    assert rc == 0
+    assert seen == [(1, 3), (2, 3), (3, 3)]
+    assert "simulating 3 samples" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--samples", "0"], "argument --samples: 0 is too small; valid: an integer >= 1"),
+    (["--samples", "many"], "argument --samples: 'many' is not an integer"),
+    (["--workers", "0"], "argument --workers: 0 is too small"),
+    (["--seed", "-3"], "argument --seed: -3 is too small; valid: an integer >= 0"),
+    (["--scheduler", "http://localhost:8786"], "argument --scheduler: 'http://localhost:8786' uses an unknown protocol"),
+    (["--scheduler", "tcp://localhost"], "is not HOST:PORT"),
+])
+def test_cli_bad_arguments_exit_2_with_one_line_and_write_nothing(tmp_path, capsys, args, words):
+    from evocad.app.cli import main
+
+    out = tmp_path / "never"
+    with pytest.raises(SystemExit) as e:
+        main(["tolerance", str(ROOT / "models" / "hexagon.toml"), "-o", str(out), *args])
+    assert e.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert words in err and len(err.splitlines()) == 1
+    assert not out.exists()
+
+
+def test_cli_unreachable_scheduler_and_missing_design_exit_2(tmp_path, capsys, monkeypatch):
+    import evocad.app.tolerance.run as run
+    from evocad.app.cli import main
+
+    monkeypatch.setattr(run, "CONNECT_TIMEOUT_S", 2.0)
+    out = tmp_path / "never"
+    rc = main(["tolerance", str(ROOT / "models" / "hexagon.toml"), "-o", str(out), "--quiet",
+               "--scheduler", f"tcp://127.0.0.1:{_free_port()}"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "no Dask scheduler answered" in err and len(err.splitlines()) == 1
+    rc = main(["tolerance", str(tmp_path / "missing.toml"), "-o", str(out), "--quiet"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and err.startswith("evocad: error:") and len(err.splitlines()) == 1
+    assert not out.exists()
 
 
 # runs last: a cluster leaves threads behind, after which the process pool spawns instead of forking

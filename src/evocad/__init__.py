@@ -48,6 +48,8 @@ _LAZY = {
     "render_final": ("evocad.render", "render_final"),
     "render_gif": ("evocad.render", "render_gif"),
     "animate_in_viewer": ("evocad.render", "animate_in_viewer"),
+    "tolerance": ("evocad.app.tolerance", "tolerance"),
+    "fold_sensitivity": ("evocad.app.tolerance", "fold_sensitivity"),
 }
 
 __all__ = [
@@ -81,6 +83,8 @@ __all__ = [
     "render_final",
     "render_gif",
     "animate_in_viewer",
+    "tolerance",
+    "fold_sensitivity",
     "EvocadError",
     "ProfileError",
     "ParameterError",

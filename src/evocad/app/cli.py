@@ -15,6 +15,7 @@ from typing import Any, Sequence
 
 from ..errors import EvocadError
 from .outputs import write_outputs
+from .tolerance.cli import add_command as add_tolerance
 
 __all__ = ["main", "build_parser"]
 
@@ -236,6 +237,7 @@ def build_parser() -> argparse.ArgumentParser:
     pd.add_argument("--profile", default=None)
     pd.set_defaults(func=_cmd_demo)
 
+    add_tolerance(sub)
     return ap
 
 

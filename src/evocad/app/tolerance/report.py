@@ -34,7 +34,7 @@ def _f(x: Any) -> Any:
 
 
 def tolerance_json(res: Any) -> dict[str, Any]:
-    """The JSON document of a :class:`~evocad.tolerance.ToleranceResult`."""
+    """The JSON document of a :class:`~evocad.app.tolerance.ToleranceResult`."""
     n = len(res.samples)
     pct = res.percentiles()
     nom = {k: _f(res.nominal[k]) for k in ("rms_mm", "max_mm", "rms_pct_diag", "max_pct_diag", "diag_mm")}
@@ -166,7 +166,7 @@ def render_tolerance(res: Any, path: "str | Path", *, kind: str = "grid", grid_i
 
 def write_tolerance(res: Any, layout: Any, outdir: "str | Path", protect: Sequence[str] = ()) -> list[Path]:
     """Write ``NAME.tolerance.json`` and ``NAME.tolerance.png`` into ``outdir`` (together, or neither)."""
-    from evocad.outputs import staged_outputs
+    from evocad.app.outputs import staged_outputs
 
     doc = tolerance_json(res)
     try:

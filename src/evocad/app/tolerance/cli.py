@@ -1,6 +1,6 @@
 """``evocad tolerance DESIGN.toml -o DIR [--samples N] [--workers N] [--seed S] [--scheduler ADDRESS]``.
 
-Solves the design's layout, runs :func:`evocad.tolerance.tolerance` with a progress bar of samples done,
+Solves the design's layout, runs :func:`evocad.app.tolerance.tolerance` with a progress bar of samples done,
 and writes ``NAME.tolerance.json`` and ``NAME.tolerance.png`` into ``DIR`` (both or neither).  Bad
 arguments (counts, seed, scheduler address) are refused by the parser (one line, exit 2) before the
 design is read.
@@ -91,7 +91,7 @@ def run_command(args: argparse.Namespace) -> int:
     from evocad import load_design, solve_layout
 
     from . import tolerance, write_tolerance
-    from evocad.progress import Progress
+    from evocad.app.progress import Progress
 
     design = load_design(args.design)
     prog = Progress(f"evocad tolerance {design.name}", 3, enabled=not args.quiet)

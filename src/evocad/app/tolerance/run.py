@@ -1,6 +1,6 @@
 """The Monte-Carlo run: draw every sample, simulate them in parallel, summarize.
 
-Each sample is the layout with one :class:`~evocad.tolerance.perturb.Perturbation` applied, simulated to
+Each sample is the layout with one :class:`~evocad.app.tolerance.perturb.Perturbation` applied, simulated to
 full activation (a few requested times, the last one where the profile's kinetics reach 1.0; see
 :func:`activation_times`) with :func:`evocad.simulate`, and measured against the layout's target with
 :func:`evocad.metrics.shape_error` (after rigid registration).  The nominal error is the same computation
@@ -334,7 +334,7 @@ def tolerance(layout: Any, samples: int = 64, seed: int = 0, workers: int | None
               progress: Callable[[int, int], None] | None = None, activation_steps: int = 4) -> ToleranceResult:
     """Monte-Carlo tolerance analysis of ``layout`` under print and material variation.
 
-    ``samples`` perturbed copies (see :mod:`evocad.tolerance.perturb`; distributions from the profile's
+    ``samples`` perturbed copies (see :mod:`evocad.app.tolerance.perturb`; distributions from the profile's
     ``[tolerance]`` table, overridden by ``spreads``) are simulated at full activation on ``workers`` local
     processes (default ``os.cpu_count()``; 1: in this process) or on the Dask cluster at ``scheduler``.
     ``progress(done, total)`` is called as samples finish.  Each sample is simulated through
