@@ -56,6 +56,7 @@ def dome_run_1(dome):
 def test_same_seed_gives_identical_numbers_on_1_and_2_workers(dome, dome_run_1):
     two = tolerance(dome, samples=6, seed=11, workers=2)
     assert _numbers(dome_run_1) == _numbers(two)
+    assert dome_run_1.dominating == two.dominating
     assert dome_run_1.nominal == two.nominal
     assert [d.vector().tolist() for d in dome_run_1.draws] == [d.vector().tolist() for d in two.draws]
     # and something did vary: the samples differ from one another and from the nominal
@@ -242,7 +243,9 @@ def test_outputs_are_strict_json_and_a_png(dome, dome_run_1, tmp_path):
     assert doc["elements"]["linear_layers"] == 16 and doc["elements"]["materials"] == 3
     top = doc["dominating"]["top"]
     assert 0 < len(top) <= 10 and all(t["unit"] in ("voxel", "relative") for t in top)
-    assert [t["variance_share"] for t in top] == sorted((t["variance_share"] for t in top), reverse=True)
+    assert [t["contribution_mm"] for t in top] == sorted((t["contribution_mm"] for t in top), reverse=True)
+    assert all("one_at_a_time_mm_per_unit" in t for t in top)
+    assert 0 < doc["dominating"]["noise_floor_correlation"] <= 1
     png = (tmp_path / "out" / "dome3.tolerance.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20_000
     assert tolerance_json(dome_run_1) == doc
@@ -329,6 +332,50 @@ def test_the_spec_validates_itself():
 
 
 # --------------------------------------------------------------------------------------------------
+# dominating elements
+# --------------------------------------------------------------------------------------------------
+
+
+def test_screening_finds_a_planted_effect_and_flags_noise():
+    from evocad.app.tolerance.analysis import noise_floor, screen
+    from evocad.app.tolerance.perturb import Element
+
+    rng = np.random.default_rng(0)
+    n, m = 60, 40
+    draws = [Perturbation(i, tuple(int(v) for v in rng.integers(-1, 2, m)), ()) for i in range(n)]
+    elems = [Element(f"j{k}", "fold_gap", "voxel") for k in range(m)] + \
+        [Element(x, "material", "relative") for x in ("rigid_modulus", "expanding_modulus", "swelling")]
+    x7 = np.array([d.gap_offsets[7] for d in draws], float)
+    rms = 1.0 + 0.3 * x7 + 0.02 * rng.standard_normal(n)
+    top = screen(rms, draws, elems, 5)
+    assert top[0]["element"] == "j7" and top[0]["above_noise_floor"]
+    assert top[0]["effect_mm_per_unit"] == pytest.approx(0.3, abs=0.02)
+    assert not any(t["above_noise_floor"] for t in top[1:])
+    assert noise_floor(60, 40) > 2 / math.sqrt(60) and noise_floor(3, 10) == 1.0
+    assert noise_floor(1000, 40) < noise_floor(60, 40)
+    assert screen(np.ones(n), draws, elems, 5) == []  # no spread: nothing dominates
+
+
+def test_dominating_elements_carry_a_measured_one_at_a_time_effect(dome, dome_run_1):
+    top = dome_run_1.dominating
+    assert len(top) == 10 and dome_run_1.settings["checks"] == 10
+    contrib = [t["contribution_mm"] for t in top]
+    assert contrib == sorted(contrib, reverse=True)
+    t = next(t for t in top if t["unit"] == "voxel")
+    ids = [e.id for e in elements(dome)]
+    k = ids.index(t["element"])
+    ng = sum(1 for e in elements(dome) if e.kind == "fold_gap")
+    nl = sum(1 for e in elements(dome) if e.kind == "linear_layer")
+    vec = [0] * (ng + nl)
+    vec[k] = 1
+    one = perturbed_layout(dome, Perturbation(0, tuple(vec[:ng]), tuple(vec[ng:])))
+    tr = simulate(one, times=activation_times(dome.profile, 4))
+    effect = shape_error(tr.positions[-1], dome.target_points)["rms_mm"] - dome_run_1.nominal["rms_mm"]
+    assert t["one_at_a_time_mm_per_unit"] == pytest.approx(effect, abs=1e-9)
+    assert t["contribution_mm"] == pytest.approx(abs(effect) * t["perturbation_sd"])
+
+
+# --------------------------------------------------------------------------------------------------
 # the command line
 # --------------------------------------------------------------------------------------------------
 
@@ -354,7 +401,7 @@ def test_cli_progress_counts_samples(tmp_path, monkeypatch, capsys):
     from evocad.app import progress as progress_mod
     from evocad.app.cli import main
 
-    seen = []
+    seen: list = []
     orig = progress_mod.Progress.update
 
     def update(self, done, total):
@@ -365,7 +412,8 @@ def test_cli_progress_counts_samples(tmp_path, monkeypatch, capsys):
     rc = main(["tolerance", str(ROOT / "models" / "hexagon.toml"), "-o", str(tmp_path / "o"), "--samples", "3",
                "--workers", "1"])
     assert rc == 0
-    assert seen == [(1, 3), (2, 3), (3, 3)]
+    total = seen[-1][1]
+    assert total >= 3 and seen == [(k, total) for k in range(1, total + 1)]  # samples, then the checks
     assert "simulating 3 samples" in capsys.readouterr().err
 
 
@@ -418,4 +466,5 @@ def test_a_real_local_dask_cluster_gives_the_process_pool_numbers(dome, dome_run
             assert len(c.scheduler_info()["workers"]) == 2
     assert _numbers(res) == _numbers(dome_run_1)
     assert res.settings["scheduler"] == cluster.scheduler_address and res.settings["workers"] is None
-    assert seen == [(k, 6) for k in range(1, 7)]
+    assert seen == [(k, 16) for k in range(1, 17)]  # 6 samples, then 10 one-at-a-time checks
+    assert res.dominating == dome_run_1.dominating

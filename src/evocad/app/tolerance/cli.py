@@ -71,15 +71,12 @@ def format_result(res: Any) -> str:
         f"  samples      RMS p50 {pct['rms_mm']['p50']:.3f} mm, p95 {pct['rms_mm']['p95']:.3f} mm "
         f"({pct['rms_pct_diag']['p95']:.2f} %), max {pct['rms_mm']['max']:.3f} mm; p95 / nominal {ratio:.2f}",
     ]
-    floor = 2.0 / len(res.samples) ** 0.5
-    real = [d for d in res.dominating if d["above_noise_floor"]]
-    if res.dominating and not real:
-        lines.append(f"  dominating   none above the noise floor (|r| > {floor:.2f} with {len(res.samples)} samples)")
-    if real:
-        top = ", ".join(f"{d['element']} ({d['kind'].replace('_', ' ')}, {d['effect_mm_per_unit']:+.3f} mm/"
-                        f"{'voxel' if d['unit'] == 'voxel' else 'unit'}, r {d['correlation']:+.2f})"
-                        for d in real[:3])
-        lines.append(f"  dominating   {top}")
+    if res.dominating:
+        real = [d for d in res.dominating if d["above_noise_floor"]]
+        note = "" if real else " (none above the noise floor of the screening: more samples would tell)"
+        top = ", ".join(f"{d['element']} ({d['kind'].replace('_', ' ')}, {d['one_at_a_time_mm_per_unit']:+.3f} mm/"
+                        f"{'voxel' if d['unit'] == 'voxel' else 'unit'})" for d in res.dominating[:3])
+        lines.append(f"  dominating   {top}{note}")
     fused = sum(1 for s in res.samples if s.fused)
     if fused:
         lines.append(f"  fused        {fused} of {len(res.samples)} samples print a fold joint's gap at zero voxels")

@@ -19,6 +19,8 @@ import numpy as np
 
 from evocad.errors import ExportError
 
+from .analysis import noise_floor, varying_elements
+
 __all__ = ["FORMAT", "VERSION", "tolerance_json", "render_tolerance", "write_tolerance"]
 
 FORMAT = "evocad-tolerance"
@@ -57,10 +59,12 @@ def tolerance_json(res: Any) -> dict[str, Any]:
         "elements": {"fold_gaps": len(gap_ids), "linear_layers": len(kinds.get("linear_layer", [])),
                      "ring_layers": len(kinds.get("ring_layer", [])), "materials": len(kinds.get("material", []))},
         "dominating": {
-            "method": "least-squares slope of the per-sample RMS error on each element's perturbation (mm per voxel "
-                      "or mm per unit relative change) and their correlation r; ranked by r^2 (share of the error "
-                      "variance); |r| below the noise floor 2/sqrt(samples) is indistinguishable from chance",
-            "noise_floor_correlation": 2.0 / math.sqrt(n),
+            "method": "screening: least-squares slope of the per-sample RMS error on each element's perturbation "
+                      "(effect_mm_per_unit: mm per voxel, or per unit relative change) and their correlation r, "
+                      "ranked by r^2 (share of the error variance); check: each listed element simulated alone "
+                      "(+1 voxel, materials +1 SD), one_at_a_time_mm_per_unit = (its RMS - nominal RMS) / step; "
+                      "listed by contribution_mm = |one_at_a_time_mm_per_unit| x perturbation_sd",
+            "noise_floor_correlation": noise_floor(n, int(varying_elements(res.draws).sum())),
             "top": res.dominating,
         },
         "fused": {"samples_with_fused_joint": sum(1 for s in res.samples if s.fused),

@@ -34,6 +34,7 @@ from evocad.errors import EvocadError, ParameterError, ProfileError
 from evocad.metrics import bbox_diagonal, shape_error
 
 from .address import check_scheduler_address
+from .analysis import attach_checks, check_perturbations, screen, varying_elements
 from .perturb import Element, Perturbation, draw, elements, perturbed_layout
 from .spec import ToleranceSpec, spec_for
 
@@ -276,35 +277,6 @@ class ToleranceResult:
                 "nominal": np.linalg.norm(self.nominal_positions - self.target, axis=1)}
 
 
-def dominating_elements(rms: np.ndarray, draws: Sequence[Perturbation], elems: Sequence[Element],
-                        top: int = TOP_ELEMENTS) -> list[dict[str, Any]]:
-    """The elements that dominate the spread: for each element, the least-squares slope of the per-sample
-    RMS error on its perturbation (mm per voxel, or mm per unit relative change) and their correlation;
-    the ``top`` with the largest share of the error variance (``r^2``), elements that never varied left
-    out.  With ``N`` samples, ``|r|`` below about ``2 / sqrt(N)`` is not distinguishable from noise."""
-    X = np.array([d.vector() for d in draws], float)
-    y = np.asarray(rms, float)
-    if len(y) < 3:
-        return []
-    xc = X - X.mean(0)
-    yc = y - y.mean()
-    sxx = (xc**2).sum(0)
-    syy = float((yc**2).sum())
-    out = []
-    floor = 2.0 / math.sqrt(len(y))
-    for k, e in enumerate(elems):
-        if sxx[k] <= 0 or syy <= 0:
-            continue
-        sxy = float(xc[:, k] @ yc)
-        slope = sxy / sxx[k]
-        r = sxy / math.sqrt(sxx[k] * syy)
-        out.append({"element": e.id, "kind": e.kind, "unit": e.unit, "effect_mm_per_unit": float(slope),
-                    "correlation": r, "variance_share": r * r, "above_noise_floor": bool(abs(r) > floor),
-                    "perturbation_sd": float(math.sqrt(sxx[k] / len(y)))})
-    out.sort(key=lambda d: (-d["variance_share"], d["element"]))
-    return out[:top]
-
-
 # --------------------------------------------------------------------------------------------------
 # the entry point
 # --------------------------------------------------------------------------------------------------
@@ -331,14 +303,16 @@ def _check_scheduler(scheduler: Any) -> str | None:
 
 def tolerance(layout: Any, samples: int = 64, seed: int = 0, workers: int | None = None, scheduler: str | None = None,
               spreads: "ToleranceSpec | Mapping[str, Any] | None" = None,
-              progress: Callable[[int, int], None] | None = None, activation_steps: int = 4) -> ToleranceResult:
+              progress: Callable[[int, int], None] | None = None, activation_steps: int = 4,
+              checks: int = TOP_ELEMENTS) -> ToleranceResult:
     """Monte-Carlo tolerance analysis of ``layout`` under print and material variation.
 
     ``samples`` perturbed copies (see :mod:`evocad.app.tolerance.perturb`; distributions from the profile's
     ``[tolerance]`` table, overridden by ``spreads``) are simulated at full activation on ``workers`` local
     processes (default ``os.cpu_count()``; 1: in this process) or on the Dask cluster at ``scheduler``.
-    ``progress(done, total)`` is called as samples finish.  Each sample is simulated through
-    ``activation_steps`` equal activation steps to full activation (see :func:`activation_times`).
+    ``progress(done, total)`` counts simulations done: the samples, then the one-at-a-time ``checks`` of
+    the dominating elements (see :mod:`evocad.app.tolerance.analysis`; 0: none).  Each sample is simulated
+    through ``activation_steps`` equal activation steps to full activation (see :func:`activation_times`).
     Deterministic for a given ``seed``.
     """
     n = _check_int("samples", samples, 1)
@@ -346,19 +320,21 @@ def tolerance(layout: Any, samples: int = 64, seed: int = 0, workers: int | None
     w = _check_int("workers", (os.cpu_count() or 1) if workers is None else workers, 1)
     address = _check_scheduler(scheduler)
     steps = _check_int("activation_steps", activation_steps, 1)
+    n_checks = _check_int("checks", checks, 0)
     spec = spec_for(layout.profile, spreads)
     if len(layout.target_points) == 0:
         raise ParameterError("layout", layout.name, "has no target points to measure the error against")
     t0 = time.perf_counter()
     client = _connect(address) if address is not None else None
     try:
-        return _tolerance(layout, n, s, w, address, client, spec, steps, progress, t0)
+        return _tolerance(layout, n, s, w, address, client, spec, steps, n_checks, progress, t0)
     finally:
         if client is not None:
             client.close()
 
 
 def _tolerance(layout: Any, n: int, s: int, w: int, address: str | None, client: Any, spec: ToleranceSpec, steps: int,
+               n_checks: int,
                progress: Callable[[int, int], None] | None, t0: float) -> ToleranceResult:
     job = _job_for(layout, steps)
     elems = elements(layout)
@@ -366,6 +342,8 @@ def _tolerance(layout: Any, n: int, s: int, w: int, address: str | None, client:
     n_layers = sum(1 for e in elems if e.kind in ("linear_layer", "ring_layer"))
     draws = [draw(spec, n_gaps, n_layers, s, i) for i in range(n)]
     nominal = run_sample(job, Perturbation(-1, (0,) * n_gaps, (0,) * n_layers))
+    planned = min(n_checks, int(varying_elements(draws).sum())) if n >= 3 else 0
+    total = n + planned
     done = [0]
     lock = threading.Lock()
 
@@ -373,15 +351,23 @@ def _tolerance(layout: Any, n: int, s: int, w: int, address: str | None, client:
         with lock:
             done[0] += 1
             if progress is not None:
-                progress(done[0], n)
+                progress(done[0], total)
 
-    if client is not None:
-        results = _run_dask(job, draws, client, tick)
-    else:
-        results = _run_pool(job, draws, w, tick)
+    def run(batch: Sequence[Perturbation]) -> list[SampleResult]:
+        if not batch:
+            return []
+        return _run_dask(job, batch, client, tick) if client is not None else _run_pool(job, batch, w, tick)
+
+    results = run(draws)
+    top = screen(np.array([r.error["rms_mm"] for r in results]), draws, elems, planned)
+    checks = check_perturbations(top, n_gaps, n_layers, spec)
+    top = attach_checks(top, checks, run(checks), float(nominal.error["rms_mm"]))
+    if progress is not None and done[0] < total:
+        progress(total, total)
     target = np.asarray(layout.target_points, float)
     settings = {
-        "samples": n, "seed": s, "workers": None if address else w, "scheduler": address,
+        "samples": n, "seed": s, "workers": None if client is not None else w,
+        "scheduler": address, "checks": len(checks),
         "spreads": spec.to_dict(), "voxel_mm": layout.profile.printer.xy_resolution,
         "activation": f"full (fraction 1.0), reached in {steps} equal steps", "activation_steps": steps,
         "profile": layout.profile.name,
@@ -389,5 +375,5 @@ def _tolerance(layout: Any, n: int, s: int, w: int, address: str | None, client:
     }
     res = ToleranceResult(layout.name, settings, nominal.error, results, draws, elems, target, nominal.positions,
                           time.perf_counter() - t0)
-    res.dominating = dominating_elements(res.rms, draws, elems)
+    res.dominating = top
     return res
