@@ -52,6 +52,12 @@ def bench_double_curvature(samples: int, workers: int, seed: int = 0) -> dict:
     return {"res": res, "seconds": time.perf_counter() - t0, "sens": sens}
 
 
+def d_floor(res) -> float:
+    from evocad.app.tolerance.analysis import noise_floor, varying_elements
+
+    return noise_floor(len(res.samples), int(varying_elements(res.draws).sum()))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--samples", type=int, default=16, help="sine grid samples (default 16)")
@@ -76,8 +82,10 @@ def main() -> None:
     print(f"  nominal RMS {nom['rms_mm']:.3f} mm ({nom['rms_pct_diag']:.2f} % diag); samples p50 {pct['rms_mm']['p50']:.3f}, "
           f"p95 {pct['rms_mm']['p95']:.3f} ({pct['rms_pct_diag']['p95']:.2f} %), max {pct['rms_mm']['max']:.3f} mm")
     print(f"  p95 / nominal = {ratio:.2f}  (goal < 2: {'met' if ratio < 2 else 'NOT met'})")
+    print(f"  dominating (checked one at a time; screening noise floor |r| {d_floor(res):.2f}):")
     for t in res.dominating[:5]:
-        print(f"    {t['element']:>10s} {t['kind']:<12s} {t['effect_mm_per_unit']:+.3f} mm/{t['unit']}  r {t['correlation']:+.2f}")
+        print(f"    {t['element']:>18s} {t['kind']:<12s} {t['one_at_a_time_mm_per_unit']:+.3f} mm/{t['unit']}  "
+              f"contribution {t['contribution_mm']:.3f} mm  (screening r {t['correlation']:+.2f})")
     s = sorted(r["sens"].values())
     print(f"  fold sensitivity: median {s[len(s) // 2]:.2f} deg/voxel, max {s[-1]:.2f} deg/voxel over {len(s)} joints")
     print(f"after: {_load()}")
