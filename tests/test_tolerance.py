@@ -6,8 +6,6 @@ from __future__ import annotations
 import json
 import math
 import socket
-import subprocess
-import sys
 from dataclasses import replace
 from pathlib import Path
 
@@ -22,7 +20,6 @@ from evocad.app.tolerance.perturb import Perturbation, perturbed_profile, ring_e
 from evocad.app.tolerance.run import activation_times
 
 ROOT = Path(__file__).resolve().parents[1]
-SRC = ROOT / "src"
 
 # a 3 x 3 conformal dome: fold joints and linear stretch stacks (the small grid of these tests)
 DOME = {"name": "dome3", "target": {"surface": "(x*x + y*y)/60"}, "grid": {"size": [36.0, 36.0], "cells": [3, 3]},
@@ -395,9 +392,7 @@ def test_cli_writes_the_json_and_the_png(tmp_path, capsys):
 
 
 def test_cli_progress_counts_samples(tmp_path, monkeypatch, capsys):
-    """On a terminal the progress bar moves with every finished sample."""
-    import io
-
+    """The progress display gets an update for every finished simulation (samples, then checks)."""
     from evocad.app import progress as progress_mod
     from evocad.app.cli import main
 

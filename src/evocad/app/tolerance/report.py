@@ -11,7 +11,6 @@ error.  Both files are staged and committed together; a failure writes neither.
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -106,6 +105,7 @@ def render_tolerance(res: Any, path: "str | Path", *, kind: str = "grid", grid_i
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
     from matplotlib import cm, colors
+    from matplotlib.ticker import MaxNLocator
 
     node = res.node_percentiles()
     pct = res.percentiles()
@@ -122,16 +122,20 @@ def render_tolerance(res: Any, path: "str | Path", *, kind: str = "grid", grid_i
             ax.plot(*pts[[a, b]].T, color=c, lw=1.6)
         ax.scatter(*pts.T, c=node["p95"], cmap=cmap, norm=norm, s=14, depthshade=False)
         lo, hi_p = pts.min(0), pts.max(0)
-        ext = np.maximum(hi_p - lo, 1e-6)
+        pad = np.maximum(hi_p - lo, 0.02 * float((hi_p - lo).max()) + 1e-6) * 0.04
+        lo, hi_p = lo - pad, hi_p + pad  # no empty range for a flat (planar) shape
         for setter, a, b in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), lo, hi_p):
-            setter(a, b if b > a else a + 1e-6)
+            setter(a, b)
+        ext = hi_p - lo
         ax.set_box_aspect(np.maximum(ext / ext.max(), 0.25))  # true proportions, flat shapes kept readable
+        ax.zaxis.set_major_locator(MaxNLocator(3))
         ax.view_init(elev=28, azim=-60)
         ax.set_xlabel("x (mm)")
         ax.set_ylabel("y (mm)")
         ax.set_zlabel("z (mm)")
         ax.set_title("nominal final shape, coloured by\nper-node 95th-percentile distance to target", fontsize=10)
-        fig.colorbar(cm.ScalarMappable(norm=norm, cmap=cmap), ax=ax, shrink=0.6, pad=0.16, label="p95 distance (mm)")
+        fig.colorbar(cm.ScalarMappable(norm=norm, cmap=cmap), ax=ax, shrink=0.7, pad=0.08, orientation="horizontal",
+                     label="95th-percentile distance to target (mm)")
 
         ax2 = fig.add_subplot(1, 3, 2)
         order = np.argsort(node["p95"], kind="stable")

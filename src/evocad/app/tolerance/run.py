@@ -17,7 +17,6 @@ on the seed only, not on the workers or the scheduler.
 from __future__ import annotations
 
 import hashlib
-import math
 import multiprocessing
 import os
 import sys
@@ -30,7 +29,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from evocad.errors import EvocadError, ParameterError, ProfileError
+from evocad.errors import ParameterError, ProfileError
 from evocad.metrics import bbox_diagonal, shape_error
 
 from .address import check_scheduler_address
