@@ -37,6 +37,7 @@ UNITS = {
     "simulation": "solvers", "layout": "solvers", "align": "solvers",
     "assembly": "parts", "primitives": "parts", "design": "parts", "model": "parts", "chain": "parts",
     "coupon": "parts", "target": "parts",
+    "_notebook": "base",  # the Jupyter display mixin of layouts and primitives (see PRESENTATION_HOOKS)
     "physics": "base", "geometry": "base", "profile": "base", "errors": "base", "expr": "base", "metrics": "base",
 }
 
@@ -46,14 +47,13 @@ PHYSICS_MAY_IMPORT = {"profile", "errors"}
 #: names every module may take from the package root: metadata, not a dependency on the app layer
 ROOT_METADATA = {"__version__"}
 
-#: TEMPORARY: imports that break the contract only because the physics core (src/evocad/physics/, another
-#: helper's branch) has not been merged yet: chain.py and the simulator take their rotations from
-#: layout.kinematics.  The lead empties this list after merging the physics branch; keep it empty after.
-TEMPORARY = {
-    ("evocad.chain", "evocad.layout.kinematics"),  # parts -> solvers, and kinematics outside physics
-    ("evocad.simulation", "evocad.layout.kinematics"),  # simulation/__init__.py: joint_transforms, rx
-    ("evocad.simulation.system", "evocad.layout.kinematics"),  # rot_axis
-}
+#: presentation hooks: ``_repr_html_`` on data classes (layouts, primitives) is drawn by the output layer,
+#: imported only when a notebook asks for the picture (as pandas and trimesh do); nothing else may go up.
+PRESENTATION_HOOKS = {("evocad._notebook", "evocad.export.html")}
+
+#: TEMPORARY: imports allowed to break the contract for now, each with its reason.  Empty since the physics
+#: core merged; keep it empty.
+TEMPORARY: set[tuple[str, str]] = set()
 
 
 # --------------------------------------------------------------------------------------------------
@@ -206,7 +206,7 @@ def violations(graph: dict[str, set[str]], units: dict[str, str] = UNITS,
 def test_the_package_keeps_its_import_contract():
     graph = import_graph()
     assert len(graph) > 40, "the source tree was not found"
-    bad = violations(graph, allowed=TEMPORARY)
+    bad = violations(graph, allowed=TEMPORARY | PRESENTATION_HOOKS)
     assert not bad, "import contract broken:\n" + "\n".join(bad)
 
 

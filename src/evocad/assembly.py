@@ -10,27 +10,33 @@ from __future__ import annotations
 
 from typing import Any, Callable
 
+import numpy as np
 
-from .model import Assembly, IDENTITY, Part, location_from_matrix
-from .primitives import Bar, CrossNode, FoldJoint, LinearStretch, RingStretch
 
-__all__ = ["build_assembly", "joint_primitive", "stretch_primitive"]
+from .errors import DesignError
+from .model import Assembly, IDENTITY, Part, location_from_matrix, location_matrix
+from .primitives import Bar, CrossNode, FoldJoint, FoldParams, LinearParams, LinearStretch, RingParams, RingStretch
+from .primitives import params_from_dict
+
+__all__ = ["build_assembly", "joint_primitive", "stretch_primitive", "assembly_placements"]
 
 
 def joint_primitive(j: Any, profile) -> FoldJoint | None:
     """The :class:`FoldJoint` a layout joint's realized parameters describe (None: rigid connection)."""
-    pr = j.primitive
-    if pr is None:
+    if j.primitive is None:
         return None
-    return FoldJoint(pr["gap_mm"], pr["stopper_diameter_mm"], gaps=pr.get("gaps"), plane_rotation=j.plane_rotation,
-                     direction=j.direction, printed_fold=pr.get("printed_fold_deg", 0.0), bar_length=0.0,
-                     column=pr.get("column", "real"), profile=profile)
+    return FoldJoint.from_params(FoldParams.from_dict(j.primitive), plane_rotation=j.plane_rotation,
+                                 direction=j.direction, bar_length=0.0, profile=profile)
 
 
 def stretch_primitive(pr: dict[str, Any], profile) -> LinearStretch | RingStretch:
-    if pr["kind"] == "linear":
-        return LinearStretch(pr["layers"], pr["rigid_thickness_mm"], pr["diameter_mm"], profile)
-    return RingStretch(pr["radius_mm"], pr["t_expanding_mm"], pr["t_rigid_mm"], pr["height_mm"], profile)
+    """The stretch primitive a layout joint's ``primitive`` dict describes."""
+    params = params_from_dict(pr)
+    if isinstance(params, LinearParams):
+        return LinearStretch.from_params(params, profile)
+    if isinstance(params, RingParams):
+        return RingStretch.from_params(params, profile)
+    raise DesignError(f"a stretch joint holds a linear or ring primitive, not {params.kind!r}")
 
 
 def build_assembly(layout: Any, progress: Callable[[int, int], None] | None = None) -> Assembly:
@@ -79,3 +85,22 @@ def build_assembly(layout: Any, progress: Callable[[int, int], None] | None = No
         if g.instances:
             root.add(g, IDENTITY, k)
     return root
+
+
+def assembly_placements(layout: Any, assembly: Any) -> dict[str, tuple[str, np.ndarray]]:
+    """Objects of :func:`evocad.assembly.build_assembly`'s assembly to animate: ``"<group>/<instance>"``
+    -> (id of the layout body that carries it, its 4x4 location in the shown tree).  Nodes and bars move
+    with their own body; joint and stretch primitives with their joint's body ``a``."""
+    bodies = {b.id for b in layout.bodies}
+    carrier = {j.id: j.a for j in layout.joints}
+    out: dict[str, tuple[str, np.ndarray]] = {}
+    for g in assembly.instances:
+        if not isinstance(g.item, Assembly):
+            continue
+        gl = location_matrix(g.location)
+        for inst in g.item.instances:
+            body = inst.name if inst.name in bodies else carrier.get(inst.name)
+            if body is None:
+                continue
+            out[f"{g.name}/{inst.name}"] = (body, gl @ location_matrix(inst.location))
+    return out

@@ -1,4 +1,5 @@
-"""``evocad simulate`` (and ``evocad build --simulate``): trajectory, summary, PNG and GIF."""
+"""``evocad simulate`` (and ``evocad build --simulate``): trajectory, summary, PNG and GIF, and the predicted
+activated part (``NAME.final.stl``, world coordinates in mm) with its markers (``NAME.markers.csv``)."""
 
 from __future__ import annotations
 
@@ -27,11 +28,17 @@ def format_metrics(m: dict[str, Any]) -> str:
 
 
 def run_simulation_for(layout: Any, design: Any, outdir: "str | Path", *, frames: int | None = None, quiet: bool = False,
-                       show: bool = False) -> dict[str, Any]:
-    """Simulate an already solved layout and write NAME.sim.npz / .sim.json / .png / .gif into ``outdir``."""
+                       show: bool = False, build_report: "dict[str, Any] | None" = None,
+                       assembly: Any = None) -> dict[str, Any]:
+    """Simulate an already solved layout and write NAME.sim.npz / .sim.json / .png / .gif, the final
+    state as NAME.final.glb / .final.stl / .markers.csv, and NAME.report.html (with ``build_report``, the
+    build's report too) into ``outdir``.  ``assembly``: the layout's printable assembly if already built."""
+    from ..assembly import build_assembly
     from ..design import Design, load_design
+    from ..export import export_gltf, write_report_html
     from ..render import animate_in_viewer, render_final, render_gif
     from ..simulation import simulate
+    from .lab.parts import write_final_stl, write_markers_csv
     from .outputs import staged_outputs
 
     if design is not None and not isinstance(design, Design):
@@ -49,10 +56,17 @@ def run_simulation_for(layout: Any, design: Any, outdir: "str | Path", *, frames
         prog.stage("writing trajectory")
         traj.save_npz(out.path(f"{name}.sim.npz"))
         out.path(f"{name}.sim.json").write_text(json.dumps(traj.metrics, indent=2, allow_nan=False) + "\n")
+        write_final_stl(traj, out.path(f"{name}.final.stl"))
+        write_markers_csv(traj, out.path(f"{name}.markers.csv"))
         prog.stage("rendering final state")
         render_final(traj, out.path(f"{name}.png"), design=design)
         prog.stage("rendering activation GIF")
         render_gif(traj, out.path(f"{name}.gif"))
+        asm = assembly if assembly is not None else build_assembly(layout)
+        glb = export_gltf(asm, out.path(f"{name}.final.glb"), trajectory=traj)
+        reports = ([build_report] if build_report is not None else []) + [traj.metrics]
+        write_report_html(out.path(f"{name}.report.html"), reports,
+                          images=[out.path(f"{name}.png"), out.path(f"{name}.gif")], glb=glb)
     prog.done(f"wrote {len(out.committed)} files")
     print(format_metrics(traj.metrics))
     for p in out.committed:
@@ -65,9 +79,9 @@ def run_simulation_for(layout: Any, design: Any, outdir: "str | Path", *, frames
 def run_simulation(design_path: Any, outdir: "str | Path", *, frames: int | None = None, quiet: bool = False,
                    show: bool = False) -> dict[str, Any]:
     """``evocad simulate DESIGN -o DIR``: solve the layout, then simulate it."""
-    from ..design import load_design
+    from ..design import Design, load_design
     from .pipeline import solve_layout
 
-    design = load_design(design_path)
+    design = design_path if isinstance(design_path, Design) else load_design(design_path)
     layout = solve_layout(design)
     return run_simulation_for(layout, design, outdir, frames=frames, quiet=quiet, show=show)

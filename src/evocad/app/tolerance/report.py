@@ -100,7 +100,10 @@ def _edges(layout_kind: str, grid_index: Sequence[Any] | None, n: int) -> list[t
 
 def render_tolerance(res: Any, path: "str | Path", *, kind: str = "grid", grid_index: Sequence[Any] | None = None) -> Path:
     """Write the error-band PNG of ``res`` to ``path`` (matplotlib, headless)."""
-    import matplotlib
+    try:
+        import matplotlib
+    except ImportError:  # pragma: no cover - the render extra
+        raise ExportError(f"cannot render {path}: needs matplotlib (pip install 'evocad[render]')") from None
 
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
