@@ -321,6 +321,22 @@ def test_a_profile_without_a_tolerance_table_says_so(hexagon, tmp_path):
         spec_for(load_profile(bad))
 
 
+def test_the_profile_reads_its_tolerance_table_strictly(profile, tmp_path):
+    from evocad import load_profile
+
+    assert profile.tolerance == spec_for(profile)
+    assert profile.tolerance.modulus_relative_sd == 0.10 and profile.tolerance.truncate_sd == 2.0
+    src = Path(profile.source).read_text(encoding="utf-8")
+    typo = tmp_path / "typo.toml"
+    typo.write_text(src.replace("swelling_relative_sd = 0.05", "swelling_relativ_sd = 0.05"), encoding="utf-8")
+    with pytest.raises(ProfileError, match=r"tolerance.swelling_relativ_sd: unknown key \(did you mean 'swelling_relative_sd'"):
+        load_profile(typo)
+    extra = tmp_path / "extra.toml"
+    extra.write_text(src.replace("truncate_sd = 2.0", "truncate_sd = 2.0\nseed = 3"), encoding="utf-8")
+    with pytest.raises(ProfileError, match=r"tolerance.seed: unknown key"):
+        load_profile(extra)
+
+
 def test_the_spec_validates_itself():
     with pytest.raises(ProfileError, match="one probability per voxel offset"):
         ToleranceSpec((-1, 0, 1), (0.5, 0.5), (0.25, 0.5, 0.25), 0.1, 0.05, 2.0)

@@ -13,6 +13,7 @@ from . import calibration
 from .calibration import COLUMNS, INCH_MM, read_fold, read_kinetics
 from .reader import Reader
 from .specs import BarSpec, FoldSpec, Kinetics, LinearSpec, Material, Printer, RingSpec
+from .tolerance import ToleranceSpec, read_tolerance
 
 __all__ = ["Profile", "Column", "DPI_TOLERANCE"]
 
@@ -36,6 +37,8 @@ class Profile:
     kinetics: Kinetics
     #: the record ``evocad calibrate`` writes (range, fit RMS, per-point residuals); informational, not checked
     calibration_record: Mapping[str, Any] = field(default_factory=dict)
+    #: print and material spreads for tolerance runs (the optional ``[tolerance]`` table), None if absent
+    tolerance: ToleranceSpec | None = None
 
     # ---- construction -----------------------------------------------------------------------------
 
@@ -120,6 +123,7 @@ class Profile:
             fold=fold,
             kinetics=kin,
             calibration_record=dict(r.free_table("calibration")),
+            tolerance=read_tolerance(r),
         )
         prof._check_resolution(r)
         r.refuse_unknown()
