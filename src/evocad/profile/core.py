@@ -13,6 +13,7 @@ from . import calibration
 from .calibration import COLUMNS, INCH_MM, read_fold, read_kinetics
 from .reader import Reader
 from .specs import BarSpec, FoldSpec, Kinetics, LinearSpec, Material, MechanicsSpec, Printer, RingSpec
+from .tolerance import ToleranceSpec, read_tolerance
 
 __all__ = ["Profile", "Column", "DPI_TOLERANCE"]
 
@@ -38,6 +39,8 @@ class Profile:
     mechanics: MechanicsSpec = field(default_factory=MechanicsSpec)
     #: the record ``evocad calibrate`` writes (range, fit RMS, per-point residuals); informational, not checked
     calibration_record: Mapping[str, Any] = field(default_factory=dict)
+    #: print and material spreads for tolerance runs (the optional ``[tolerance]`` table), None if absent
+    tolerance: ToleranceSpec | None = None
 
     # ---- construction -----------------------------------------------------------------------------
 
@@ -124,6 +127,7 @@ class Profile:
             mechanics=MechanicsSpec(fold_overdrive=r.number("mechanics.fold_overdrive", 0.0, 10.0, lo_open=False,
                                                              default=MechanicsSpec.fold_overdrive)),
             calibration_record=dict(r.free_table("calibration")),
+            tolerance=read_tolerance(r),
         )
         prof._check_resolution(r)
         r.refuse_unknown()
