@@ -1,4 +1,4 @@
-"""Equilibrium states and the activation path (see :mod:`evocad.mechanics`)."""
+"""Equilibrium states and the activation path (see :mod:`evocad.simulation.mechanics`)."""
 
 from __future__ import annotations
 
@@ -117,7 +117,7 @@ def equilibrium(layout: Any, fraction: float = 1.0, *, profile: Any = None, step
     """The layout's equilibrium at activation ``fraction`` (one static solve from the kinematic guess, or
     ``steps`` warm-started solves along the path).  ``profile`` overrides the layout's materials
     (e.g. another wet modulus); ``solver_options``: ``tol_grad`` (N, N mm), ``tol_contact`` (rad),
-    ``rho_factor``; ``stiffness_scale`` see :class:`~evocad.mechanics.model.MechanicsModel`."""
+    ``rho_factor``; ``stiffness_scale`` see :class:`~evocad.simulation.mechanics.model.MechanicsModel`."""
     if isinstance(fraction, bool) or not isinstance(fraction, (int, float)) or not 0.0 <= fraction <= 1.0:
         raise ParameterError("fraction", fraction, "must be an activation fraction in 0..1")
     if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:

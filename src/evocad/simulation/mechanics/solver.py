@@ -1,4 +1,4 @@
-"""Equilibrium of a :class:`~evocad.mechanics.model.MechanicsModel`: minimum total elastic energy over the
+"""Equilibrium of a :class:`~evocad.simulation.mechanics.model.MechanicsModel`: minimum total elastic energy over the
 rigid-body poses, the fold stops as unilateral contacts (augmented Lagrangian).
 
 Unknowns: translation and rotation vector of every body but the root (world-frame increments,
