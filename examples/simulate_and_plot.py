@@ -57,9 +57,10 @@ def main(outdir: Path) -> None:
           f"fully activated after {m['time_to_full_activation_min']:.1f} min")
     print(f"  final shape   RMS {f['rms_mm']:.3f} mm ({f['rms_pct_diag']:.2f} % of the diagonal), max {f['max_mm']:.3f} mm")
     print(f"  joint angles  error max {f['joint_angle_error_max_deg']:.3f} deg (printable vs wanted angles)")
-    print(f"  rigid bars    max strain {f['max_bar_strain']:.1e}")
+    print(f"  stops         {f['stops_engaged']} of {f['stops_total']} engaged, max rim force {f['contact_force_max_N']:.3g} N")
+    print(f"  energy        " + ", ".join(f"{k} {v:.3g} N mm" for k, v in f["energy_by_kind"].items()))
     print(f"  solver        {m['solver']['iterations']} iterations in {m['solver']['seconds']:.2f} s, "
-          f"{m['solver']['links']} links on {m['solver']['bodies']} bodies")
+          f"{m['solver']['elements']} elastic elements on {m['solver']['bodies']} bodies")
 
     # Everything `evocad simulate` writes: trajectory arrays, metrics, final picture, activation film.
     npz = outdir / "hexagon.sim.npz"

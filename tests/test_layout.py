@@ -142,7 +142,8 @@ def test_random_smooth_surfaces(a, b, c, cells, method):
 
 
 def test_double_curvature_uses_rings_beyond_the_linear_limit(profile):
-    d = _surface("30*exp(-(u*u+v*v)*7) - 8*exp(-((u-0.33)**2+(v+0.3)**2)*30)", 120.0, 6, "sectional")
+    # (amplitude 40 mm: with the one swelling model rings extend by >= 3.77 mm, so the bump must ask that much)
+    d = _surface("40*exp(-(u*u+v*v)*7) - 8*exp(-((u-0.33)**2+(v+0.3)**2)*30)", 120.0, 6, "sectional")
     L = solve_layout(d)
     res = profile.resolution
     c = L.counts()
@@ -214,3 +215,48 @@ def test_assembly_bodies_valid_and_disjoint():
         if bi.max.X < bj.min.X or bj.max.X < bi.min.X or bi.max.Y < bj.min.Y or bj.max.Y < bi.min.Y:
             continue
         assert common_volume(shapes[i], shapes[j]) <= 1e-6, (bodies[i].name, bodies[j].name)
+
+
+def test_layout_json_profile_that_fails_is_an_error_naming_it(tmp_path):
+    """No silent swap: a layout whose profile cannot be loaded is refused naming it; profile= still works."""
+    from pathlib import Path
+
+    from evocad import load_profile
+
+    src = Path(__file__).resolve().parents[1] / "primitives" / "connex-hydrogel.toml"
+    mine = tmp_path / "my-resin.toml"
+    mine.write_text(src.read_text().replace('name = "connex-hydrogel"', 'name = "my-resin"')
+                    .replace("max_strain = 0.30", "max_strain = 0.25"))
+    d = load_design({"name": "c", "target": {"curve": _zigzag_target(4), "initial": [[0, 0], [40, 0]]},
+                     "alignment": {"bars": 4, "scale": "match-length"}, "profile": str(mine)})
+    L = solve_layout(d)
+    text = L.to_json()
+    assert Layout.from_json(text).profile.linear.max_strain == 0.25  # the layout's own profile file
+    mine.write_text(mine.read_text().replace("max_strain = 0.25", "max_strian = 0.25"))
+    with pytest.raises(DesignError, match=r"layout profile 'my-resin'.*my-resin\.toml.*max_strian"):
+        Layout.from_json(text)
+    mine.unlink()
+    with pytest.raises(DesignError, match=r"layout profile 'my-resin'.*not found.*profile="):
+        Layout.from_json(text)
+    # an explicit profile is used as given
+    L2 = Layout.from_json(text, profile=load_profile())
+    assert L2.profile.name == "connex-hydrogel" and L2.counts() == L.counts()
+    # a layout naming an unknown bundled profile (no source) is refused too
+    raw = json.loads(text)
+    raw["profile"] = {"name": "no-such-profile", "source": None}
+    with pytest.raises(DesignError, match=r"layout profile 'no-such-profile'"):
+        Layout.from_json(raw)
+
+
+def test_joint_params_are_typed():
+    from evocad.primitives import FoldParams, LinearParams, RingParams
+
+    d = load_design({"name": "c", "target": {"curve": _zigzag_target(6), "initial": [[0, 0], [60, 0]]},
+                     "alignment": {"bars": 6, "scale": "match-length"}})
+    L = solve_layout(d)
+    for j in L.joints:
+        if j.primitive is None:
+            assert j.params is None
+        else:
+            t = j.params
+            assert isinstance(t, (FoldParams, LinearParams, RingParams)) and t.to_dict() == j.primitive

@@ -46,6 +46,8 @@ _LAZY = {
     "export_step": ("evocad.export", "export_step"),
     "export_3mf": ("evocad.export", "export_3mf"),
     "export_stl_per_material": ("evocad.export", "export_stl_per_material"),
+    "export_gltf": ("evocad.export", "export_gltf"),
+    "write_report_html": ("evocad.export", "write_report_html"),
     "show": ("evocad.viewer", "show"),
     "hexagon_coupon": ("evocad.coupon", "hexagon_coupon"),
     "fold_strip_coupon": ("evocad.coupon", "fold_strip_coupon"),
@@ -60,6 +62,8 @@ _LAZY = {
     "render_final": ("evocad.render", "render_final"),
     "render_gif": ("evocad.render", "render_gif"),
     "animate_in_viewer": ("evocad.render", "animate_in_viewer"),
+    "tolerance": ("evocad.app.tolerance", "tolerance"),
+    "fold_sensitivity": ("evocad.app.tolerance", "fold_sensitivity"),
 }
 
 __all__ = [
@@ -79,6 +83,8 @@ __all__ = [
     "export_step",
     "export_3mf",
     "export_stl_per_material",
+    "export_gltf",
+    "write_report_html",
     "show",
     "hexagon_coupon",
     "fold_strip_coupon",
@@ -93,6 +99,8 @@ __all__ = [
     "render_final",
     "render_gif",
     "animate_in_viewer",
+    "tolerance",
+    "fold_sensitivity",
     "EvocadError",
     "ProfileError",
     "ParameterError",

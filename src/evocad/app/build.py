@@ -63,8 +63,11 @@ def format_summary(rep: dict[str, Any]) -> str:
         f"  primitives   {c['fold']} fold joints ({len(rep['uncalibrated'])} uncalibrated), {c['linear']} linear, "
         f"{c['ring']} ring, {c['bar']} bars, {c['node'] + c['elbow']} nodes, {c['rigid_connection']} rigid connections",
         f"  predicted    RMS {p['rms_mm']:.3f} mm ({p['rms_pct_diag']:.2f} % of diagonal), "
-        f"max {p['max_mm']:.3f} mm ({p['max_pct_diag']:.2f} %)",
+        f"max {p['max_mm']:.3f} mm ({p['max_pct_diag']:.2f} %) at the elastic equilibrium",
     ]
+    if "stops_engaged" in p:
+        lines.append(f"  mechanics    {p['stops_engaged']}/{p['stops_total']} fold stops engaged"
+                     + ("" if p.get("converged", True) else "; EQUILIBRIUM NOT CONVERGED"))
     if rep["infeasible"]:
         ids = ", ".join(i["element"] for i in rep["infeasible"][:8])
         more = f" (+{len(rep['infeasible']) - 8} more)" if len(rep["infeasible"]) > 8 else ""
@@ -83,7 +86,8 @@ def build_design(design_path: Any, outdir: "str | Path", *, method: str | None =
 
     from ..assembly import build_assembly
     from ..design import Design, load_design
-    from ..export import export_3mf, export_step, export_stl_per_material
+    from ..export import export_3mf, export_step, export_stl_per_material, write_report_html
+    from ..export.gltf import gltf_bytes
     from .outputs import staged_outputs
     from .pipeline import solve_layout
 
@@ -127,6 +131,8 @@ def build_design(design_path: Any, outdir: "str | Path", *, method: str | None =
             sizes[f.name] = f.stat().st_size
         rep = report(layout, asm, sizes, timing)
         out.path(f"{design.name}.report.json").write_text(json.dumps(rep, indent=2) + "\n")
+        # a page to look at without a CAD program: the report's tables and the flat part in 3D
+        write_report_html(out.path(f"{design.name}.report.html"), rep, glb=gltf_bytes(asm))
     prog.done(f"wrote {len(out.committed)} files")
     return BuildResult(layout, rep, out.committed, asm)
 

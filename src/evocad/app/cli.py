@@ -16,6 +16,7 @@ from typing import Any, Sequence
 from ..errors import EvocadError
 from .folder import check_output_path
 from .outputs import forget_commits, last_commit, output_job, write_outputs
+from .tolerance.cli import add_command as add_tolerance
 
 __all__ = ["main", "build_parser"]
 
@@ -157,7 +158,8 @@ def _cmd_build(args: argparse.Namespace) -> int:
         if args.simulate:
             from .simulate_job import run_simulation_for
 
-            run_simulation_for(res.layout, design, args.output, frames=args.frames, quiet=args.quiet, show=args.show)
+            run_simulation_for(res.layout, design, args.output, frames=args.frames, quiet=args.quiet, show=args.show,
+                               build_report=res.report, assembly=res.assembly)
         job.on_commit.append(_say_written)
     return 0
 
@@ -186,6 +188,13 @@ def _checked_design(args: argparse.Namespace, *, simulate: bool, build: bool = T
     from .preflight import check_estimate, check_inputs_spared, estimate_design, output_names
 
     design = load_design(args.design, force=args.force)
+    if getattr(args, "profile", None):  # --profile overrides the design file's profile
+        from dataclasses import replace
+
+        from .lab.commands import design_with_profile
+
+        over = design_with_profile(args.design, args.profile)
+        design = replace(over, inputs=tuple(dict.fromkeys(design.inputs + over.inputs)))
     check_estimate(estimate_design(design, args.frames, simulate), force=args.force)
     names = output_names(design.name, tuple(design.profile.materials), build=build and not methods,
                          simulate=simulate, methods=methods)
@@ -278,18 +287,31 @@ def build_parser() -> argparse.ArgumentParser:
     ps.add_argument("--force", action="store_true", help="simulate even beyond the size limits of docs/reliability.md")
     ps.set_defaults(func=_cmd_simulate)
 
+    from .lab.commands import add_commands, add_profile_option
+
+    add_profile_option(pb)
+    add_profile_option(ps)
+    add_commands(sub)  # calibrate, measure, and coupon --for / sheets (the lab loop)
+
     pd = sub.add_parser("demo", help="build the bundled demo outputs")
     pd.add_argument("-o", "--output", default="out", help="output folder (default out)")
     pd.add_argument("--profile", default=None)
     pd.set_defaults(func=_cmd_demo)
 
+    add_tolerance(sub)
     return ap
+
+
+#: the commands that write an output folder as one locked, all-or-nothing job (docs/reliability.md)
+_JOB_COMMANDS = ("primitive", "coupon", "build", "simulate")
 
 
 def _preflight(args: argparse.Namespace) -> None:
     """Everything that can be checked with the standard library alone, before any heavy import."""
     from .preflight import check_frames, check_input_file
 
+    if args.command not in _JOB_COMMANDS:  # the lab and tolerance commands check their own arguments
+        return
     if getattr(args, "output", None) is not None:
         check_output_path(args.output)
     if getattr(args, "design", None) is not None:
@@ -330,7 +352,7 @@ def _run(argv: Sequence[str] | None) -> int:
         return 130
     try:
         _preflight(args)
-        if args.command in ("primitive", "coupon", "build", "simulate"):
+        if args.command in _JOB_COMMANDS:
             # lock the folder and create the staging folder first: a second job or an unwritable place
             # is refused before any design is loaded
             with output_job(args.output, _inputs(args)):

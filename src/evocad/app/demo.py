@@ -43,7 +43,7 @@ def run_demo(outdir: str = "out", profile: Any = None, model: str = "sine_grid")
     t0 = time.perf_counter()
     res = build_design(design, root / model)
     print(format_summary(res.report))
-    run_simulation_for(res.layout, design, root / model)
+    run_simulation_for(res.layout, design, root / model, build_report=res.report, assembly=res.assembly)
     print(f"  main job done in {time.perf_counter() - t0:.1f} s")
 
     jobs = [

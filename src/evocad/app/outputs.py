@@ -22,7 +22,8 @@ from typing import Any, Callable, Iterable, Iterator, Sequence
 from ..errors import ExportError
 from .folder import FolderLock, check_output_path, clean_stale, commit, new_staging
 
-__all__ = ["staged_outputs", "StagedOutputs", "write_outputs", "output_job", "last_commit", "forget_commits"]
+__all__ = ["staged_outputs", "StagedOutputs", "write_outputs", "output_job", "last_commit", "forget_commits",
+           "atomic_write", "atomic_write_text"]
 
 _ACTIVE: dict[Path, "StagedOutputs"] = {}
 _COMMITTED: list[Path] = []  # what the last job of this process committed (for the interrupt message)
@@ -57,6 +58,21 @@ class StagedOutputs:
     def pending(self) -> list[Path]:
         """The final paths of the files staged so far."""
         return [self.target / p.name for p in sorted(self.staging.iterdir()) if p.is_file()]
+
+
+def atomic_write(path: "str | os.PathLike[str]", write: "Callable[[Path], None]") -> Path:
+    """Call ``write(tmp_path)`` then move the result to ``path``; on failure no file is left behind
+    (see :func:`evocad.export._atomic.atomic_output`)."""
+    from ..export._atomic import atomic_output
+
+    with atomic_output(path) as tmp:
+        write(tmp)
+    return Path(path)
+
+
+def atomic_write_text(path: "str | os.PathLike[str]", text: str) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` atomically."""
+    return atomic_write(path, lambda p: p.write_text(text, encoding="utf-8"))
 
 
 @contextlib.contextmanager

@@ -15,7 +15,43 @@ from typing import Any, Callable
 from ..errors import InfeasibleDesignError
 from ..layout import Issue, Layout, predict
 
-__all__ = ["solve_layout"]
+__all__ = ["solve_layout", "predict_equilibrium"]
+
+#: keys of the tree prediction kept in the report as a labelled diagnostic (not the prediction)
+_TREE_KEYS = ("rms_mm", "max_mm", "rms_pct_diag", "max_pct_diag", "loop_mismatch_max_mm", "surface_distance_max_mm")
+
+
+def predict_equilibrium(layout: Layout, design: Any = None) -> dict[str, Any]:
+    """The predicted activated shape: the elastic equilibrium of the quantized part at full activation
+    (:func:`evocad.simulation.mechanics.equilibrium`), measured against the target, with the elastic energy
+    per element kind and how many stops engaged.  ``simulate`` ends in the same state.  The spanning-tree
+    forward kinematics (:func:`evocad.layout.predict`) is kept under ``tree_diagnostic``: it ignores
+    stiffness and where the loops of a grid disagree it depends on the tree chosen."""
+    import numpy as np
+
+    from ..metrics import rigid_register, shape_error
+    from ..simulation.mechanics import equilibrium
+
+    tree = predict(layout, design)
+    eq = equilibrium(layout, 1.0)
+    pts = layout.points({b.id: eq.poses[i] for i, b in enumerate(layout.bodies)})
+    target = layout.target_points
+    out: dict[str, Any] = {
+        **shape_error(pts, target, register=True),
+        "model": "mechanics: elastic equilibrium at full activation",
+        "unregistered_rms_mm": shape_error(pts, target, register=False)["rms_mm"],
+        "unregistered_max_mm": shape_error(pts, target, register=False)["max_mm"],
+        **{k: v for k, v in eq.summary().items() if k in ("energy_by_kind", "stops_engaged", "stops_total",
+                                                          "contact_force_max_N", "converged", "iterations")},
+        **{k: tree[k] for k in tree if k.startswith(("fold_residual", "stretch_residual", "ideal_max"))},
+        "tree_diagnostic": {k: tree[k] for k in _TREE_KEYS if k in tree},
+        "points_mm": pts.round(6).tolist(),
+    }
+    if design is not None and getattr(design, "kind", None) == "surface" and len(target):
+        r, t = rigid_register(pts, target)
+        _, dist = design.target.closest(pts @ r.T + t)
+        out["surface_distance_max_mm"] = float(np.max(dist))
+    return out
 
 
 def solve_layout(design: Any, progress: Callable[[str], None] | None = None) -> Layout:
@@ -30,8 +66,8 @@ def solve_layout(design: Any, progress: Callable[[str], None] | None = None) -> 
     layout, t1 = solve(design, say)
     layout.design = design.raw
     t2 = time.perf_counter()
-    say("predicting the shape")
-    layout.predicted = predict(layout, design)
+    say("predicting the shape (elastic equilibrium)")
+    layout.predicted = predict_equilibrium(layout, design)
     layout.meta["timing_s"] = {"align": t1 - t0, "layout": t2 - t1, "predict": time.perf_counter() - t2}
     if design.layout.strict and layout.infeasible:
         raise InfeasibleDesignError(layout.infeasible)

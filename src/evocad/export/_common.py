@@ -9,12 +9,13 @@ from typing import TYPE_CHECKING, Any, Iterator, Mapping
 import numpy as np
 
 from ..errors import ExportError
-from ..model import Assembly, Body, Part, as_assembly, location_matrix
+from ..model import Assembly, Body, Part, UniqueNames, as_assembly, identifier, location_matrix
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..profile import Material
 
-__all__ = ["resolve", "solid_key", "solid_frame", "Prototypes", "collect", "part_instances", "safe_name", "materials_of"]
+__all__ = ["resolve", "solid_key", "solid_frame", "Prototypes", "collect", "part_instances", "safe_name", "materials_of",
+           "identifier", "UniqueNames"]
 
 
 def resolve(obj: Any) -> Assembly:
@@ -115,3 +116,4 @@ def safe_name(text: str) -> str:
     """A file-name-safe version of ``text`` (runs of other characters become ``_``)."""
     s = _UNSAFE.sub("_", text).strip("._")
     return s or "model"
+

@@ -12,6 +12,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from ..errors import ExportError
+from ..assembly import assembly_placements
 from .frames import sample_frames
 
 __all__ = ["ViewerTracks", "viewer_tracks", "assembly_placements", "add_tracks", "animate_in_viewer"]
@@ -52,27 +53,6 @@ def _default_placements(layout: Any) -> dict[str, tuple[str, np.ndarray]]:
     for b in layout.bodies:
         group = "bars" if b.kind == "bar" else "nodes"
         out[f"{group}/{b.id}"] = (b.id, np.asarray(b.flat, float))
-    return out
-
-
-def assembly_placements(layout: Any, assembly: Any) -> dict[str, tuple[str, np.ndarray]]:
-    """Objects of :func:`evocad.assembly.build_assembly`'s assembly to animate: ``"<group>/<instance>"``
-    -> (id of the layout body that carries it, its 4x4 location in the shown tree).  Nodes and bars move
-    with their own body; joint and stretch primitives with their joint's body ``a``."""
-    from ..model import Assembly, location_matrix
-
-    bodies = {b.id for b in layout.bodies}
-    carrier = {j.id: j.a for j in layout.joints}
-    out: dict[str, tuple[str, np.ndarray]] = {}
-    for g in assembly.instances:
-        if not isinstance(g.item, Assembly):
-            continue
-        gl = location_matrix(g.location)
-        for inst in g.item.instances:
-            body = inst.name if inst.name in bodies else carrier.get(inst.name)
-            if body is None:
-                continue
-            out[f"{g.name}/{inst.name}"] = (body, gl @ location_matrix(inst.location))
     return out
 
 
@@ -157,7 +137,7 @@ def animate_in_viewer(traj: Any, port: int | None = None, timeout: float = 15.0,
     the port (argument, ``$OCP_PORT``, else 3939), it did not answer within ``timeout`` seconds, or it
     refused the model.
     """
-    from ..viewer import _run_bounded, viewer_ready
+    from ..viewer import _run_bounded, confirm_shown, fresh_label, shown_roots, viewer_ready, viewer_status
 
     p, say = viewer_ready(port, "animated", quiet)
     if p is None:
@@ -169,6 +149,8 @@ def animate_in_viewer(traj: Any, port: int | None = None, timeout: float = 15.0,
         tracks = viewer_tracks(traj, assembly_placements(traj.layout, assembly), keyframes=keyframes,
                                duration=duration)
         tree = assembly.to_build123d()
+        # a root label the viewer does not show yet, so that its browser's report tells this model apart
+        tree.label = fresh_label(str(tree.label or traj.layout.name), shown_roots(viewer_status(p)))
     except Exception as exc:  # noqa: BLE001 - one line, never a traceback
         say(f"cannot prepare the animation: {type(exc).__name__}: {exc}")
         return False
@@ -176,7 +158,7 @@ def animate_in_viewer(traj: Any, port: int | None = None, timeout: float = 15.0,
     def send() -> None:
         import ocp_vscode
 
-        ocp_vscode.show(tree, port=p, progress="")
+        ocp_vscode.show(tree, port=p, progress="", reset_camera=ocp_vscode.Camera.RESET)  # fit to the model
         # Animation() lists every path on stdout; it only reads the last show's paths (no I/O that could
         # block, so the redirection cannot outlive this call)
         with contextlib.redirect_stdout(io.StringIO()):
@@ -202,5 +184,9 @@ def animate_in_viewer(traj: Any, port: int | None = None, timeout: float = 15.0,
     if exc is not None:
         first = str(exc).splitlines()[0] if str(exc) else ""
         say(f"the viewer on port {p} refused the animation: {type(exc).__name__}: {first}")
+        return False
+    if not confirm_shown(p, tree.label, timeout):
+        say(f"the viewer on port {p} did not confirm it shows the model within {timeout:g} s "
+            "(is a browser or VS Code attached to it?)")
         return False
     return True
