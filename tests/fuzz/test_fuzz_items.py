@@ -125,7 +125,7 @@ def test_item11_missing_design_answers_without_heavy_imports(tmp_path):
     lines = [ln for ln in r.stderr.splitlines() if not ln.startswith("import time:")]
     assert len(lines) == 1 and "missing.toml" in lines[0], r.stderr[-500:]
     imported = {ln.split("|")[-1].strip() for ln in r.stderr.splitlines() if ln.startswith("import time:")}
-    assert not imported & {"OCP", "build123d", "scipy", "pyvista", "numpy", "trimesh"}
+    assert not imported & {"OCP", "build123d", "cadquery", "scipy", "pyvista", "trimesh"}  # numpy: the lab parser
     assert not (tmp_path / "x").exists()
 
 
