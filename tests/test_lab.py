@@ -139,7 +139,7 @@ def test_hexagon_and_distance_strip_write_sheets(parser, tmp_path, capsys):
 
 
 def test_ring_sheet_is_checked_not_fitted(tmp_path):
-    c = ring_coupon(3.0, samples=2)
+    c = ring_coupon(4.5, samples=2)
     rows = c.sheet_rows()
     for r in rows:
         r["measured_length_mm"] = r["predicted_length_mm"] + 0.1

@@ -165,8 +165,11 @@ def test_hyperbolic_folding_only_error_reported(built) -> None:
     res, _ = built("hyperbolic_grid")
     rep = res.report
     assert rep["primitives"]["linear"] == 0 and rep["primitives"]["ring"] == 0
-    for key in ("rms_pct_diag", "max_pct_diag", "surface_distance_max_mm", "loop_mismatch_max_mm"):
+    assert "loop_mismatch_max_mm" in rep["predicted"]["tree_diagnostic"]
+    for key in ("rms_pct_diag", "max_pct_diag", "surface_distance_max_mm"):
         assert isinstance(rep["predicted"][key], float) and math.isfinite(rep["predicted"][key])
+    # the saddle's loops are incompatible: the equilibrium holds some folds off their stops
+    assert 0 < rep["predicted"]["stops_engaged"] < rep["predicted"]["stops_total"]
     # the folding-only approximation may leave bars that would need stretch (or shrink): nothing else
     assert {i["kind"] for i in rep["infeasible"]} <= {"stretch", "shrink"}
 

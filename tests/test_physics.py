@@ -46,7 +46,7 @@ def _random_fold(rng, p):
 def _random_stretch(rng, p):
     if rng.random() < 0.5:
         return LinearStretch.for_extension(float(rng.uniform(p.linear.step / 2, 6.0)), p)
-    return RingStretch.for_extension(float(rng.uniform(2.3, 9.0)), p)
+    return RingStretch.for_extension(float(rng.uniform(3.8, 9.0)), p)
 
 
 def _layout_joint(k: int, prim, a: str, b: str, anchor_a=None) -> Joint:
@@ -119,7 +119,7 @@ def _chain_and_layout(profile):
     elements = [Bar(10.0, profile=p), FoldJoint.for_angle(110.0, 20.0, profile=p, bar_length=0.0), Bar(8.0, profile=p),
                 LinearStretch.for_extension(1.3, p), Bar(6.0, profile=p),
                 FoldJoint.for_angle(100.0, -75.0, direction=-1, profile=p, bar_length=0.0, printed_fold=-5.0),
-                Bar(7.0, profile=p), RingStretch.for_extension(3.0, p), Bar(5.0, profile=p),
+                Bar(7.0, profile=p), RingStretch.for_extension(4.0, p), Bar(5.0, profile=p),
                 FoldJoint.for_angle(118.0, 140.0, profile=p, bar_length=0.0, printed_fold=12.0), Bar(9.0, profile=p)]
     chain = Chain(elements)
     flat = chain.frames(0.0)

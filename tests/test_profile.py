@@ -128,7 +128,8 @@ def test_table2_kinetics_fit(profile):
 def test_timoshenko_known_values(profile):
     # k h / de = 3/2 at m = n = 1 (DESIGN.md): check with a fake equal-modulus evaluation
     de = profile.free_swelling_strain
-    assert de == pytest.approx(2 ** (1 / 3) - 1)
+    # one swelling model: the volume ratio of the linear stack's bonded layer, J = t_wet / t_dry
+    assert de == pytest.approx((1.245 / 0.813) ** (1 / 3) - 1)
     e_rigid = profile.materials["rigid"].youngs_modulus
     n = profile.expanding_modulus() / e_rigid
     # maximum of k h / de over m is 3/2 at m = n^-1/2

@@ -321,9 +321,13 @@ def test_animate_in_viewer_sends_show_then_animation_to_the_port(curve, monkeypa
     monkeypatch.setattr(comms, "send_data", lambda data, timeit=False: sent.append(
         ("data", dict(getattr(comms, "keywords", {})).get("port"), data)))
     monkeypatch.setattr(evocad.viewer, "viewer_listening", lambda port, *a, **k: True)
+    monkeypatch.setattr(evocad.viewer, "viewer_status", lambda port, *a, **k: {"states": {}})
+    confirmed = []
+    monkeypatch.setattr(evocad.viewer, "confirm_shown", lambda port, label, timeout: confirmed.append(label) or True)
     _, traj = curve
     port = _free_port()
     assert animate_in_viewer(traj, port=port, duration=3.0, keyframes=5) is True
+    assert confirmed == [traj.layout.name]  # True only after the viewer confirmed this model's root
     assert [x[0] for x in sent] == ["show", "data"]
     assert sent[0][1] == port and sent[1][1] == port
     msg = sent[1][2]
@@ -333,6 +337,9 @@ def test_animate_in_viewer_sends_show_then_animation_to_the_port(curve, monkeypa
     assert {f"/{traj.layout.name}/bars/{b.id}" for b in traj.layout.bodies} <= paths
     assert all(len(times) == 5 and times[-1] == pytest.approx(3.0) for _, _, times, _ in tracks)
     assert not getattr(comms, "keywords", {})  # the port scope was closed again
+    # a viewer that never confirms: False, and a line that says why
+    monkeypatch.setattr(evocad.viewer, "confirm_shown", lambda port, label, timeout: False)
+    assert animate_in_viewer(traj, port=port, duration=3.0, keyframes=5) is False
 
 
 def test_animate_in_viewer_without_viewer_returns_quickly(curve, capsys):

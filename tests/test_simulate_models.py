@@ -110,3 +110,29 @@ def test_malformed_design_cli_exit_2_nothing_written(tmp_path):
         assert r.returncode == 2, r.stderr
         assert len(r.stderr.strip().splitlines()) == 1 and "target.surface" in r.stderr
         assert not out.exists() and not (tmp_path / "pwned").exists()
+
+
+@pytest.mark.parametrize("name", ["hexagon", "mit_sal", "sine_grid", "hyperbolic_grid",
+                                  pytest.param("double_curvature", marks=pytest.mark.slow)])
+def test_build_report_and_simulation_agree_on_the_final_shape(name):
+    """One prediction: the build report's equilibrium and the simulated activation end in the same shape
+    (within 0.05 % of the diagonal at every node / vertex), on compatible and incompatible layouts."""
+    from evocad.metrics import shape_error
+
+    L, tr = _sim(name, frames=3)
+    predicted = np.array(L.predicted["points_mm"])
+    e = shape_error(tr.positions[-1], predicted, register=True)
+    assert e["max_mm"] < 5e-4 * L.predicted["diag_mm"], (e, L.predicted["diag_mm"])
+    assert tr.metrics["final"]["rms_pct_diag"] == pytest.approx(L.predicted["rms_pct_diag"], abs=0.05)
+
+
+def test_incompatible_grid_report_and_simulation_agree():
+    d = load_design({"name": "g", "target": {"surface": "(x*x - y*y)/150"}, "grid": {"size": [60.0, 60.0], "cells": [4, 4]},
+                     "alignment": {"method": "conformal"}})
+    L = solve_layout(d)
+    tr = simulate(L, frames=3, design=d)
+    assert L.predicted["tree_diagnostic"]["loop_mismatch_max_mm"] > 1e-3  # its loops do not close
+    from evocad.metrics import shape_error
+
+    e = shape_error(tr.positions[-1], np.array(L.predicted["points_mm"]), register=True)
+    assert e["max_mm"] < 5e-4 * L.predicted["diag_mm"]

@@ -181,7 +181,7 @@ def test_material_moduli_are_scaled_in_a_profile_copy(profile):
 def test_ring_opens_fully_when_its_bilayer_can_and_partly_when_not(profile):
     from evocad import RingStretch
 
-    r = RingStretch.for_extension(3.0, profile)
+    r = RingStretch.for_extension(4.5, profile)
     assert ring_extension(r.radius, r.t_expanding, r.t_rigid, profile) == pytest.approx(r.extension, abs=1e-12)
     k = profile.timoshenko_curvature(r.t_expanding, r.t_rigid)
     # a ring too tight for its bilayer (k R = 1/2) opens only to the chord of an arc of curvature 1/R - k

@@ -89,7 +89,9 @@ class MechanicsModel:
         self.n = len(layout.bodies)
         self.root = self.index[layout.meta.get("root") or layout.bodies[0].id]
         J = layout.joints
-        fold = [k for k, j in enumerate(J) if j.kind == "fold" and j.primitive is not None]
+        # a fold joint printed with no gap between its stoppers (a print error fused it) is rigid
+        fold = [k for k, j in enumerate(J) if j.kind == "fold" and j.primitive is not None
+                and j.primitive.get("gap_mm", 1.0) > 0.0]
         other = [k for k, j in enumerate(J) if k not in set(fold)]
         self.fold_ids, self.other_ids = np.array(fold, int), np.array(other, int)
         self.kind = np.array(["fold" if k in set(fold) else self._other_kind(J[k]) for k in range(len(J))])
