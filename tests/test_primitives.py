@@ -329,3 +329,19 @@ def test_uncalibrated_marked():
     assert not j.calibrated
     assert "uncalibrated" in repr(j)
     assert j.describe()["calibrated"] is False
+
+
+def test_for_angle_refuses_what_no_joint_can_do_instead_of_building_another_angle():
+    from evocad import FoldJoint, ParameterError
+
+    with pytest.raises(ParameterError, match="fold of 175 degrees"):
+        FoldJoint.for_angle(5, extrapolate=True)  # used to return a joint that stops at 10 deg, silently
+    j = FoldJoint.for_angle(12, extrapolate=True)
+    assert abs(j.stop_angle - 12) <= 1.0
+
+
+def test_ring_for_an_absurd_extension_is_refused():
+    from evocad import ParameterError, RingStretch
+
+    with pytest.raises(ParameterError, match="printer tray"):
+        RingStretch.for_extension(1e9)  # used to give an 876 km ring that failed later

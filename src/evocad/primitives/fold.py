@@ -47,6 +47,7 @@ from .params import FoldParams
 __all__ = ["FoldJoint", "JointKinematics", "FoldParams"]
 
 MAX_FOLD_DEG = 170.0  # beyond this the bars of a stand-alone joint would meet
+FOR_ANGLE_TOLERANCE_DEG = 1.0  # for_angle refuses rather than silently build a joint further off than this
 DIAMETER_WEIGHT_DEG_PER_MM = 1.0  # for_angle: 1 mm of stopper diameter away from the calibrated one costs 1 deg
 
 
@@ -206,6 +207,9 @@ class FoldJoint(Primitive):
         a = float(positive("angle", deg, "degrees"))
         if not 0 < a < 180:
             raise ParameterError("angle", a, "must be between 0 and 180 degrees between the bars (180 is straight: no fold)")
+        if 180.0 - a >= MAX_FOLD_DEG:
+            raise ParameterError("angle", a, f"needs a fold of {180 - a:.4g} degrees; a joint folds less than "
+                                 f"{MAX_FOLD_DEG:g} (angle between the bars > {180 - MAX_FOLD_DEG:g} degrees)")
         amin, amax = p.fold_range(column)
         inside = amin - 1e-6 <= a <= amax + 1e-6  # tolerate round-off at the table ends
         if not inside and not extrapolate:
@@ -215,10 +219,15 @@ class FoldJoint(Primitive):
                 "pass extrapolate=True to build an uncalibrated joint from the geometric model",
             )
         gap, diameter = cls.choose_geometry(a, p, column=column, calibrated_only=inside, printed_fold=printed_fold)
-        return cls(
+        joint = cls(
             gap, diameter, plane_rotation=plane_rotation, direction=direction, printed_fold=printed_fold,
             bar_length=bar_length, column=column, profile=p,
         )
+        if abs(joint.stop_angle - a) > FOR_ANGLE_TOLERANCE_DEG:
+            raise ParameterError(
+                "angle", a, f"no printable stopper geometry of profile {p.name!r} stops within "
+                f"{FOR_ANGLE_TOLERANCE_DEG:g} degree of it; the nearest stops at {joint.stop_angle:.4g} degrees")
+        return joint
 
     @staticmethod
     def choose_geometry(

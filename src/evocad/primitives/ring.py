@@ -35,6 +35,10 @@ from .params import RingParams
 
 __all__ = ["RingStretch"]
 
+#: largest ring centre-line radius (mm): the ring must fit a printer tray (Stratasys Connex 500: 490 x 390 mm)
+MAX_RADIUS_MM = 195.0
+MAX_EXTENSION_MM = (math.pi - 2) * MAX_RADIUS_MM
+
 
 @lru_cache(maxsize=64)
 def _layer_grid(profile_id: int, lo: float, hi: float, res: float) -> np.ndarray:
@@ -138,6 +142,10 @@ class RingStretch(Primitive):
         """The ring that lengthens by ``mm`` (``(pi - 2) R``, ring diameter on the printer grid)."""
         p = resolve_profile(profile)
         e = positive("extension", mm)
+        if e > MAX_EXTENSION_MM:
+            raise ParameterError("extension", e, f"must be <= {MAX_EXTENSION_MM:g} mm: a ring for it would be "
+                                 f"{2 * e / (math.pi - 2):.4g} mm across, more than a printer tray "
+                                 f"({2 * MAX_RADIUS_MM:g} mm); use several rings or linear stacks")
         r = e / (math.pi - 2)
         diameter = p.printer.snap(2 * r, "nearest")
         r_q = max(diameter, p.resolution) / 2
