@@ -386,29 +386,12 @@ def _color_of(labels: list[Any]) -> "str | None":
     return None
 
 
-def read_step(path: "str | os.PathLike[str]") -> list[dict[str, Any]]:
-    """Read a STEP file through OCCT XDE and list its placed solids.
-
-    One dict per placed solid, depth first: ``name`` (the instance name of the solid, else its product
-    name), ``product`` (product name), ``material`` (material name or None), ``material_description``,
-    ``density`` (g/cm^3 or None), ``color`` (sRGB hex or None), ``volume`` (mm^3), ``path`` (tuple of
-    names from the root product down to the solid) and ``matrix`` (4x4 world placement, mm).
-
-    Raises :class:`~evocad.errors.ExportError` if the file cannot be read.
-    """
-    from OCP.BRepGProp import BRepGProp
-    from OCP.GProp import GProp_GProps
+def _read_document(p: Path) -> Any:
+    """Read the STEP file ``p`` into a new XCAF document (names, colours and materials on); raises
+    :class:`~evocad.errors.ExportError` naming ``p`` if OCCT cannot read or transfer it."""
     from OCP.IFSelect import IFSelect_ReturnStatus
     from OCP.STEPCAFControl import STEPCAFControl_Reader
-    from OCP.TDF import TDF_Label, TDF_LabelSequence
-    from OCP.TopAbs import TopAbs_SOLID
-    from OCP.TopExp import TopExp_Explorer
-    from OCP.TopLoc import TopLoc_Location
-    from OCP.XCAFDoc import XCAFDoc_DocumentTool, XCAFDoc_ShapeTool
 
-    p = Path(os.fspath(path))
-    if not p.is_file():
-        raise ExportError(f"cannot read {p}: no such file")
     doc = _new_document()
     with _STATIC_LOCK, _quiet_occt():
         reader = STEPCAFControl_Reader()
@@ -421,57 +404,97 @@ def read_step(path: "str | os.PathLike[str]") -> list[dict[str, Any]]:
             raise ExportError(f"cannot read {p}: OCCT STEP reader returned {status.name}")
         if not reader.Transfer(doc):
             raise ExportError(f"cannot read {p}: OCCT could not transfer the STEP data")
-    main = doc.Main()
-    st = XCAFDoc_DocumentTool.ShapeTool_s(main)
+    return doc
 
+
+def _location_matrix(loc: Any) -> np.ndarray:
+    """The 4x4 homogeneous matrix (mm) of an OCCT ``TopLoc_Location``."""
+    t = loc.Transformation()
+    m = np.eye(4)
+    for i in range(3):
+        for j in range(4):
+            m[i, j] = t.Value(i + 1, j + 1)
+    return m
+
+
+def _solid_records(label: Any, loc: Any, names: tuple[str, ...], inst: Any) -> list[dict[str, Any]]:
+    """One :func:`read_step` record per solid of the simple shape at ``label``, placed at ``loc``;
+    ``inst`` is the component label that refers to it (None for a free shape)."""
+    from OCP.BRepGProp import BRepGProp
+    from OCP.GProp import GProp_GProps
+    from OCP.TopAbs import TopAbs_SOLID
+    from OCP.TopExp import TopExp_Explorer
+    from OCP.XCAFDoc import XCAFDoc_ShapeTool
+
+    shape = XCAFDoc_ShapeTool.GetShape_s(label)
+    if shape.IsNull():
+        return []
+    mat = _material_of(label) or (_material_of(inst) if inst is not None else None)
+    color = _color_of([lab for lab in (inst, label) if lab is not None])
     out: list[dict[str, Any]] = []
+    exp = TopExp_Explorer(shape, TopAbs_SOLID)
+    while exp.More():
+        solid = exp.Current().Moved(loc)
+        exp.Next()
+        props = GProp_GProps()
+        BRepGProp.VolumeProperties_s(solid, props)
+        out.append({
+            "name": names[-1] if names else _get_name(label),
+            "product": _get_name(label),
+            "material": mat["name"] if mat else None,
+            "material_description": mat["description"] if mat else None,
+            "density": mat["density"] if mat else None,
+            "color": color,
+            "volume": float(props.Mass()),
+            "path": names,
+            "matrix": _location_matrix(solid.Location()),
+        })
+    return out
 
-    def matrix(loc: Any) -> np.ndarray:
-        t = loc.Transformation()
-        m = np.eye(4)
-        for i in range(3):
-            for j in range(4):
-                m[i, j] = t.Value(i + 1, j + 1)
-        return m
 
-    def walk(label: Any, loc: Any, names: tuple[str, ...], inst: Any) -> None:
-        if XCAFDoc_ShapeTool.IsAssembly_s(label):
-            comps = TDF_LabelSequence()
-            XCAFDoc_ShapeTool.GetComponents_s(label, comps, False)
-            for i in range(1, comps.Length() + 1):
-                c = comps.Value(i)
-                ref = TDF_Label()
-                if not XCAFDoc_ShapeTool.GetReferredShape_s(c, ref):
-                    continue
-                cloc = loc.Multiplied(XCAFDoc_ShapeTool.GetLocation_s(c))
-                walk(ref, cloc, names + (_get_name(c) or _get_name(ref),), c)
-            return
-        shape = XCAFDoc_ShapeTool.GetShape_s(label)
-        if shape.IsNull():
-            return
-        mat = _material_of(label) or (_material_of(inst) if inst is not None else None)
-        color = _color_of([lab for lab in (inst, label) if lab is not None])
-        exp = TopExp_Explorer(shape, TopAbs_SOLID)
-        while exp.More():
-            solid = exp.Current().Moved(loc)
-            exp.Next()
-            props = GProp_GProps()
-            BRepGProp.VolumeProperties_s(solid, props)
-            out.append({
-                "name": names[-1] if names else _get_name(label),
-                "product": _get_name(label),
-                "material": mat["name"] if mat else None,
-                "material_description": mat["description"] if mat else None,
-                "density": mat["density"] if mat else None,
-                "color": color,
-                "volume": float(props.Mass()),
-                "path": names,
-                "matrix": matrix(solid.Location()),
-            })
+def _walk_labels(label: Any, loc: Any, names: tuple[str, ...], inst: Any, out: list[dict[str, Any]]) -> None:
+    """Append to ``out`` the records of every solid below ``label`` (depth first), ``loc`` being the
+    placement accumulated from the root and ``names`` the path of names down to ``label``."""
+    from OCP.TDF import TDF_Label, TDF_LabelSequence
+    from OCP.XCAFDoc import XCAFDoc_ShapeTool
 
+    if not XCAFDoc_ShapeTool.IsAssembly_s(label):
+        out.extend(_solid_records(label, loc, names, inst))
+        return
+    comps = TDF_LabelSequence()
+    XCAFDoc_ShapeTool.GetComponents_s(label, comps, False)
+    for i in range(1, comps.Length() + 1):
+        c = comps.Value(i)
+        ref = TDF_Label()
+        if not XCAFDoc_ShapeTool.GetReferredShape_s(c, ref):
+            continue
+        cloc = loc.Multiplied(XCAFDoc_ShapeTool.GetLocation_s(c))
+        _walk_labels(ref, cloc, names + (_get_name(c) or _get_name(ref),), c, out)
+
+
+def read_step(path: "str | os.PathLike[str]") -> list[dict[str, Any]]:
+    """Read a STEP file through OCCT XDE and list its placed solids.
+
+    One dict per placed solid, depth first: ``name`` (the instance name of the solid, else its product
+    name), ``product`` (product name), ``material`` (material name or None), ``material_description``,
+    ``density`` (g/cm^3 or None), ``color`` (sRGB hex or None), ``volume`` (mm^3), ``path`` (tuple of
+    names from the root product down to the solid) and ``matrix`` (4x4 world placement, mm).
+
+    Raises :class:`~evocad.errors.ExportError` if the file cannot be read.
+    """
+    from OCP.TDF import TDF_LabelSequence
+    from OCP.TopLoc import TopLoc_Location
+    from OCP.XCAFDoc import XCAFDoc_DocumentTool
+
+    p = Path(os.fspath(path))
+    if not p.is_file():
+        raise ExportError(f"cannot read {p}: no such file")
+    doc = _read_document(p)
+    st = XCAFDoc_DocumentTool.ShapeTool_s(doc.Main())
+    out: list[dict[str, Any]] = []
     free = TDF_LabelSequence()
     st.GetFreeShapes(free)
     for i in range(1, free.Length() + 1):
         lab = free.Value(i)
-        walk(lab, TopLoc_Location(), (_get_name(lab),), None)
+        _walk_labels(lab, TopLoc_Location(), (_get_name(lab),), None, out)
     return out
