@@ -325,6 +325,113 @@ def _read_model(path: Path, strict: bool) -> tuple[Any, list[tuple[int, str]]]:
     return model, warnings
 
 
+def _read_strict_then_lenient(p: Path) -> tuple[Any, list[tuple[int, str]], "str | None"]:
+    """Read ``p`` in lib3mf's strict mode, else leniently: ``(model, warnings, strict_error)``, where
+    ``strict_error`` is the strict-mode error (None if the strict read succeeded)."""
+    lib3mf = _lib3mf()
+    strict_error = None
+    try:
+        model, warnings = _read_model(p, True)
+    except lib3mf.ELib3MFException as exc:
+        strict_error = str(exc)
+        try:
+            model, warnings = _read_model(p, False)
+        except lib3mf.ELib3MFException as exc2:
+            raise ExportError(f"cannot read {p}: {exc2}") from None
+    return model, warnings, strict_error
+
+
+def _read_metadata(model: Any) -> dict[str, str]:
+    """The model's metadata, name -> value."""
+    meta = {}
+    mg = model.GetMetaDataGroup()
+    for i in range(mg.GetMetaDataCount()):
+        md = mg.GetMetaData(i)
+        meta[md.GetName()] = md.GetValue()
+    return meta
+
+
+def _read_material_groups(model: Any) -> tuple[list[dict[str, Any]], dict[tuple[int, int], str]]:
+    """The base material groups (:func:`read_3mf`'s ``material_groups``) and the material name of every
+    (group resource id, property index)."""
+    wrapper = _wrapper()
+    groups = []
+    mat_names: dict[tuple[int, int], str] = {}
+    it = model.GetBaseMaterialGroups()
+    while it.MoveNext():
+        g = it.GetCurrentBaseMaterialGroup()
+        gid = g.GetUniqueResourceID()
+        entries = []
+        for pid in g.GetAllPropertyIDs():
+            r, gg, b, a = wrapper.ColorToRGBA(g.GetDisplayColor(pid))
+            name = g.GetName(pid)
+            entries.append({"pindex": pid, "name": name, "color": f"#{r:02x}{gg:02x}{b:02x}", "alpha": a})
+            mat_names[(gid, pid)] = name
+        groups.append({"id": gid, "materials": entries})
+    return groups, mat_names
+
+
+def _read_object(model: Any, o: Any, mat_names: dict[tuple[int, int], str], geometry: bool) -> dict[str, Any]:
+    """:func:`read_3mf`'s description of the object resource ``o``."""
+    oid = o.GetUniqueResourceID()
+    entry: dict[str, Any] = {"id": oid, "name": o.GetName(), "material": None, "components": []}
+    if o.IsMeshObject():
+        mo = model.GetMeshObjectByID(oid)
+        entry["type"] = "mesh"
+        entry["vertices"] = mo.GetVertexCount()
+        entry["triangles"] = mo.GetTriangleCount()
+        gid, pid, has = mo.GetObjectLevelProperty()
+        if has:
+            entry["material"] = mat_names.get((gid, pid), f"<resource {gid} index {pid}>")
+        if geometry:
+            entry["mesh"] = _get_geometry(mo)
+    elif o.IsComponentsObject():
+        co = model.GetComponentsObjectByID(oid)
+        entry["type"] = "components"
+        entry["vertices"] = entry["triangles"] = 0
+        for k in range(co.GetComponentCount()):
+            c = co.GetComponent(k)
+            m = _matrix(c.GetTransform()) if c.HasTransform() else np.eye(4)
+            entry["components"].append((c.GetObjectResourceID(), m))
+    else:  # pragma: no cover - other object kinds (e.g. beam lattices) are not written by evocad
+        entry["type"] = "other"
+        entry["vertices"] = entry["triangles"] = 0
+    return entry
+
+
+def _read_build_items(model: Any) -> list[dict[str, Any]]:
+    """The build items: object resource id and 4x4 transform (mm)."""
+    items = []
+    it = model.GetBuildItems()
+    while it.MoveNext():
+        bi = it.GetCurrent()
+        m = _matrix(bi.GetObjectTransform()) if bi.HasObjectTransform() else np.eye(4)
+        items.append({"object": bi.GetObjectResourceID(), "transform": m})
+    return items
+
+
+def _flatten_placements(p: Path, objects: dict[int, dict[str, Any]],
+                        items: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Every mesh object at its world transform (build item times component transforms); raises
+    :class:`~evocad.errors.ExportError` naming ``p`` if components nest deeper than 64 levels."""
+    placements: list[dict[str, Any]] = []
+
+    def flatten(oid: int, m: np.ndarray, depth: int) -> None:
+        if depth > 64:
+            raise ExportError(f"cannot read {p}: components nest deeper than 64 levels (a cycle?)")
+        o = objects.get(oid)
+        if o is None:
+            return
+        if o["type"] == "mesh":
+            placements.append({"object": oid, "name": o["name"], "material": o["material"], "matrix": m})
+        for cid, cm in o["components"]:
+            flatten(cid, m @ cm, depth + 1)
+
+    for bi in items:
+        flatten(bi["object"], bi["transform"], 0)
+    return placements
+
+
 def read_3mf(path: "str | os.PathLike[str]", *, geometry: bool = False) -> dict[str, Any]:
     """Read a 3MF file with lib3mf and describe it.
 
@@ -343,104 +450,28 @@ def read_3mf(path: "str | os.PathLike[str]", *, geometry: bool = False) -> dict[
     ``placements`` lists every mesh object at its world transform (build item times component
     transforms).  Units: millimetres.  Raises :class:`~evocad.errors.ExportError` if the file cannot be read.
     """
-    lib3mf = _lib3mf()
     p = Path(os.fspath(path))
     if not p.is_file():
         raise ExportError(f"cannot read {p}: no such file")
-    strict_error = None
-    try:
-        model, warnings = _read_model(p, True)
-    except lib3mf.ELib3MFException as exc:
-        strict_error = str(exc)
-        try:
-            model, warnings = _read_model(p, False)
-        except lib3mf.ELib3MFException as exc2:
-            raise ExportError(f"cannot read {p}: {exc2}") from None
-    wrapper = _wrapper()
-
+    model, warnings, strict_error = _read_strict_then_lenient(p)
     unit = model.GetUnit()
-    meta = {}
-    mg = model.GetMetaDataGroup()
-    for i in range(mg.GetMetaDataCount()):
-        md = mg.GetMetaData(i)
-        meta[md.GetName()] = md.GetValue()
-
-    groups = []
-    mat_names: dict[tuple[int, int], str] = {}
-    it = model.GetBaseMaterialGroups()
-    while it.MoveNext():
-        g = it.GetCurrentBaseMaterialGroup()
-        gid = g.GetUniqueResourceID()
-        entries = []
-        for pid in g.GetAllPropertyIDs():
-            r, gg, b, a = wrapper.ColorToRGBA(g.GetDisplayColor(pid))
-            name = g.GetName(pid)
-            entries.append({"pindex": pid, "name": name, "color": f"#{r:02x}{gg:02x}{b:02x}", "alpha": a})
-            mat_names[(gid, pid)] = name
-        groups.append({"id": gid, "materials": entries})
-
+    groups, mat_names = _read_material_groups(model)
     objects: dict[int, dict[str, Any]] = {}
     it = model.GetObjects()
     while it.MoveNext():
-        o = it.GetCurrentObject()
-        oid = o.GetUniqueResourceID()
-        entry: dict[str, Any] = {"id": oid, "name": o.GetName(), "material": None, "components": []}
-        if o.IsMeshObject():
-            mo = model.GetMeshObjectByID(oid)
-            entry["type"] = "mesh"
-            entry["vertices"] = mo.GetVertexCount()
-            entry["triangles"] = mo.GetTriangleCount()
-            gid, pid, has = mo.GetObjectLevelProperty()
-            if has:
-                entry["material"] = mat_names.get((gid, pid), f"<resource {gid} index {pid}>")
-            if geometry:
-                entry["mesh"] = _get_geometry(mo)
-        elif o.IsComponentsObject():
-            co = model.GetComponentsObjectByID(oid)
-            entry["type"] = "components"
-            entry["vertices"] = entry["triangles"] = 0
-            for k in range(co.GetComponentCount()):
-                c = co.GetComponent(k)
-                m = _matrix(c.GetTransform()) if c.HasTransform() else np.eye(4)
-                entry["components"].append((c.GetObjectResourceID(), m))
-        else:  # pragma: no cover - other object kinds (e.g. beam lattices) are not written by evocad
-            entry["type"] = "other"
-            entry["vertices"] = entry["triangles"] = 0
-        objects[oid] = entry
-
-    items = []
-    it = model.GetBuildItems()
-    while it.MoveNext():
-        bi = it.GetCurrent()
-        m = _matrix(bi.GetObjectTransform()) if bi.HasObjectTransform() else np.eye(4)
-        items.append({"object": bi.GetObjectResourceID(), "transform": m})
-
-    placements: list[dict[str, Any]] = []
-
-    def flatten(oid: int, m: np.ndarray, depth: int) -> None:
-        if depth > 64:
-            raise ExportError(f"cannot read {p}: components nest deeper than 64 levels (a cycle?)")
-        o = objects.get(oid)
-        if o is None:
-            return
-        if o["type"] == "mesh":
-            placements.append({"object": oid, "name": o["name"], "material": o["material"], "matrix": m})
-        for cid, cm in o["components"]:
-            flatten(cid, m @ cm, depth + 1)
-
-    for bi in items:
-        flatten(bi["object"], bi["transform"], 0)
-
+        entry = _read_object(model, it.GetCurrentObject(), mat_names, geometry)
+        objects[entry["id"]] = entry
+    items = _read_build_items(model)
     return {
         "path": str(p),
         "unit": getattr(unit, "name", str(unit)),
         "strict": strict_error is None and not warnings,
         "strict_error": strict_error,
         "warnings": warnings,
-        "metadata": meta,
+        "metadata": _read_metadata(model),
         "material_groups": groups,
         "materials": {m["name"]: m["color"] for g in groups for m in g["materials"]},
         "objects": objects,
         "build_items": items,
-        "placements": placements,
+        "placements": _flatten_placements(p, objects, items),
     }
