@@ -24,6 +24,7 @@ import numpy as np
 from ..errors import ParameterError
 from ..metrics import rigid_register, shape_error
 from ..physics import joint_steps, rodrigues, walk
+from .schedule import activation_schedule, default_times
 from .system import Links, RigidSystem, solve_state
 from .trajectory import Trajectory
 
@@ -164,12 +165,6 @@ class CompiledLayout:
         return out
 
 
-def default_times(profile: Any, frames: int = 25, final_fraction: float = 0.999) -> np.ndarray:
-    """``frames`` times (min) from immersion to the profile's ``final_fraction`` activation."""
-    t_end = profile.kinetics.time_at(final_fraction)
-    return np.linspace(0.0, t_end, frames)
-
-
 def _joint_angles(c: CompiledLayout, poses: np.ndarray, ids: list[int]) -> np.ndarray:
     """Angle between the bars (deg) at the given joints: between the joint's two anchor X axes."""
     if not ids:
@@ -214,66 +209,64 @@ def simulate(layout: Any, *, times: Sequence[float] | None = None, frames: int =
     raise ParameterError("model", model, f"must be one of {', '.join(MODELS)}")
 
 
+def _follow_activation(c: CompiledLayout, start: float, fraction: float, time_min: float, log: list[dict[str, Any]],
+                       tol_grad: float, max_split: int) -> tuple[int, bool]:
+    """Path-follow ``c`` from activation ``start`` to ``fraction``, splitting a step that fails (up to
+    ``max_split`` times); the first activation step is entered through two small ones so the predictor
+    has a history to extrapolate from.  Appends one record per solved step to ``log``; returns the number
+    of steps solved and whether every accepted step converged."""
+    stack = [fraction]
+    if start == 0.0:
+        stack += [fraction / 4, fraction / 16]
+    depth = 0
+    cur = start
+    steps = 0
+    converged = True
+    while stack:
+        target = stack[-1]
+        state = c.system.copy_state()
+        c.predict(cur, target)
+        c.set_rest(target)
+        info = solve_state(c.system, tol_grad=tol_grad)
+        steps += 1
+        log.append({"fraction": float(target), "time_min": float(time_min), **info.to_dict()})
+        bad = (not info.converged) or not np.isfinite(info.cost)
+        if bad and depth < max_split:
+            c.system.set_state(state)
+            stack.append(0.5 * (cur + target))
+            depth += 1
+            continue
+        converged &= info.converged
+        cur = target
+        c.remember(cur)
+        stack.pop()
+    return steps, converged
+
+
 def simulate_links(layout: Any, *, times: Sequence[float] | None = None, frames: int = 25, final_fraction: float = 0.999,
                    design: Any = None,
                    progress: Callable[[int, int], None] | None = None, tol_grad: float = 1e-11,
                    max_split: int = 6) -> Trajectory:
     """The paper's geometric link model (see :func:`simulate` with ``model="links"``)."""
-    p = layout.profile
-    if times is None:
-        if isinstance(frames, bool) or not isinstance(frames, int) or frames < 2:
-            raise ParameterError("frames", frames, "must be an integer >= 2")
-        if not 0.0 < final_fraction < 1.0:
-            raise ParameterError("final_fraction", final_fraction, "must satisfy 0 < final_fraction < 1")
-        ts = default_times(p, frames, final_fraction)
-        fr = np.asarray(p.kinetics.fraction(ts), float)
-        fr[-1] = 1.0
-    else:
-        ts = np.asarray(times, float)
-        if ts.ndim != 1 or ts.size < 1 or not np.all(np.isfinite(ts)) or np.any(ts < 0) or np.any(np.diff(ts) <= 0):
-            raise ParameterError("times", list(ts) if ts.ndim == 1 else ts, "must be finite, >= 0 and strictly increasing (minutes)")
-        fr = np.asarray(p.kinetics.fraction(ts), float)
+    ts, fr = activation_schedule(layout.profile, times, frames, final_fraction)
     c = CompiledLayout(layout)
     fold_ids = [k for k, j in enumerate(layout.joints) if j.kind == "fold" and j.primitive is not None]
     ids = [b.id for b in layout.bodies]
-    P_all, pos_all, ang_all, log = [], [], [], []
-    steps = 0
-    all_conv = True
+    P_all, pos_all, ang_all = [], [], []
     t_start = time.perf_counter()
-    prev_f = 0.0
     c.set_rest(0.0)
     info0 = solve_state(c.system, tol_grad=tol_grad)
     c.remember(0.0)
-    steps += 1
-    log.append({"fraction": 0.0, "time_min": 0.0, **info0.to_dict()})
+    steps = 1
+    log = [{"fraction": 0.0, "time_min": 0.0, **info0.to_dict()}]
+    all_conv = True
     all_conv &= info0.converged
+    prev_f = 0.0
     for k, (tk, fk) in enumerate(zip(ts, fr)):
         if fk > prev_f + 1e-15:
-            # path following with step splitting on failure; the first activation step is entered
-            # through two small ones so the predictor has a history to extrapolate from
-            stack = [fk]
-            if prev_f == 0.0:
-                stack += [fk / 4, fk / 16]
-            depth = 0
-            cur = prev_f
-            while stack:
-                target = stack[-1]
-                state = c.system.copy_state()
-                c.predict(cur, target)
-                c.set_rest(target)
-                info = solve_state(c.system, tol_grad=tol_grad)
-                steps += 1
-                log.append({"fraction": float(target), "time_min": float(tk), **info.to_dict()})
-                bad = (not info.converged) or not np.isfinite(info.cost)
-                if bad and depth < max_split:
-                    c.system.set_state(state)
-                    stack.append(0.5 * (cur + target))
-                    depth += 1
-                    continue
-                all_conv &= info.converged
-                cur = target
-                c.remember(cur)
-                stack.pop()
+            n, ok = _follow_activation(c, prev_f, fk, tk, log, tol_grad, max_split)
+            steps += n
+            all_conv &= ok
             prev_f = fk
         poses = c.poses()
         P_all.append(poses)
