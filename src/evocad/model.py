@@ -34,6 +34,7 @@ __all__ = [
     "as_assembly",
     "location_from_matrix",
     "location_matrix",
+    "trsf_matrix",
     "IDENTITY",
     "identifier",
     "UniqueNames",
@@ -77,14 +78,18 @@ class UniqueNames:
 
 
 
-def location_matrix(loc: Location) -> np.ndarray:
-    """4x4 homogeneous matrix (mm) of a build123d Location."""
-    t = loc.wrapped.Transformation()
+def trsf_matrix(trsf: Any) -> np.ndarray:
+    """4x4 homogeneous matrix (mm) of an OCCT ``gp_Trsf``."""
     m = np.eye(4)
     for i in range(3):
         for j in range(4):
-            m[i, j] = t.Value(i + 1, j + 1)
+            m[i, j] = trsf.Value(i + 1, j + 1)
     return m
+
+
+def location_matrix(loc: Location) -> np.ndarray:
+    """4x4 homogeneous matrix (mm) of a build123d Location."""
+    return trsf_matrix(loc.wrapped.Transformation())
 
 
 def location_from_matrix(m: "np.ndarray | Sequence[Sequence[float]]") -> Location:

@@ -22,6 +22,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from ..errors import GeometryError, ParameterError
+from ..model import trsf_matrix
 
 __all__ = ["mesh_solid", "MeshData", "WELD_TOLERANCE", "clear_mesh_cache", "transform_points", "closed_edges"]
 
@@ -141,7 +142,7 @@ def _tessellate(shape: Any, tol: float, atol: float) -> MeshData:
             p = tri.Node(i + 1)
             xyz[i] = (p.X(), p.Y(), p.Z())
         if not loc.IsIdentity():
-            xyz = transform_points(_trsf_matrix(loc.Transformation()), xyz)
+            xyz = transform_points(trsf_matrix(loc.Transformation()), xyz)
         ijk = np.empty((m, 3), dtype=np.int64)
         for i in range(m):
             ijk[i] = tri.Triangle(i + 1).Get()
@@ -191,14 +192,6 @@ def _weld(vertices: np.ndarray, triangles: np.ndarray, eps: float) -> tuple[np.n
         t = remap[t]
         new_vertices = new_vertices[used]
     return np.ascontiguousarray(new_vertices, dtype=np.float64), np.ascontiguousarray(t, dtype=np.int64)
-
-
-def _trsf_matrix(trsf: Any) -> np.ndarray:
-    m = np.eye(4)
-    for i in range(3):
-        for j in range(4):
-            m[i, j] = trsf.Value(i + 1, j + 1)
-    return m
 
 
 def transform_points(matrix: np.ndarray, points: np.ndarray) -> np.ndarray:

@@ -38,7 +38,7 @@ from typing import Any, Iterator, Literal
 import numpy as np
 
 from ..errors import EvocadError, ExportError, ParameterError
-from ..model import Assembly
+from ..model import Assembly, trsf_matrix
 from ._atomic import atomic_output, check_destination
 from .step_canon import canonical_step
 from ._common import UniqueNames, collect, materials_of, resolve, solid_key
@@ -407,16 +407,6 @@ def _read_document(p: Path) -> Any:
     return doc
 
 
-def _location_matrix(loc: Any) -> np.ndarray:
-    """The 4x4 homogeneous matrix (mm) of an OCCT ``TopLoc_Location``."""
-    t = loc.Transformation()
-    m = np.eye(4)
-    for i in range(3):
-        for j in range(4):
-            m[i, j] = t.Value(i + 1, j + 1)
-    return m
-
-
 def _solid_records(label: Any, loc: Any, names: tuple[str, ...], inst: Any) -> list[dict[str, Any]]:
     """One :func:`read_step` record per solid of the simple shape at ``label``, placed at ``loc``;
     ``inst`` is the component label that refers to it (None for a free shape)."""
@@ -447,7 +437,7 @@ def _solid_records(label: Any, loc: Any, names: tuple[str, ...], inst: Any) -> l
             "color": color,
             "volume": float(props.Mass()),
             "path": names,
-            "matrix": _location_matrix(solid.Location()),
+            "matrix": trsf_matrix(solid.Location().Transformation()),
         })
     return out
 
