@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from . import errors as _errors
 from .errors import (
     CalibrationRangeError,
     DesignError,
@@ -68,40 +69,10 @@ __all__ = [
     "Instance",
     "Assembly",
     "as_assembly",
-    "export_step",
-    "export_3mf",
-    "export_stl_per_material",
-    "export_gltf",
-    "write_report_html",
-    "show",
-    "hexagon_coupon",
-    "fold_strip_coupon",
-    "load_design",
-    "Design",
-    "solve_layout",
-    "Layout",
-    "build_assembly",
-    "build_design",
-    "simulate",
-    "Trajectory",
-    "render_final",
-    "render_gif",
-    "animate_in_viewer",
-    "tolerance",
-    "fold_sensitivity",
-    "EvocadError",
-    "ProfileError",
-    "ParameterError",
-    "ResolutionError",
-    "CalibrationRangeError",
-    "StretchLimitError",
-    "RingCannotOpenError",
-    "GeometryError",
-    "ExportError",
-    "DesignError",
-    "InfeasibleDesignError",
-    "__version__",
 ]
+__all__ += list(_LAZY)
+__all__ += _errors.__all__  # every error class, listed once in evocad.errors
+__all__ += ["__version__"]
 
 
 def __getattr__(name: str) -> Any:  # lazy: exporters and the viewer pull in lib3mf / ocp-vscode
