@@ -137,7 +137,7 @@ def animate_in_viewer(traj: Any, port: int | None = None, timeout: float = 15.0,
     the port (argument, ``$OCP_PORT``, else 3939), it did not answer within ``timeout`` seconds, or it
     refused the model.
     """
-    from ..viewer import _run_bounded, confirm_shown, fresh_label, shown_roots, viewer_ready, viewer_status
+    from ..viewer import confirm_shown, fresh_label, send_bounded, shown_roots, viewer_ready, viewer_status
 
     p, say = viewer_ready(port, "animated", quiet)
     if p is None:
@@ -177,13 +177,9 @@ def animate_in_viewer(traj: Any, port: int | None = None, timeout: float = 15.0,
             ocp_vscode.set_port(p)
             anim.animate(speed)
 
-    finished, exc = _run_bounded(send, timeout)
-    if not finished:
-        say(f"the program on port {p} did not answer within {timeout:g} s; is it an OCP CAD Viewer?")
-        return False
-    if exc is not None:
-        first = str(exc).splitlines()[0] if str(exc) else ""
-        say(f"the viewer on port {p} refused the animation: {type(exc).__name__}: {first}")
+    if not send_bounded(send, timeout, say,
+                        silent=f"the program on port {p} did not answer within {timeout:g} s; is it an OCP CAD Viewer?",
+                        refused=f"the viewer on port {p} refused the animation"):
         return False
     if not confirm_shown(p, tree.label, timeout):
         say(f"the viewer on port {p} did not confirm it shows the model within {timeout:g} s "

@@ -13,10 +13,10 @@ for a missing or silent viewer.
 
 from __future__ import annotations
 
-from .core import DEFAULT_PORT, run_bounded, viewer_listening, viewer_port, viewer_ready, viewer_status
+from .core import DEFAULT_PORT, run_bounded, send_bounded, viewer_listening, viewer_port, viewer_ready, viewer_status
 from .display import confirm_shown, fresh_label, show, shown_roots
 
-#: Old private name, kept for the renderer's animation code.
+#: Old private name, kept for callers of the earlier API.
 _run_bounded = run_bounded
 
-__all__ = ["show", "confirm_shown", "fresh_label", "shown_roots", "viewer_port", "viewer_listening", "viewer_ready", "viewer_status", "run_bounded", "DEFAULT_PORT"]
+__all__ = ["show", "confirm_shown", "fresh_label", "shown_roots", "viewer_port", "viewer_listening", "viewer_ready", "viewer_status", "run_bounded", "send_bounded", "DEFAULT_PORT"]

@@ -8,7 +8,8 @@ import sys
 import threading
 from typing import Any, Callable
 
-__all__ = ["DEFAULT_PORT", "viewer_port", "viewer_listening", "viewer_ready", "run_bounded", "viewer_status"]
+__all__ = ["DEFAULT_PORT", "viewer_port", "viewer_listening", "viewer_ready", "run_bounded", "send_bounded",
+           "viewer_status"]
 
 DEFAULT_PORT = 3939
 
@@ -66,6 +67,22 @@ def run_bounded(fn: Callable[[], Any], timeout: float) -> tuple[bool, BaseExcept
     if t.is_alive():
         return False, None
     return True, box.get("exc")
+
+
+def send_bounded(send: Callable[[], Any], timeout: float, say: "Callable[[str], None]", *, silent: str,
+                 refused: str) -> bool:
+    """Run ``send`` (an exchange with the viewer) for at most ``timeout`` seconds; True if it finished
+    without raising.  Otherwise says one line: ``silent`` when it did not finish in time, ``refused``
+    followed by the exception's type and first line when it raised."""
+    finished, exc = run_bounded(send, timeout)
+    if not finished:
+        say(silent)
+        return False
+    if exc is not None:
+        first = str(exc).splitlines()[0] if str(exc) else ""
+        say(f"{refused}: {type(exc).__name__}: {first}")
+        return False
+    return True
 
 
 def viewer_status(port: int, timeout: float = 5.0) -> "dict[str, Any] | None":

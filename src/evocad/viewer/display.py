@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 from typing import Any
 
-from .core import run_bounded, viewer_ready, viewer_status
+from .core import send_bounded, viewer_ready, viewer_status
 
 __all__ = ["show", "confirm_shown", "shown_roots", "fresh_label"]
 
@@ -78,13 +78,8 @@ def show(obj: Any, port: int | None = None, timeout: float = 15.0, name: str | N
 
         ocp_vscode.show(tree, port=p, progress="", **viewer_kwargs)
 
-    finished, exc = run_bounded(send, timeout)
-    if not finished:
-        say(f"the viewer on port {p} did not take the model within {timeout:g} s")
-        return False
-    if exc is not None:
-        first = str(exc).splitlines()[0] if str(exc) else ""
-        say(f"the viewer on port {p} refused the model: {type(exc).__name__}: {first}")
+    if not send_bounded(send, timeout, say, silent=f"the viewer on port {p} did not take the model within {timeout:g} s",
+                        refused=f"the viewer on port {p} refused the model"):
         return False
     if confirm_shown(p, label, timeout):
         return True
