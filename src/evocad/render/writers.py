@@ -5,8 +5,9 @@ from __future__ import annotations
 
 import math
 import os
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Iterator, Sequence
 
 import numpy as np
 
@@ -17,6 +18,34 @@ from .frames import _GIF_FRAMES, final_metrics, sample_frames
 from .scene import _pyvista, _Scene
 
 __all__ = ["render_final", "render_gif"]
+
+
+@contextmanager
+def _drawing(path: "str | os.PathLike[str]", scene: _Scene, size: tuple[int, int], hi: float, *, anti_alias: bool,
+             titles: Sequence[str]) -> Iterator[_Drawing]:
+    """An off-screen drawing of ``scene`` (colour scale 0..``hi`` mm, room for the longest of ``titles``),
+    closed afterwards; a failure inside (other than an EvocadError) becomes an ExportError naming ``path``."""
+    drawing = None
+    try:
+        drawing = _Drawing(scene, size, (0.0, hi), anti_alias=anti_alias,
+                           title_lines=max(t.count("\n") + 1 for t in titles),
+                           title_chars=max(len(x) for t in titles for x in t.splitlines()))
+        yield drawing
+    except EvocadError:
+        raise
+    except Exception as exc:
+        raise ExportError(f"cannot render {path}: {type(exc).__name__}: {exc}") from exc
+    finally:
+        if drawing is not None:
+            drawing.close()
+
+
+def _write_image(path: "str | os.PathLike[str]", image: np.ndarray, **options: Any) -> Path:
+    """Write ``image`` atomically with imageio (``options`` go to ``imwrite``); returns the path."""
+    _, iio = _pyvista()
+    with atomic_output(path) as tmp:
+        iio.imwrite(tmp, image, **options)
+    return Path(path)
 
 
 def render_final(traj: Any, path: "str | os.PathLike[str]", *, design: Any = None,
@@ -44,24 +73,11 @@ def render_final(traj: Any, path: "str | os.PathLike[str]", *, design: Any = Non
     title = (f"{scene.name}: final state after {t_min:.1f} min in water ({100 * frac:.0f} % activated)\n"
              f"RMS {m['rms_mm']:.2f} mm ({m['rms_pct_diag']:.2f} % of bbox diagonal),  "
              f"max {m['max_mm']:.2f} mm ({m['max_pct_diag']:.2f} %)")
-    drawing = None
-    try:
-        drawing = _Drawing(scene, size, (0.0, hi), anti_alias=True, title_lines=title.count("\n") + 1,
-                           title_chars=max(len(x) for x in title.splitlines()))
+    with _drawing(path, scene, size, hi, anti_alias=True, titles=[title]) as drawing:
         drawing.update(last, title)
         drawing.frame_camera(scene.structure_points([last]))
         img = drawing.image()
-    except EvocadError:
-        raise
-    except Exception as exc:
-        raise ExportError(f"cannot render {path}: {type(exc).__name__}: {exc}") from exc
-    finally:
-        if drawing is not None:
-            drawing.close()
-    _, iio = _pyvista()
-    with atomic_output(path) as tmp:
-        iio.imwrite(tmp, img, extension=".png")
-    return Path(path)
+    return _write_image(path, img, extension=".png")
 
 
 def render_gif(traj: Any, path: "str | os.PathLike[str]", *, frames: "int | Sequence[int] | None" = None,
@@ -87,30 +103,17 @@ def render_gif(traj: Any, path: "str | os.PathLike[str]", *, frames: "int | Sequ
     times = np.asarray(traj.times, float)
     fracs = np.asarray(traj.fractions, float)
     images: list[np.ndarray] = []
-    drawing = None
-    try:
-        titles = [f"{scene.name}   t = {times[f]:.1f} min   activation {100 * fracs[f]:.0f} %" for f in idx]
-        drawing = _Drawing(scene, size, (0.0, hi), anti_alias=False, title_lines=1,
-                           title_chars=max(len(x) for x in titles))
+    titles = [f"{scene.name}   t = {times[f]:.1f} min   activation {100 * fracs[f]:.0f} %" for f in idx]
+    with _drawing(path, scene, size, hi, anti_alias=False, titles=titles) as drawing:
         drawing.frame_camera(scene.structure_points(idx))
         for f, title in zip(idx, titles):
             drawing.update(f, title)
             images.append(drawing.image())
-    except EvocadError:
-        raise
-    except Exception as exc:
-        raise ExportError(f"cannot render {path}: {type(exc).__name__}: {exc}") from exc
-    finally:
-        if drawing is not None:
-            drawing.close()
-    _, iio = _pyvista()
     step = int(round(1000.0 / fps))
     durations = [step] * len(images)
     durations[-1] = max(step, int(round(1000.0 * max(float(hold), 0.0))))
     indexed, palette = _palettize(images)
-    with atomic_output(path) as tmp:
-        iio.imwrite(tmp, indexed, extension=".gif", mode="P", palette=palette, duration=durations, loop=0)
-    return Path(path)
+    return _write_image(path, indexed, extension=".gif", mode="P", palette=palette, duration=durations, loop=0)
 
 
 def _palettize(images: Sequence[np.ndarray]) -> tuple[np.ndarray, bytes]:
