@@ -120,6 +120,14 @@ class Coupon:
         return rows
 
 
+def _between_bars(primitives: Sequence[Any], bar_length: float, profile: Profile) -> list:
+    """``bar, primitive, bar, primitive, ..., bar``: each primitive between bars of ``bar_length`` mm."""
+    elems: list = [Bar(bar_length, profile=profile)]
+    for prim in primitives:
+        elems += [prim, Bar(bar_length, profile=profile)]
+    return elems
+
+
 def hexagon_coupon(
     profile: "Profile | str | None" = None,
     side: float = 20.0,
@@ -208,14 +216,13 @@ def fold_strip_coupon(
             raise ParameterError(f"distances_mm[{i}]", d, f"must be at least one voxel ({p.resolution:.4g} mm)")
         if all(abs(g - e) > 1e-9 or abs(dias[i] - f) > 1e-9 for e, f in pairs):
             pairs.append((g, dias[i]))
-    elems: list = [Bar(bl, profile=p)]
-    k = 0
+    joints: list = []
     for d, dia in pairs:
         for _ in range(reps):
-            elems.append(FoldJoint(d, dia, plane_rotation=90.0, direction=1 if k % 2 == 0 else -1,
-                                   bar_length=0.0, column=column, profile=p))  # type: ignore[arg-type]
-            elems.append(Bar(bl, profile=p))
-            k += 1
+            joints.append(FoldJoint(d, dia, plane_rotation=90.0, direction=1 if len(joints) % 2 == 0 else -1,
+                                    bar_length=0.0, column=column, profile=p))  # type: ignore[arg-type]
+    k = len(joints)
+    elems = _between_bars(joints, bl, p)
     ds = [d for d, _ in pairs]
     return Coupon(
         name,
@@ -240,10 +247,7 @@ def linear_coupon(layers: int, profile: "Profile | str | None" = None, samples: 
     bl = positive("bar_length", bar_length)
     t = LinearStretch.min_rigid_thickness(n, p) if rigid_thickness is None else rigid_thickness
     prim = LinearStretch(n, t, profile=p)
-    elems: list = [Bar(bl, profile=p)]
-    for _ in range(m):
-        elems += [prim, Bar(bl, profile=p)]
-    return Coupon("linear_coupon", Chain(elems, name="linear"),
+    return Coupon("linear_coupon", Chain(_between_bars([prim] * m, bl, p), name="linear"),
                   f"linear calibration coupon: {m} stacks of {n} layers ({prim.printed_length:.3f} -> "
                   f"{prim.activated_length:.3f} mm predicted)", p,
                   {"layers": n, "samples": m, "bar_length_mm": bl}, kind="linear")
@@ -257,10 +261,7 @@ def ring_coupon(radius: float, profile: "Profile | str | None" = None, samples: 
     m = integer("samples", samples, 1, 20)
     bl = positive("bar_length", bar_length)
     prim = RingStretch(radius, profile=p)
-    elems: list = [Bar(bl, profile=p)]
-    for _ in range(m):
-        elems += [prim, Bar(bl, profile=p)]
-    return Coupon("ring_coupon", Chain(elems, name="ring"),
+    return Coupon("ring_coupon", Chain(_between_bars([prim] * m, bl, p), name="ring"),
                   f"ring coupon: {m} rings of radius {prim.radius:.4f} mm ({prim.printed_length:.3f} -> "
                   f"{prim.activated_length:.3f} mm predicted)", p,
                   {"radius_mm": prim.radius, "samples": m, "bar_length_mm": bl}, kind="ring")
