@@ -19,7 +19,7 @@ from __future__ import annotations
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Callable, Sequence
 from xml.etree import ElementTree as ET
 from xml.sax.saxutils import quoteattr
 
@@ -86,24 +86,28 @@ def read_volumes(path: "str | Path") -> dict[str, list[dict[str, object]]]:
     Each entry: ``{"object": id, "name", "extruder": int, "first", "last"}`` (triangle range, inclusive).
     A file without that metadata gives an empty list for it.
     """
-    res: dict[str, list[dict[str, object]]] = {"prusa": [], "bambu": []}
     with zipfile.ZipFile(path) as z:
         names = set(z.namelist())
-        if PRUSA_CONFIG in names:
-            root = ET.fromstring(z.read(PRUSA_CONFIG))
-            for obj in root.iter("object"):
-                for vol in obj.iter("volume"):
-                    md = {m.get("key"): m.get("value") for m in vol.iter("metadata")}
-                    res["prusa"].append({"object": int(obj.get("id")), "name": md.get("name"),
-                                         "extruder": int(md.get("extruder", 0)), "first": int(vol.get("firstid")),
-                                         "last": int(vol.get("lastid"))})
-        if BAMBU_CONFIG in names:
-            root = ET.fromstring(z.read(BAMBU_CONFIG))
-            for obj in root.iter("object"):
-                for part in obj.iter("part"):
-                    md = {m.get("key"): m.get("value") for m in part.iter("metadata")}
-                    res["bambu"].append({"object": int(obj.get("id")), "name": md.get("name"),
-                                         "extruder": int(md.get("extruder", 0)),
-                                         "first": int(md.get("source_first_triangle", -1)),
-                                         "last": int(md.get("source_last_triangle", -1))})
-    return res
+        prusa: list[dict[str, object]] = []
+        bambu: list[dict[str, object]] = []
+        if PRUSA_CONFIG in names:  # PrusaSlicer: the triangle range is on the volume element
+            prusa = _config_volumes(z, PRUSA_CONFIG, "volume", lambda vol, md: (vol.get("firstid"), vol.get("lastid")))
+        if BAMBU_CONFIG in names:  # Bambu Studio: it is in the part's metadata
+            bambu = _config_volumes(z, BAMBU_CONFIG, "part", lambda vol, md: (
+                md.get("source_first_triangle", -1), md.get("source_last_triangle", -1)))
+    return {"prusa": prusa, "bambu": bambu}
+
+
+def _config_volumes(z: zipfile.ZipFile, member: str, tag: str,
+                    triangle_range: "Callable[[ET.Element, dict], tuple[Any, Any]]") -> list[dict[str, object]]:
+    """The volumes (elements ``tag`` inside each ``object``) of the slicer config ``member``;
+    ``triangle_range(element, metadata)`` gives the first and last triangle index of each."""
+    out: list[dict[str, object]] = []
+    root = ET.fromstring(z.read(member))
+    for obj in root.iter("object"):
+        for vol in obj.iter(tag):
+            md = {m.get("key"): m.get("value") for m in vol.iter("metadata")}
+            first, last = triangle_range(vol, md)
+            out.append({"object": int(obj.get("id")), "name": md.get("name"),
+                        "extruder": int(md.get("extruder", 0)), "first": int(first), "last": int(last)})
+    return out
