@@ -49,43 +49,32 @@ def pose4(r: np.ndarray, t: np.ndarray) -> np.ndarray:
     return homogeneous(np.asarray(r, float), np.asarray(t, float))
 
 
+def _about_axis(k: int, a: np.ndarray) -> np.ndarray:
+    """Rotation matrices about the +``k`` coordinate axis (0 = X, 1 = Y, 2 = Z) by ``a`` radians."""
+    c, s = np.cos(a), np.sin(a)
+    i, j = (k + 1) % 3, (k + 2) % 3  # the rotation turns +i toward +j
+    out = np.zeros(a.shape + (3, 3))
+    out[..., k, k] = 1
+    out[..., i, i] = c
+    out[..., i, j] = -s
+    out[..., j, i] = s
+    out[..., j, j] = c
+    return out
+
+
 def rx(deg: "float | np.ndarray") -> np.ndarray:
     """Rotation matrices about +X by ``deg``."""
-    a = np.radians(np.asarray(deg, float))
-    c, s = np.cos(a), np.sin(a)
-    out = np.zeros(a.shape + (3, 3))
-    out[..., 0, 0] = 1
-    out[..., 1, 1] = c
-    out[..., 1, 2] = -s
-    out[..., 2, 1] = s
-    out[..., 2, 2] = c
-    return out
+    return _about_axis(0, np.radians(np.asarray(deg, float)))
 
 
 def rz(deg: "float | np.ndarray") -> np.ndarray:
     """Rotation matrices about +Z by ``deg``."""
-    a = np.radians(np.asarray(deg, float))
-    c, s = np.cos(a), np.sin(a)
-    out = np.zeros(a.shape + (3, 3))
-    out[..., 2, 2] = 1
-    out[..., 0, 0] = c
-    out[..., 0, 1] = -s
-    out[..., 1, 0] = s
-    out[..., 1, 1] = c
-    return out
+    return _about_axis(2, np.radians(np.asarray(deg, float)))
 
 
 def ry_neg(theta_rad: "float | np.ndarray") -> np.ndarray:
     """Rotation matrices about -Y by ``theta_rad``: +X turns toward +Z (the arc hinge's bend)."""
-    th = np.asarray(theta_rad, float)
-    c, s = np.cos(th), np.sin(th)
-    out = np.zeros(th.shape + (3, 3))
-    out[..., 0, 0] = c
-    out[..., 0, 2] = -s
-    out[..., 1, 1] = 1
-    out[..., 2, 0] = s
-    out[..., 2, 2] = c
-    return out
+    return _about_axis(1, -np.asarray(theta_rad, float))
 
 
 def rot_axis(axis: np.ndarray, angle_rad: "float | np.ndarray") -> np.ndarray:
