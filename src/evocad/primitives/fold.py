@@ -280,12 +280,12 @@ class FoldJoint(Primitive):
     @property
     def contact_radius(self) -> float:
         """Bending line to stopper rim on the contact side (mm): ``D/2 - delta``."""
-        return self.stopper_diameter / 2 - self.offset
+        return self.kinematics.contact_radius
 
     @property
     def stop_fold(self) -> float:
         """Fold (turning) angle at the stop, degrees away from straight: ``K g / c``."""
-        return math.degrees(self.gaps * self.gap / self.contact_radius)
+        return self.kinematics.stop_fold
 
     @property
     def stop_angle(self) -> float:
