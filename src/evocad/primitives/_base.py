@@ -6,12 +6,15 @@ import math
 import threading
 from typing import Any, Callable, Hashable
 
+import numpy as np
+
 from ..errors import ParameterError, ResolutionError
 from .._notebook import NotebookDisplay
 from ..model import IDENTITY, Body, Part
+from ..physics import stretch_transform
 from ..profile import Profile, load_profile
 
-__all__ = ["Primitive", "positive", "printable", "integer", "resolve_profile", "cached_part", "clear_cache"]
+__all__ = ["Primitive", "StretchPrimitive", "positive", "printable", "integer", "resolve_profile", "cached_part", "clear_cache"]
 
 _CACHE: dict[Hashable, Part] = {}
 _LOCK = threading.Lock()
@@ -145,3 +148,15 @@ class Primitive(NotebookDisplay):
 
     def describe(self) -> dict[str, Any]:  # pragma: no cover - overridden
         return {"kind": self.kind}
+
+
+class StretchPrimitive(Primitive):
+    """Base of the stretching primitives (linear disk stack, bilayer ring): they lengthen along +X from
+    ``printed_length`` by ``extension`` (mm), which subclasses define."""
+
+    printed_length: float
+    extension: float
+
+    def transform(self, fraction: float = 0.0) -> np.ndarray:
+        """Start face -> end face at activation ``fraction`` (4x4, mm; :mod:`evocad.physics`)."""
+        return stretch_transform(self.printed_length, self.extension, fraction)

@@ -11,21 +11,18 @@ from __future__ import annotations
 
 from typing import Any
 
-import numpy as np
-
 from ..errors import ParameterError, StretchLimitError
-from ..physics import stretch_transform
 from ..geometry import check_solid, x_cylinder
 from ..model import Body
 from ..profile import Profile
-from ._base import Primitive, integer, positive, printable, resolve_profile
+from ._base import StretchPrimitive, integer, positive, printable, resolve_profile
 from .params import LinearParams
 from build123d import Location
 
 __all__ = ["LinearStretch"]
 
 
-class LinearStretch(Primitive):
+class LinearStretch(StretchPrimitive):
     """A linear disk stack.  Prefer :meth:`for_extension` to choosing the parameters by hand."""
 
     kind = "linear"
@@ -160,10 +157,6 @@ class LinearStretch(Primitive):
     @classmethod
     def from_params(cls, params: LinearParams, profile: "Profile | str | None" = None) -> "LinearStretch":
         return cls(params.layers, params.rigid_thickness_mm, params.diameter_mm, profile)
-
-    def transform(self, fraction: float = 0.0) -> np.ndarray:
-        """Start face -> end face at activation ``fraction`` (4x4, mm; :mod:`evocad.physics`)."""
-        return stretch_transform(self.printed_length, self.extension, fraction)
 
     def describe(self) -> dict[str, Any]:
         return {

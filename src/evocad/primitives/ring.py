@@ -27,10 +27,9 @@ import numpy as np
 from ..errors import ParameterError, RingCannotOpenError
 from ..geometry import check_solid, cut, x_box, z_cylinder
 from ..model import Body
-from ..physics import stretch_transform
 from ..physics.swelling import swelling, timoshenko_curvature
 from ..profile import Profile
-from ._base import Primitive, positive, printable, resolve_profile
+from ._base import StretchPrimitive, positive, printable, resolve_profile
 from .params import RingParams
 
 __all__ = ["RingStretch"]
@@ -55,7 +54,7 @@ NECK_LENGTH_VOXELS = 12  # ~1.0 mm: neck length between tab and half ring
 NECK_WIDTH_VOXELS = 3  # ~0.25 mm: neck width (in the ring plane)
 
 
-class RingStretch(Primitive):
+class RingStretch(StretchPrimitive):
     """A bilayer ring of centre-line radius ``radius`` (mm).  Prefer :meth:`for_extension`."""
 
     kind = "ring"
@@ -251,10 +250,6 @@ class RingStretch(Primitive):
     @classmethod
     def from_params(cls, params: RingParams, profile: "Profile | str | None" = None) -> "RingStretch":
         return cls(params.radius_mm, params.t_expanding_mm, params.t_rigid_mm, params.height_mm, profile)
-
-    def transform(self, fraction: float = 0.0) -> np.ndarray:
-        """Start face -> end face at activation ``fraction`` (4x4, mm; :mod:`evocad.physics`)."""
-        return stretch_transform(self.printed_length, self.extension, fraction)
 
     def describe(self) -> dict[str, Any]:
         return {
