@@ -326,8 +326,19 @@ def _preflight(args: argparse.Namespace) -> None:
         check_name(args.name, "--name")
 
 
+#: the signal that interrupted this run, if any: a signal that lands inside a C extension's import turns
+#: into an ImportError ("initialization failed"), which must still be reported as the interruption it is
+_SIGNALLED: list[int] = []
+
+
 def _on_sigterm(signum: int, _frame: Any) -> None:
+    _SIGNALLED.append(signum)
     raise SystemExit(128 + signum)  # unwinds like an error: staging removed, nothing half-written
+
+
+def _on_sigint(signum: int, _frame: Any) -> None:
+    _SIGNALLED.append(signum)
+    raise KeyboardInterrupt
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -335,12 +346,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     import signal
 
     forget_commits()
+    _SIGNALLED.clear()
     previous = signal.signal(signal.SIGTERM, _on_sigterm) if hasattr(signal, "SIGTERM") else None
+    previous_int = signal.signal(signal.SIGINT, _on_sigint) if signal.getsignal(signal.SIGINT) is signal.default_int_handler else None
     try:
         return _run(argv)
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+        if previous_int is not None:
+            signal.signal(signal.SIGINT, previous_int)
 
 
 def _run(argv: Sequence[str] | None) -> int:
@@ -382,6 +397,10 @@ def _run(argv: Sequence[str] | None) -> int:
             pass
         return 0
     except Exception as exc:  # a bug: say so in one line, full traceback with EVOCAD_DEBUG=1
+        if _SIGNALLED:  # e.g. an ImportError from a C extension whose initialization the signal cut short
+            done = "after writing the outputs" if last_commit() else "nothing written"
+            print(f"evocad: {'interrupted' if _SIGNALLED[0] == 2 else 'terminated'}; {done}", file=sys.stderr)
+            return 128 + _SIGNALLED[0]
         if os.environ.get("EVOCAD_DEBUG"):
             raise
         text = " ".join(str(exc).split())[:300]
