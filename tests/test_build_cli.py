@@ -26,6 +26,9 @@ def test_build_writes_all_outputs(tmp_path, capsys):
     assert rep["method"] == "length"
     assert {"rms_pct_diag", "max_pct_diag"} <= set(rep["predicted"])
     assert set(rep["primitives"]) >= {"fold", "linear", "ring", "bar", "node"}
+    # one voxel of stopper gap moves each printed fold joint's stop by this much (issue 9's sensitivity)
+    sens = rep["fold_sensitivity"]
+    assert len(sens["joints"]) == rep["primitives"]["fold"] and 0 < sens["median"] <= sens["max"] < 10
     lay = json.loads((out / "sine.layout.json").read_text())
     assert lay["format"] == "evocad-layout"
     solids = read_step(out / "sine.step")

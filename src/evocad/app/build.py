@@ -46,6 +46,7 @@ def report(layout: Any, assembly: Any = None, files: dict[str, int] | None = Non
     }
     if layout.kind == "grid":
         r["twist_max_deg"] = layout.meta.get("twist_max_deg")
+    r["fold_sensitivity"] = _sensitivity(layout)
     if assembly is not None:
         r["assembly"] = assembly.count()
     if files is not None:
@@ -53,6 +54,18 @@ def report(layout: Any, assembly: Any = None, files: dict[str, int] | None = Non
     if timing is not None:
         r["timing_s"] = timing
     return r
+
+
+def _sensitivity(layout: Any) -> dict[str, Any]:
+    """How much one voxel of print error in a stopper gap moves each fold joint's stop (deg/voxel)."""
+    import numpy as np
+
+    from .tolerance import fold_sensitivity
+
+    per = fold_sensitivity(layout)
+    vals = np.array(list(per.values()), float)
+    return {"unit": "deg per XY voxel of stopper gap", "median": float(np.median(vals)) if vals.size else 0.0,
+            "max": float(vals.max()) if vals.size else 0.0, "joints": per}
 
 
 def format_summary(rep: dict[str, Any]) -> str:
