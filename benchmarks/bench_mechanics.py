@@ -17,7 +17,7 @@ import numpy as np
 
 from evocad.design import load_design
 from evocad import solve_layout
-from evocad.mechanics import equilibrium, simulate_mechanics
+from evocad.simulation.mechanics import equilibrium, simulate_mechanics
 
 CELL = 15.0
 SURFACE = "0.14*W*exp(-(u*u+v*v)*7) - 0.04*W*exp(-((u-0.3)**2+(v+0.28)**2)*30)"

@@ -1,4 +1,4 @@
-"""The mechanics model against closed forms, limits and the paper's calibration (evocad.mechanics)."""
+"""The mechanics model against closed forms, limits and the paper's calibration (evocad.simulation.mechanics)."""
 
 from __future__ import annotations
 
@@ -12,9 +12,9 @@ import pytest
 from evocad.design import load_design
 from evocad import solve_layout
 from evocad.layout.model import Joint, Layout, LayoutBody
-from evocad.mechanics import equilibrium, simulate_mechanics
-from evocad.mechanics.model import MechanicsModel, ring_element
-from evocad.mechanics.solver import _Assembler, evaluate, solve
+from evocad.simulation.mechanics import equilibrium, simulate_mechanics
+from evocad.simulation.mechanics.model import MechanicsModel, ring_element
+from evocad.simulation.mechanics.solver import _Assembler, evaluate, solve
 from evocad.physics.elements import LayeredStrip, stack_compliance, torsion_constant_exact, torsion_constant_thin
 from evocad.physics.swelling import swelling, timoshenko_curvature
 from evocad.primitives import LinearStretch, RingStretch
@@ -72,13 +72,13 @@ def test_fold_element_energy_under_twist_is_st_venant(layouts):
     w, tr, te = m.strip
     sec = m._fold_section(1.0)
     axis_frame = (P[m.ia_f[k]] @ m.Aa_f[k])  # the anchor frame; its x is the strip axis at the straight end
-    from evocad.mechanics.model import fold_family
+    from evocad.simulation.mechanics.model import fold_family
 
     X, M = fold_family(m.gap[k:k + 1], m.dia[k:k + 1], m.off[k:k + 1], m.thick, m.gaps, m.psi[k:k + 1], np.minimum(st.q_nat, m.q_stop)[k:k + 1])
     mid = axis_frame @ M[0]
     ax, c = mid[:3, 0], mid[:3, 3]
     phi = 1e-3
-    from evocad.mechanics.solver import expmap
+    from evocad.simulation.mechanics.solver import expmap
 
     rot = expmap(ax * phi)
     moved = [i for i in range(m.n) if i not in {m.root} and _downstream(L, m, k, i)]
@@ -252,7 +252,7 @@ def test_gradient_matches_finite_differences(layouts):
     st = m.state(0.95)
     rng = np.random.default_rng(1)
     P = m.tree_poses(0.95)
-    from evocad.mechanics.solver import _apply
+    from evocad.simulation.mechanics.solver import _apply
 
     asm = _Assembler(m)
     R, t = _apply(P[:, :3, :3], P[:, :3, 3], rng.normal(0, 1e-3, asm.nf), asm.fi, m.n, 1.0)
