@@ -12,7 +12,7 @@ import numpy as np
 from ...errors import ParameterError
 from ...metrics import rigid_register, shape_error
 from .model import MechanicsModel
-from .solver import SolveResult, _Assembler, evaluate, solve
+from .solver import SolveResult, _Assembler, evaluate, expmap, rotvec, solve
 
 __all__ = ["Equilibrium", "equilibrium", "simulate_mechanics", "Path"]
 
@@ -64,7 +64,7 @@ class Path:
         self.R = np.array([b.flat[:3, :3] for b in layout.bodies])
         self.t = np.array([b.flat[:3, 3] for b in layout.bodies])
         self.f = 0.0
-        self.prev: tuple[float, np.ndarray] | None = None
+        self.prev: tuple[float, np.ndarray, np.ndarray] | None = None  # the state before the current one
 
     def _poses(self, R: np.ndarray, t: np.ndarray) -> np.ndarray:
         P = np.broadcast_to(np.eye(4), (len(t), 4, 4)).copy()
@@ -81,12 +81,23 @@ class Path:
         root = cur[m.root]
         k0, k1 = m.tree_poses(self.f, root), m.tree_poses(f, root)
         cands = [cur, cur @ np.linalg.inv(k0) @ k1, k1]
+        if self.prev is not None and self.f > self.prev[0]:
+            cands.append(self._predict(f))
         rho = self.options.get("rho_factor", 1e4) * st.k_hinge
         best = min(cands, key=lambda P: _finite(evaluate(m, st, P[:, :3, :3], P[:, :3, 3], self.lam, rho).phi))
         R, t, lam, info = solve(m, st, best[:, :3, :3].copy(), best[:, :3, 3].copy(), self.lam, assembler=self.asm,
                                 **{**self.options, **overrides})
+        self.prev = (self.f, self.R, self.t)
         self.R, self.t, self.lam, self.f = R, t, lam, f
         return self._result(f, st, info)
+
+    def _predict(self, f: float) -> np.ndarray:
+        """Poses at ``f`` extrapolated from the last two solved states (each body's world-frame increment
+        from the previous state to the current one, scaled linearly in the activation fraction)."""
+        f0, R0, t0 = self.prev
+        s = (f - self.f) / (self.f - f0)
+        w = rotvec(self.R @ np.swapaxes(R0, 1, 2))
+        return self._poses(expmap(s * w) @ self.R, self.t + s * (self.t - t0))
 
     def _result(self, f: float, st: Any, info: SolveResult) -> Equilibrium:
         m = self.model
