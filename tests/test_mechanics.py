@@ -310,3 +310,28 @@ def test_bad_arguments():
         equilibrium(L, 1.0, stiffness_scale={"bars": 2.0})
     with pytest.raises(ParameterError, match="frames"):
         simulate_mechanics(L, frames=1)
+
+
+def test_path_predictor_extrapolates_a_steady_rigid_motion(layouts):
+    """The warm start along the activation path continues each body's last increment: for states that
+    turn and shift every body at a steady rate per unit of activation it lands on the next state exactly, and it
+    is one of the candidates the path solves from (the solve still converges to the same equilibrium)."""
+    from evocad.simulation.mechanics.equilibrium import Path as MechPath
+    from evocad.simulation.mechanics.solver import expmap
+
+    L = layouts("hexagon")
+    path = MechPath(L)
+    R0, t0 = path.R.copy(), path.t.copy()
+    w, v = np.array([0.01, -0.02, 0.015]), np.array([0.3, -0.1, 0.2])  # rad and mm per 0.1 of activation
+    step = lambda k: (expmap(k * w) @ R0, t0 + k * v)
+    R1, t1 = step(1.0)
+    path.prev, path.R, path.t, path.f = (0.2, R0, t0), R1, t1, 0.3
+    P = path._predict(0.45)  # 1.5 steps further
+    R2, t2 = step(2.5)
+    assert np.allclose(P[:, :3, :3], R2, atol=1e-12) and np.allclose(P[:, :3, 3], t2, atol=1e-12)
+    # along a real path the predicted start gives the same equilibrium as a single solve
+    fresh = equilibrium(L, 1.0)
+    p2 = MechPath(L)
+    for f in (0.5, 0.8, 1.0):
+        eq = p2.solve(f)
+    assert eq.converged and np.abs(eq.poses[:, :3, 3] - fresh.poses[:, :3, 3]).max() < 1e-4
