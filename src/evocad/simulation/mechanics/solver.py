@@ -310,8 +310,7 @@ def solve(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarray,
                 step = 1.0
                 for _ls in range(40):
                     Rn, tn = _apply(R, t, dx, asm.fi, model.n, step)
-                    # a full step is usually accepted near the solution: its derivatives are then reused
-                    trial = evaluate(model, st, Rn, tn, lam, rho, derivatives=step == 1.0)
+                    trial = evaluate(model, st, Rn, tn, lam, rho)
                     if np.isfinite(trial.phi) and trial.phi <= ev.phi + 1e-4 * step * slope:
                         accepted = True
                         break
@@ -323,7 +322,7 @@ def solve(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarray,
             if not accepted:
                 break
             R, t = Rn, tn
-            ev = trial if trial.grad_blocks is not None else evaluate(model, st, R, t, lam, rho, derivatives=True)
+            ev = evaluate(model, st, R, t, lam, rho, derivatives=True)
             history[-1].append(ev.phi)
             mu_damp = max(mu_damp / 10, 1e-12) if step == 1.0 else mu_damp
         g = asm.gradient(ev.grad_blocks)
