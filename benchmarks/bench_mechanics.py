@@ -22,15 +22,7 @@ from evocad.design import load_design
 from evocad.metrics import shape_error
 from evocad.simulation.mechanics import equilibrium, simulate_mechanics
 
-CELL = 15.0
-SURFACE = "0.14*W*exp(-(u*u+v*v)*7) - 0.04*W*exp(-((u-0.3)**2+(v+0.28)**2)*30)"
-
-
-def design(n: int):
-    return load_design({
-        "name": f"dc{n}", "target": {"surface": SURFACE},
-        "grid": {"size": [CELL * n, CELL * n], "cells": [n, n]}, "alignment": {"method": "sectional"},
-    })
+from bench_simulate import design  # the same double-curvature grids at a fixed cell size
 
 
 def _exponent(rows: list[tuple[int, float]]) -> float:

@@ -9,7 +9,8 @@ Units: millimetres and degrees throughout (the paper's Table 1 is read in inches
 
 from __future__ import annotations
 
-from typing import Any
+
+from ._lazy import lazy_getattr
 
 from . import errors as _errors
 from .errors import (
@@ -91,12 +92,4 @@ def __dir__() -> list[str]:
     return sorted(set(globals()) | set(_LAZY))
 
 
-def __getattr__(name: str) -> Any:  # lazy: the B-rep kernel, exporters and the viewer are heavy
-    if name in _LAZY:
-        import importlib
-
-        mod, attr = _LAZY[name]
-        value = getattr(importlib.import_module(mod), attr)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'evocad' has no attribute {name!r}")
+__getattr__ = lazy_getattr('evocad', _LAZY, globals())

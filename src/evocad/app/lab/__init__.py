@@ -6,7 +6,8 @@ Nothing outside ``evocad.app`` / ``evocad.app.lab`` imports this package.  Units
 
 from __future__ import annotations
 
-from typing import Any
+
+from ..._lazy import lazy_getattr
 
 _LAZY = {
     "calibrate": ("evocad.app.lab.calibrate", "calibrate"),
@@ -26,12 +27,4 @@ _LAZY = {
 __all__ = list(_LAZY)
 
 
-def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        import importlib
-
-        mod, attr = _LAZY[name]
-        value = getattr(importlib.import_module(mod), attr)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'evocad.app.lab' has no attribute {name!r}")
+__getattr__ = lazy_getattr('evocad.app.lab', _LAZY, globals())
