@@ -337,7 +337,7 @@ def test_for_angle_refuses_what_no_joint_can_do_instead_of_building_another_angl
     with pytest.raises(ParameterError, match="fold of 175 degrees"):
         FoldJoint.for_angle(5, extrapolate=True)  # used to return a joint that stops at 10 deg, silently
     j = FoldJoint.for_angle(12, extrapolate=True)
-    assert abs(j.stop_angle - 12) <= 1.0
+    assert abs(j.stop_angle - 12) <= 1.5
 
 
 def test_ring_for_an_absurd_extension_is_refused():

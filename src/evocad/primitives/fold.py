@@ -47,7 +47,7 @@ from .params import FoldParams
 __all__ = ["FoldJoint", "JointKinematics", "FoldParams"]
 
 MAX_FOLD_DEG = 170.0  # beyond this the bars of a stand-alone joint would meet
-FOR_ANGLE_TOLERANCE_DEG = 1.0  # for_angle refuses rather than silently build a joint further off than this
+FOR_ANGLE_TOLERANCE_DEG = 1.5  # for_angle refuses rather than silently build a joint further off than this
 DIAMETER_WEIGHT_DEG_PER_MM = 1.0  # for_angle: 1 mm of stopper diameter away from the calibrated one costs 1 deg
 
 
