@@ -36,5 +36,5 @@ def activation_schedule(profile: Any, times: "Sequence[float] | None", frames: i
         return ts, fr
     ts = np.asarray(times, float)
     if ts.ndim != 1 or ts.size < 1 or not np.all(np.isfinite(ts)) or np.any(ts < 0) or np.any(np.diff(ts) <= 0):
-        raise ParameterError("times", list(ts) if ts.ndim == 1 else ts, "must be finite, >= 0 and strictly increasing (minutes)")
+        raise ParameterError("times", list(np.ravel(ts)), "must be finite, >= 0 and strictly increasing (minutes)")
     return ts, np.asarray(profile.kinetics.fraction(ts), float)

@@ -11,6 +11,7 @@ import numpy as np
 
 from ...errors import ParameterError
 from ...metrics import rigid_register, shape_error
+from ..schedule import activation_schedule
 from .model import MechanicsModel
 from .solver import SolveResult, _Assembler, evaluate, expmap, rotvec, solve
 
@@ -167,19 +168,7 @@ def simulate_mechanics(layout: Any, times: Sequence[float] | None = None, frames
     from ..trajectory import Trajectory
 
     p = profile if profile is not None else layout.profile
-    if times is None:
-        if isinstance(frames, bool) or not isinstance(frames, int) or frames < 2:
-            raise ParameterError("frames", frames, "must be an integer >= 2")
-        if not 0.0 < final_fraction < 1.0:
-            raise ParameterError("final_fraction", final_fraction, "must satisfy 0 < final_fraction < 1")
-        ts = np.linspace(0.0, p.kinetics.time_at(final_fraction), frames)
-        fr = np.asarray(p.kinetics.fraction(ts), float)
-        fr[-1] = 1.0
-    else:
-        ts = np.asarray(times, float)
-        if ts.ndim != 1 or ts.size < 1 or not np.all(np.isfinite(ts)) or np.any(ts < 0) or np.any(np.diff(ts) <= 0):
-            raise ParameterError("times", list(np.ravel(ts)), "must be finite, >= 0 and strictly increasing (minutes)")
-        fr = np.asarray(p.kinetics.fraction(ts), float)
+    ts, fr = activation_schedule(p, times, frames, final_fraction)
     t_start = time.perf_counter()
     path = Path(layout, profile, **solver_options)
     ids = [b.id for b in layout.bodies]
