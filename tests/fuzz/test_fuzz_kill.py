@@ -15,6 +15,8 @@ from pathlib import Path
 import pytest
 from _fuzz import cli_env, run_cli, snapshot
 
+pytestmark = pytest.mark.slow  # subprocess builds killed at random points: in make test, not test-fast
+
 DESIGN = """name = "kill"
 [target]
 surface = "{amp}*sin(2*pi*x/40)"
