@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["tx4", "rx4", "rz4", "pose4", "rx", "rz", "ry_neg", "rot_axis", "rodrigues", "hinge_rotation",
+__all__ = ["tx4", "rx4", "rz4", "pose4", "rx", "rz", "ry_neg", "rot_axis", "rodrigues", "rotation_vector", "hinge_rotation",
            "fold_and_plane", "homogeneous"]
 
 
@@ -127,3 +127,14 @@ def fold_and_plane(b_local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     psi = np.degrees(np.arctan2(b[..., 1], b[..., 2]))
     psi = np.where(np.hypot(b[..., 1], b[..., 2]) < 1e-15, 0.0, psi)
     return fold, psi
+
+
+def rotation_vector(R: np.ndarray) -> np.ndarray:
+    """Rotation vectors of rotation matrices (..., 3, 3) (angles below pi)."""
+    c = np.clip((np.trace(R, axis1=-2, axis2=-1) - 1) / 2, -1.0, 1.0)
+    th = np.arccos(c)
+    v = np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1)
+    s = np.sin(th)
+    small = th < 1e-5
+    fac = np.where(small, 0.5 + th**2 / 12, th / (2 * np.where(small, 1.0, s)))
+    return v * fac[..., None]

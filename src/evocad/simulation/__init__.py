@@ -24,6 +24,7 @@ import numpy as np
 from ..errors import ParameterError
 from ..metrics import rigid_register, shape_error
 from ..physics import joint_steps, rodrigues, walk
+from ..physics.frames import rotation_vector
 from .schedule import activation_schedule, default_times
 from .system import Links, RigidSystem, solve_state
 from .trajectory import Trajectory
@@ -124,11 +125,7 @@ class CompiledLayout:
             ratio = (f1 - fb) / (fb - fa)
             inc = np.linalg.inv(pa) @ pb
             # scale the rotation (axis-angle) and translation of each increment by the ratio
-            rot = inc[:, :3, :3]
-            ang = np.arccos(np.clip((np.trace(rot, axis1=1, axis2=2) - 1) / 2, -1, 1))
-            axis = np.stack([rot[:, 2, 1] - rot[:, 1, 2], rot[:, 0, 2] - rot[:, 2, 0], rot[:, 1, 0] - rot[:, 0, 1]], 1)
-            nrm = np.linalg.norm(axis, axis=1)
-            w = np.where(nrm[:, None] > 1e-15, axis / np.maximum(nrm, 1e-300)[:, None] * ang[:, None], 0.5 * axis)
+            w = rotation_vector(inc[:, :3, :3])
             step = np.broadcast_to(np.eye(4), inc.shape).copy()
             step[:, :3, :3] = rodrigues(w * ratio)
             step[:, :3, 3] = inc[:, :3, 3] * ratio

@@ -21,6 +21,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
+from ...physics.frames import rotation_vector as rotvec
 from .model import ElementState, MechanicsModel, fold_family
 
 __all__ = ["Evaluation", "evaluate", "solve", "SolveResult"]
@@ -33,17 +34,6 @@ def _skew(v: np.ndarray) -> np.ndarray:
     k[..., 0, 1], k[..., 0, 2], k[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
     k[..., 1, 0], k[..., 2, 0], k[..., 2, 1] = v[..., 2], -v[..., 1], v[..., 0]
     return k
-
-
-def rotvec(R: np.ndarray) -> np.ndarray:
-    """Rotation vectors of rotation matrices (..., 3, 3) (angles below pi)."""
-    c = np.clip((np.trace(R, axis1=-2, axis2=-1) - 1) / 2, -1.0, 1.0)
-    th = np.arccos(c)
-    v = np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1)
-    s = np.sin(th)
-    small = th < 1e-5
-    fac = np.where(small, 0.5 + th**2 / 12, th / (2 * np.where(small, 1.0, s)))
-    return v * fac[..., None]
 
 
 def expmap(w: np.ndarray) -> np.ndarray:
