@@ -58,9 +58,11 @@ def _print_paths(paths: Sequence[Path]) -> None:
 
 
 def _cmd_primitive(args: argparse.Namespace) -> int:
-    from .. import FoldJoint, LinearStretch, RingStretch, load_profile
+    from ..profile import load_profile
 
-    prof = load_profile(args.profile)
+    prof = load_profile(args.profile)  # a bad profile is refused before the CAD kernel is imported
+    from ..primitives import FoldJoint, LinearStretch, RingStretch
+
     if args.kind == "linear":
         prim = LinearStretch.for_extension(args.extension, prof, strain=args.strain, max_length=args.max_length)
         stem = args.name or f"linear_{prim.extension:.3f}mm"

@@ -75,20 +75,21 @@ def cmd_measure(args: argparse.Namespace) -> int:
 
 
 def cmd_coupon(args: argparse.Namespace) -> int:
-    from ...coupon import fold_strip_coupon, hexagon_coupon
     from ...profile import load_profile
-    from .coupons import write_coupon
 
     design_file = getattr(args, "for_design", None)
     if design_file:
         if args.kind != "strip":
             raise UsageError("--for DESIGN.toml makes a strip: use 'coupon strip --for DESIGN.toml'")
-        from .coupons import coupons_for_design
+        design = design_with_profile(design_file, args.profile)  # refused before the CAD kernel loads
+        from .coupons import coupons_for_design, write_coupon
 
-        coupons = coupons_for_design(design_with_profile(design_file, args.profile), repeats=args.repeats,
-                                     bar_length=args.bar_length)
+        coupons = coupons_for_design(design, repeats=args.repeats, bar_length=args.bar_length)
     else:
-        prof = load_profile(args.profile)
+        prof = load_profile(args.profile)  # a bad profile is refused before the CAD kernel loads
+        from ...coupon import fold_strip_coupon, hexagon_coupon
+        from .coupons import write_coupon
+
         if args.kind == "hexagon":
             coupons = [hexagon_coupon(prof, side=args.side, angle=args.angle)]
         else:

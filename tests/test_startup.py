@@ -1,0 +1,107 @@
+"""Start-up stays light (issue 13, item 1): ``import evocad``, the command line's argument parsing and the
+refusal of a bad design file or profile happen before the CAD kernel (build123d, OCP), pyvista or trimesh
+are imported.  These tests check the set of imported modules in a fresh interpreter, not the time (the
+time is benchmarks/bench_startup.py's figure)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+SRC = Path(__file__).resolve().parents[1] / "src"
+KERNEL = ("build123d", "OCP", "cadquery", "pyvista", "trimesh", "lib3mf")
+
+#: runs in a fresh interpreter: each step prints which of the heavy modules are loaded after it
+_PROBE = r"""
+import contextlib, io, json, sys
+HEAVY = %r
+def loaded():
+    return sorted(m for m in HEAVY if m in sys.modules)
+steps = {}
+import evocad
+steps["import evocad"] = loaded()
+from evocad import EvocadError, DesignError, load_design, load_profile, Design, Profile, bundled_profiles
+steps["from evocad import errors, load_design, load_profile"] = loaded()
+from evocad.app.cli import main
+out = io.StringIO()
+for label, argv in %r:
+    err = io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = main(argv)
+        except SystemExit as exc:
+            code = exc.code
+    steps[label] = {"code": code, "stderr": err.getvalue(), "loaded": loaded()}
+if %r:
+    evocad.Bar  # a shape: now the kernel loads (the lazy attribute still resolves)
+    steps["evocad.Bar"] = loaded()
+print(json.dumps(steps))
+"""
+
+
+def _probe(tmp_path: Path, runs: list[tuple[str, list[str]]], touch_shape: bool = False) -> dict:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(SRC), *filter(None, [env.get("PYTHONPATH")])])
+    env.pop("EVOCAD_DEBUG", None)
+    r = subprocess.run([sys.executable, "-c", _PROBE % (KERNEL, runs, touch_shape)], cwd=tmp_path,
+                       capture_output=True, text=True, env=env, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def test_import_and_help_do_not_load_the_kernel(tmp_path):
+    steps = _probe(tmp_path, [("--help", ["--help"]), ("build --help", ["build", "--help"]),
+                              ("simulate --help", ["simulate", "--help"]), ("--version", ["--version"])],
+                   touch_shape=True)
+    assert steps["import evocad"] == []
+    assert steps["from evocad import errors, load_design, load_profile"] == []
+    for label in ("--help", "build --help", "simulate --help", "--version"):
+        assert steps[label]["code"] == 0, (label, steps[label])
+        assert steps[label]["loaded"] == [], (label, steps[label]["loaded"])
+    # the public API is the same: a shape name still resolves, and only then the kernel is imported
+    assert "build123d" in steps["evocad.Bar"] and "OCP" in steps["evocad.Bar"]
+
+
+BAD_DESIGNS = {
+    "malformed.toml": 'name = "d"\n[target\nsurface = "x"\n',
+    "unknown-key.toml": 'name = "d"\n[target]\nsurface = "x"\n[grid]\nsize = [20.0, 20.0]\ncells = [2, 2]\nbogus = 1\n',
+    "bad-surface.toml": 'name = "d"\n[target]\nsurface = "1e300*x"\n[grid]\nsize = [20.0, 20.0]\ncells = [2, 2]\n',
+    "bad-profile.toml": 'name = "d"\nprofile = "no-such.toml"\n[target]\nsurface = "x"\n[grid]\nsize = [20.0, 20.0]\ncells = [2, 2]\n',
+}
+
+
+@pytest.mark.parametrize("command", ["build", "simulate"])
+def test_bad_design_is_refused_before_the_kernel(tmp_path, command):
+    for name, text in BAD_DESIGNS.items():
+        (tmp_path / name).write_text(text)
+    runs = [(n, [command, n, "-o", "out"]) for n in ["missing.toml", *BAD_DESIGNS]]
+    runs.append(("unknown profile", [command, "unknown-key.toml", "-o", "out", "--profile", "no-such-profile"]))
+    steps = _probe(tmp_path, runs)
+    for label, _ in runs:
+        s = steps[label]
+        assert s["code"] == 2, (label, s)
+        lines = s["stderr"].strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("evocad: error:"), (label, s["stderr"])
+        assert s["loaded"] == [], (label, s["loaded"])
+    assert "missing.toml" in steps["missing.toml"]["stderr"]
+    assert "bogus" in steps["unknown-key.toml"]["stderr"]
+    assert not (tmp_path / "out").exists()
+
+
+def test_bad_profile_for_a_primitive_or_coupon_is_refused_before_the_kernel(tmp_path):
+    (tmp_path / "bad-profile.toml").write_text(BAD_DESIGNS["bad-profile.toml"])
+    runs = [("coupon --for", ["coupon", "strip", "--for", "bad-profile.toml", "-o", "out"]),
+            ("coupon", ["coupon", "-o", "out", "--profile", "no-such-profile"]),
+            ("primitive", ["primitive", "fold", "--angle", "90", "-o", "out", "--profile", "no-such-profile"]),
+            ("profile show", ["profile", "show", "no-such-profile"])]
+    steps = _probe(tmp_path, runs)
+    for label, _ in runs:
+        s = steps[label]
+        assert s["code"] == 2 and "no-such" in s["stderr"], (label, s)
+        assert s["loaded"] == [], (label, s["loaded"])
+    assert not (tmp_path / "out").exists()
