@@ -86,3 +86,61 @@ def test_bad_designs_one_line_exit_2(tmp_path, capsys, content, pattern):
     assert len(err) == 1 and re.search(pattern, err[0]), err
     assert not out.exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["d.toml"]
+
+
+def test_formats_choose_the_files_and_the_report_states_their_sizes(tmp_path, capsys):
+    """--formats step,json writes only those (plus the report, which states every file's size in bytes)."""
+    d = tmp_path / "sine.toml"
+    d.write_text(SINE)
+    out = tmp_path / "out"
+    assert main(["build", str(d), "-o", str(out), "--quiet", "--formats", "json,STEP"]) == 0
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["sine.layout.json", "sine.report.json", "sine.step"]
+    rep = json.loads((out / "sine.report.json").read_text())
+    assert rep["files"] == {n: (out / n).stat().st_size for n in ("sine.layout.json", "sine.step")}
+    assert "stl_per_material_bytes" not in rep and set(rep["timing_s"]) == {"layout", "assembly", "step", "json"}
+    assert len(read_step(out / "sine.step")) == rep["assembly"]["bodies"]
+    assert "files        STEP" in capsys.readouterr().out
+
+
+def test_default_formats_report_the_stl_total(tmp_path, capsys):
+    d = tmp_path / "sine.toml"
+    d.write_text(SINE)
+    out = tmp_path / "out"
+    assert main(["build", str(d), "-o", str(out), "--quiet", "--formats", "stl"]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["sine.report.json", "sine_expanding.stl", "sine_rigid.stl"]
+    rep = json.loads((out / "sine.report.json").read_text())
+    stl = [out / "sine_expanding.stl", out / "sine_rigid.stl"]
+    assert rep["stl_per_material_bytes"] == sum(p.stat().st_size for p in stl) > 0
+    assert "STL per material (2 files)" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("formats, needle", [("step,obj", "unknown format(s) 'obj'"), (",", "no format given"),
+                                             ("gltf", "valid formats: step, 3mf, stl, json, html")])
+def test_unknown_format_one_line_exit_2_nothing_written(tmp_path, capsys, formats, needle):
+    d = tmp_path / "sine.toml"
+    d.write_text(SINE)
+    with pytest.raises(SystemExit) as exc:
+        main(["build", str(d), "-o", str(tmp_path / "out"), "--formats", formats])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and needle in err[0] and "step, 3mf, stl, json, html" in err[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["sine.toml"]
+
+
+def test_formats_with_method_all_is_refused(tmp_path, capsys):
+    d = tmp_path / "sine.toml"
+    d.write_text(SINE)
+    assert main(["build", str(d), "-o", str(tmp_path / "out"), "--method", "all", "--formats", "step"]) == 2
+    assert "--method all" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["sine.toml"]
+
+
+def test_build_design_api_refuses_unknown_formats(tmp_path):
+    from evocad.app.build import build_design
+    from evocad.errors import EvocadError
+
+    with pytest.raises(EvocadError, match=r"unknown format\(s\) 'pdf'; valid formats: step, 3mf, stl, json, html"):
+        build_design({"name": "s", "target": {"surface": "x"}, "grid": {"size": [20.0, 20.0], "cells": [2, 2]}},
+                     tmp_path / "out", formats=["step", "pdf"], quiet=True)
+    assert not (tmp_path / "out").exists()

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
 
+from .preflight import BUILD_FORMATS, check_formats
 from .progress import Progress
 
 __all__ = ["build_design", "compare_methods", "BuildResult", "report", "format_summary", "methods_table"]
@@ -50,7 +51,10 @@ def report(layout: Any, assembly: Any = None, files: dict[str, int] | None = Non
     if assembly is not None:
         r["assembly"] = assembly.count()
     if files is not None:
-        r["files"] = files
+        r["files"] = files  # file name -> size in bytes (the files written before the report)
+        stl = [n for n in files if n.endswith(".stl") and n.startswith(f"{layout.name}_")]
+        if stl:
+            r["stl_per_material_bytes"] = sum(files[n] for n in stl)
     if timing is not None:
         r["timing_s"] = timing
     return r
@@ -89,27 +93,44 @@ def format_summary(rep: dict[str, Any]) -> str:
         lines.append("  feasible     every element printable")
     if rep.get("warnings"):
         lines.append(f"  warnings     {len(rep['warnings'])} (see report)")
+    if rep.get("files"):
+        lines.append(f"  files        {_files_line(rep)}")
     return "\n".join(lines)
 
 
+def _files_line(rep: dict[str, Any]) -> str:
+    """``STEP 1.2 MiB, 3MF ..., STL per material 258 MiB (2 files), layout JSON ...`` from the report."""
+    name, files = rep["name"], rep["files"]
+    stl = [f for f in files if f.endswith(".stl") and f.startswith(f"{name}_")]
+    sizes = [("STEP", files.get(f"{name}.step")), ("3MF", files.get(f"{name}.3mf")),
+             (f"STL per material ({len(stl)} files)", rep.get("stl_per_material_bytes")),
+             ("layout JSON", files.get(f"{name}.layout.json"))]
+    return ", ".join(f"{label} {_mib(n)}" for label, n in sizes if n is not None) or "report only"
+
+
+def _mib(n: int) -> str:
+    return f"{n / 2**20:.1f} MiB" if n >= 2**20 else f"{n / 1024:.0f} KiB"
+
+
 def build_design(design_path: Any, outdir: "str | Path", *, method: str | None = None, strict: bool | None = None,
-                 quiet: bool = False, formats: Sequence[str] = ("step", "3mf", "stl")) -> BuildResult:
-    """Run the whole job for one design and write its outputs into ``outdir``."""
+                 quiet: bool = False, formats: "str | Sequence[str]" = tuple(BUILD_FORMATS)) -> BuildResult:
+    """Run the whole job for one design and write its outputs into ``outdir``: the files of ``formats``
+    (names from :data:`evocad.app.preflight.BUILD_FORMATS`, all by default) and always NAME.report.json,
+    which states each file's size in bytes."""
     from dataclasses import replace
 
     from ..assembly import build_assembly
     from ..design import Design, load_design
-    from ..export import export_3mf, export_step, export_stl_per_material, write_report_html
-    from ..export.gltf import gltf_bytes
     from .outputs import staged_outputs
     from .pipeline import solve_layout
 
+    formats = check_formats(formats)
     design = design_path if isinstance(design_path, Design) else load_design(design_path)
     if method is not None and method != design.method:
         design = design.with_method(method)
     if strict is not None:
         design = replace(design, layout=replace(design.layout, strict=strict))
-    prog = Progress(f"evocad build {design.name}", 7, enabled=not quiet)
+    prog = Progress(f"evocad build {design.name}", 3 + len(set(formats) - {"html"}), enabled=not quiet)
     timing: dict[str, float] = {}
     t = time.perf_counter()
     prog.stage("aligning and solving layout")
@@ -120,34 +141,39 @@ def build_design(design_path: Any, outdir: "str | Path", *, method: str | None =
     asm = build_assembly(layout, progress=prog.update)
     timing["assembly"] = time.perf_counter() - t
     protect = (design.source,) if design.source else ()
-    sizes: dict[str, int] = {}
     with staged_outputs(outdir, protect=protect) as out:
-        if "step" in formats:
-            t = time.perf_counter()
-            prog.stage("writing STEP")
-            export_step(asm, out.path(f"{design.name}.step"))
-            timing["step"] = time.perf_counter() - t
-        if "3mf" in formats:
-            t = time.perf_counter()
-            prog.stage("writing 3MF")
-            export_3mf(asm, out.path(f"{design.name}.3mf"))
-            timing["3mf"] = time.perf_counter() - t
-        if "stl" in formats:
-            t = time.perf_counter()
-            prog.stage("writing STL per material")
-            export_stl_per_material(asm, out.staging, stem=design.name)
-            timing["stl"] = time.perf_counter() - t
-        prog.stage("writing layout")
-        (out.path(f"{design.name}.layout.json")).write_text(layout.to_json())
+        _write_files(out, design.name, layout, asm, formats, prog, timing)
         prog.stage("writing report")
-        for f in out.staging.iterdir():
-            sizes[f.name] = f.stat().st_size
+        sizes = {f.name: f.stat().st_size for f in sorted(out.staging.iterdir()) if f.is_file()}
         rep = report(layout, asm, sizes, timing)
         out.path(f"{design.name}.report.json").write_text(json.dumps(rep, indent=2) + "\n")
-        # a page to look at without a CAD program: the report's tables and the flat part in 3D
-        write_report_html(out.path(f"{design.name}.report.html"), rep, glb=gltf_bytes(asm))
+        if "html" in formats:
+            from ..export import write_report_html
+            from ..export.gltf import gltf_bytes
+
+            # a page to look at without a CAD program: the report's tables and the flat part in 3D
+            write_report_html(out.path(f"{design.name}.report.html"), rep, glb=gltf_bytes(asm))
     prog.done(f"wrote {len(out.committed)} files")
     return BuildResult(layout, rep, out.committed, asm)
+
+
+def _write_files(out: Any, name: str, layout: Any, asm: Any, formats: Sequence[str], prog: Progress,
+                 timing: dict[str, float]) -> None:
+    """Write the chosen build files (all but the report) into the staging folder, timing each."""
+    from ..export import export_3mf, export_step, export_stl_per_material
+
+    writers = {
+        "step": ("writing STEP", lambda: export_step(asm, out.path(f"{name}.step"))),
+        "3mf": ("writing 3MF", lambda: export_3mf(asm, out.path(f"{name}.3mf"))),
+        "stl": ("writing STL per material", lambda: export_stl_per_material(asm, out.staging, stem=name)),
+        "json": ("writing layout", lambda: out.path(f"{name}.layout.json").write_text(layout.to_json())),
+    }
+    for fmt, (label, write) in writers.items():
+        if fmt in formats:
+            t = time.perf_counter()
+            prog.stage(label)
+            write()
+            timing[fmt] = time.perf_counter() - t
 
 
 def compare_methods(design_path: Any, outdir: "str | Path | None" = None, quiet: bool = False) -> dict[str, Any]:

@@ -16,6 +16,7 @@ from typing import Any, Sequence
 from ..errors import EvocadError
 from .folder import check_output_path
 from .outputs import forget_commits, last_commit, output_job, write_outputs
+from .preflight import BUILD_FORMATS, check_formats
 from .tolerance.cli import add_command as add_tolerance
 
 __all__ = ["main", "build_parser"]
@@ -45,6 +46,14 @@ def _positive(text: str) -> float:
     if v <= 0:
         raise argparse.ArgumentTypeError(f"must be > 0 mm, got {text!r}")
     return v
+
+
+def _formats(text: str) -> tuple[str, ...]:
+    """argparse type: ``--formats step,3mf,...`` (see :data:`evocad.app.preflight.BUILD_FORMATS`)."""
+    try:
+        return check_formats(text)
+    except EvocadError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def _print_paths(paths: Sequence[Path]) -> None:
@@ -146,6 +155,10 @@ def _cmd_profile(args: argparse.Namespace) -> int:
 
 
 def _cmd_build(args: argparse.Namespace) -> int:
+    if args.method == "all" and args.formats:
+        from .preflight import PreflightError
+
+        raise PreflightError("--formats chooses the build files; --method all writes only layouts and reports")
     design = _checked_design(args, simulate=bool(args.simulate), methods=METHODS_ALL if args.method == "all" else ())
     from .build import build_design, compare_methods, format_summary, methods_table
 
@@ -155,7 +168,8 @@ def _cmd_build(args: argparse.Namespace) -> int:
             print(methods_table(results))
             job.on_commit.append(lambda files: print(f"wrote layouts, reports and the comparison into {args.output}"))
             return 0
-        res = build_design(design, args.output, method=args.method, strict=True if args.strict else None, quiet=args.quiet)
+        res = build_design(design, args.output, method=args.method, strict=True if args.strict else None, quiet=args.quiet,
+                           formats=args.formats or tuple(BUILD_FORMATS))
         print(format_summary(res.report))
         if args.simulate:
             from .simulate_job import run_simulation_for
@@ -199,7 +213,7 @@ def _checked_design(args: argparse.Namespace, *, simulate: bool, build: bool = T
         design = replace(over, inputs=tuple(dict.fromkeys(design.inputs + over.inputs)))
     check_estimate(estimate_design(design, args.frames, simulate), force=args.force)
     names = output_names(design.name, tuple(design.profile.materials), build=build and not methods,
-                         simulate=simulate, methods=methods)
+                         simulate=simulate, methods=methods, formats=getattr(args, "formats", None) or tuple(BUILD_FORMATS))
     check_inputs_spared(check_output_path(args.output), names, design.inputs)
     return design
 
@@ -278,6 +292,9 @@ def build_parser() -> argparse.ArgumentParser:
     pb.add_argument("--frames", type=int, default=None, help="with --simulate: trajectory frames")
     pb.add_argument("--show", action="store_true", help="with --simulate: animate in the OCP CAD Viewer if one is open")
     pb.add_argument("--force", action="store_true", help="build even beyond the size limits of docs/reliability.md")
+    pb.add_argument("--formats", type=_formats, default=None, metavar="LIST",
+                    help=f"comma-separated files to write, of {','.join(BUILD_FORMATS)} (default: all; "
+                         "NAME.report.json, with each file's size, is always written)")
     pb.set_defaults(func=_cmd_build)
 
     ps = sub.add_parser("simulate", help="simulate the activation: NAME.sim.npz, NAME.sim.json, NAME.png, NAME.gif")

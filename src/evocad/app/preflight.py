@@ -20,7 +20,8 @@ from typing import Any
 from ..errors import EvocadError
 
 __all__ = ["PreflightError", "check_input_file", "check_frames", "JobEstimate", "estimate_design", "check_estimate",
-           "MAX_FRAMES", "MAX_OUTPUT_BYTES", "MAX_MEMORY_BYTES", "MAX_INPUT_BYTES", "input_files"]
+           "MAX_FRAMES", "MAX_OUTPUT_BYTES", "MAX_MEMORY_BYTES", "MAX_INPUT_BYTES", "input_files",
+           "BUILD_FORMATS", "check_formats"]
 
 MAX_FRAMES = 10_000
 MAX_OUTPUT_BYTES = 2 * 2**30
@@ -35,6 +36,30 @@ SIM_BYTES_PER_BODY_FRAME = 160
 
 class PreflightError(EvocadError):
     """A command line or input that cannot run; found before any work is done."""
+
+
+#: the files ``evocad build --formats`` chooses from (all by default; NAME.report.json is always written):
+#: format -> what it writes
+BUILD_FORMATS = {
+    "step": "NAME.step",
+    "3mf": "NAME.3mf",
+    "stl": "NAME_MATERIAL.stl (one per material)",
+    "json": "NAME.layout.json",
+    "html": "NAME.report.html",
+}
+
+
+def check_formats(formats: "str | Any") -> tuple[str, ...]:
+    """The build formats named by ``formats`` (a comma-separated string or a sequence of names), in
+    :data:`BUILD_FORMATS` order; raises :class:`PreflightError` naming the valid ones."""
+    items = formats.split(",") if isinstance(formats, str) else list(formats)
+    names = [str(f).strip().lower() for f in items]
+    names = [f for f in names if f]
+    bad = [f for f in names if f not in BUILD_FORMATS]
+    if bad or not names:
+        what = f"unknown format(s) {', '.join(repr(f) for f in bad)}" if bad else "no format given"
+        raise PreflightError(f"{what}; valid formats: {', '.join(BUILD_FORMATS)} (comma-separated)")
+    return tuple(f for f in BUILD_FORMATS if f in names)
 
 
 def check_input_file(raw: "str | os.PathLike[str]", what: str = "design file", suffixes: tuple[str, ...] = (".toml",),
@@ -137,12 +162,16 @@ def input_files(design: Any) -> list[str]:
 
 
 def output_names(name: str, materials: "Any" = ("rigid", "expanding"), *, build: bool = True, simulate: bool = False,
-                 methods: "tuple[str, ...]" = ()) -> set[str]:
-    """The file names a job for design ``name`` writes (STL per material, simulation files, ...)."""
+                 methods: "tuple[str, ...]" = (), formats: "tuple[str, ...]" = tuple(BUILD_FORMATS)) -> set[str]:
+    """The file names a job for design ``name`` writes (STL per material, simulation files, ...);
+    ``formats``: the build files chosen (:data:`BUILD_FORMATS`)."""
     names: set[str] = set()
     if build:
-        names |= {f"{name}.step", f"{name}.3mf", f"{name}.layout.json", f"{name}.report.json"}
-        names |= {f"{name}_{m}.stl" for m in materials}
+        names.add(f"{name}.report.json")
+        exts = {"step": ".step", "3mf": ".3mf", "json": ".layout.json", "html": ".report.html"}
+        names |= {f"{name}{exts[f]}" for f in formats if f in exts}
+        if "stl" in formats:
+            names |= {f"{name}_{m}.stl" for m in materials}
     if simulate:
         names |= {f"{name}.sim.npz", f"{name}.sim.json", f"{name}.png", f"{name}.gif"}
     for m in methods:

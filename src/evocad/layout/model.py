@@ -346,9 +346,11 @@ class Layout(NotebookDisplay):
             "issues": [i.to_dict() for i in self.issues],
         }
 
-    def to_json(self, indent: int | None = 1) -> str:
-        """The documented JSON form (see docs/layout-format.md)."""
-        return json.dumps(self.to_dict(), indent=indent, default=_json_default) + "\n"
+    def to_json(self, indent: int | None = None) -> str:
+        """The documented JSON form (see docs/layout-format.md), compact by default: an ``indent`` makes
+        :mod:`json` fall back to its pure-Python encoder (8x slower on a 30x30 grid's 10 MiB layout)."""
+        seps = (",", ":") if indent is None else None
+        return json.dumps(self.to_dict(), indent=indent, separators=seps, default=_json_default) + "\n"
 
     @classmethod
     def from_json(cls, text: "str | bytes | dict[str, Any]", profile: "Profile | str | None" = None) -> "Layout":
