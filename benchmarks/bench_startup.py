@@ -5,7 +5,7 @@ Each case runs in a fresh interpreter ``--runs`` times (default 5); printed: the
 minimum CPU time of the child (user + system, from ``os.wait4``) and its peak memory (ru_maxrss).  The
 refusals come before OCP, build123d or pyvista are imported (tests/test_startup.py checks the imported
 modules, not the time).  ``--json PATH`` writes the rows for benchmarks/run_all.py.  The tree measured is
-the one this file sits in (``PYTHONPATH=<tree>/src``), or ``--src``.
+``--src``, else the first ``PYTHONPATH`` entry, else the one this file sits in.
 """
 
 from __future__ import annotations
@@ -19,7 +19,8 @@ import tempfile
 import time
 from pathlib import Path
 
-SRC = Path(__file__).resolve().parents[1] / "src"
+#: the tree measured: the first PYTHONPATH entry if set (benchmarks/run_all.py selects trees so), else this checkout's
+SRC = Path(os.environ["PYTHONPATH"].split(os.pathsep)[0]) if os.environ.get("PYTHONPATH") else Path(__file__).resolve().parents[1] / "src"
 GOOD = 'name = "d"\n[target]\nsurface = "x"\n[grid]\nsize = [20.0, 20.0]\ncells = [2, 2]\n'
 CASES = {
     "import evocad": ["-c", "import evocad"],
