@@ -6,7 +6,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.evocad-installed
 OUT    ?= out
 
-.PHONY: all venv demo test test-fast fuzz bench clean distclean
+.PHONY: all venv demo test test-fast fuzz bench bench-quick clean distclean
 
 all: test
 
@@ -30,8 +30,13 @@ fuzz: $(STAMP)
 test-fast: $(STAMP)
 	$(BIN)/python -m pytest -q -m "not slow"
 
+# bench: every benchmark at 10x10, 20x20, 30x30 (build) and 10x10, 20x20, 40x40 (simulate), one table;
+# BENCH_ARGS="--compare 47c7922" also measures that revision in the same run and prints the ratios
 bench: $(STAMP)
-	@set -e; for f in benchmarks/bench_*.py; do echo "== $$f"; $(BIN)/python $$f; done
+	$(BIN)/python benchmarks/run_all.py $(BENCH_ARGS)
+
+bench-quick: $(STAMP)
+	$(BIN)/python benchmarks/run_all.py --quick $(BENCH_ARGS)
 
 clean:
 	rm -rf $(OUT) .pytest_cache build dist

@@ -45,6 +45,7 @@ def build_one(n: int) -> dict:
     from evocad.app.build import build_design
 
     imports = time.perf_counter() - t
+    cpu_marks = _count_stage_cpu()
     with tempfile.TemporaryDirectory() as td:
         w, c = time.perf_counter(), time.process_time()
         res = build_design(design(n), Path(td) / "out", quiet=True)
@@ -62,15 +63,45 @@ def build_one(n: int) -> dict:
         if k in tm:
             st[k] = tm[k]
     st["other"] = max(0.0, wall - sum(st.values()))  # report, HTML page (and the layout JSON where untimed)
+    stage_cpu = {}
+    for (label, t0), (_, t1) in zip(cpu_marks, cpu_marks[1:]):
+        key = next((k for prefix, k in _CPU_STAGES if label.startswith(prefix)), None)
+        if key is not None:
+            stage_cpu[key] = stage_cpu.get(key, 0.0) + t1 - t0
     name = f"double_curvature_{n}x{n}"
     files = rep.get("files", {})
     kinds = {"step": [f"{name}.step"], "3mf": [f"{name}.3mf"], "json": [f"{name}.layout.json"],
              "stl": [f for f in files if f.endswith(".stl")]}
     sizes = {k: sum(files.get(f, 0) for f in fs) for k, fs in kinds.items()}
     cnt = res.assembly.count()
-    return {"n": n, "wall_s": wall, "cpu_s": cpu, "import_s": imports, "stages": st, "bytes": sizes, "bodies": cnt["bodies"],
+    return {"n": n, "wall_s": wall, "cpu_s": cpu, "import_s": imports, "stages": st, "stage_cpu": stage_cpu, "bytes": sizes, "bodies": cnt["bodies"],
             "distinct_solids": cnt["distinct_solids"], "primitives": rep["primitives"],
             "infeasible": len(rep["infeasible"])}
+
+
+#: build_design's progress stage labels -> the stage whose CPU time they start (the layout: align+solve+predict)
+_CPU_STAGES = (("aligning", "layout"), ("building B-rep", "assembly"), ("writing STEP", "step"), ("writing 3MF", "3mf"),
+               ("writing STL", "stl"), ("writing layout", "json"), ("writing report", "other"))
+
+
+def _count_stage_cpu() -> list[tuple[str, float]]:
+    """Record ``time.process_time()`` at each progress stage of ``build_design`` (the CPU time of each
+    stage, which a loaded machine's wall clock blurs); returns the list the marks are appended to."""
+    import evocad.app.build as build
+
+    marks: list[tuple[str, float]] = []
+
+    class Timed(build.Progress):  # type: ignore[name-defined]
+        def stage(self, name: str) -> None:
+            marks.append((name, time.process_time()))
+            super().stage(name)
+
+        def done(self, *a, **k):  # type: ignore[no-untyped-def]
+            marks.append(("done", time.process_time()))
+            return super().done(*a, **k)
+
+    build.Progress = Timed
+    return marks
 
 
 def run_child(n: int, env: dict[str, str]) -> dict:
@@ -100,11 +131,16 @@ def rows_of(results: list[dict], variant: str | None) -> list[dict]:
     for r in results:
         size = f"{r['n']}x{r['n']}"
         base = {"size": size, **({"variant": variant} if variant else {})}
+        cpu = r.get("stage_cpu", {})
         for k in STAGES:
             if k in r["stages"]:
                 t = r["stages"][k]
-                rows.append({"stage": k, **base, "wall_s": t, "cpu_s": None, "share": t / r["wall_s"],
+                rows.append({"stage": k, **base, "wall_s": t, "cpu_s": cpu.get(k), "share": t / r["wall_s"],
                              **({"bytes": r["bytes"][k]} if k in r["bytes"] else {})})
+        if "layout" in cpu:
+            lay = sum(r["stages"].get(k, 0.0) for k in ("align", "solve", "predict"))
+            rows.append({"stage": "layout (align+solve+predict)", **base, "wall_s": lay, "cpu_s": cpu["layout"],
+                         "share": lay / r["wall_s"]})
         rows.append({"stage": "imports (not in total)", **base, "wall_s": r["import_s"], "cpu_s": None})
         rows.append({"stage": "total", **base, "wall_s": r["wall_s"], "cpu_s": r["cpu_s"], "share": 1.0,
                      "bytes": sum(r["bytes"].values()), "peak_rss_mb": r["peak_rss_mb"]})

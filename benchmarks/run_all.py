@@ -143,22 +143,22 @@ def table(res: Result) -> str:
     stages = list(dict.fromkeys(_key(r)[0] for r in rows))
     cell = {_key(r): r for r in rows}
     w = max(24, *(len(s) for s in stages))
-    out = [f"{'stage':{w}s} " + " ".join(f"{s:>22s}" for s in sizes)]
+    out = [f"{'stage':{w}s} " + " ".join(f"{s:>32s}" for s in sizes) + "   (wall s, CPU s, share of wall, bytes)"]
     for st in stages:
         cols = []
         for s in sizes:
             r = cell.get((st, s))
             if r is None:
-                cols.append(f"{'-':>22s}")
+                cols.append(f"{'-':>32s}")
                 continue
             txt = f"{r['wall_s']:.3f}"
-            if r.get("cpu_s") is not None and r.get("share") is None:
+            if r.get("cpu_s") is not None:
                 txt += f" cpu {r['cpu_s']:.3f}"
             if r.get("share") is not None:
                 txt += f" {100 * r['share']:4.1f}%"
             if r.get("bytes"):
                 txt += f" {_fmt_bytes(r['bytes'])}"
-            cols.append(f"{txt:>22s}")
+            cols.append(f"{txt:>32s}")
         out.append(f"{st:{w}s} " + " ".join(cols))
     return "\n".join(out)
 
@@ -202,7 +202,7 @@ def report(results: list[Result], label: str) -> str:
 
 def ratios(old: list[Result], new: list[Result], old_label: str, new_label: str) -> str:
     """old / new wall time (and CPU where given) for every stage and size both measured."""
-    out = [f"######## ratio {old_label} / {new_label} (wall; > 1: {new_label} is faster)"]
+    out = [f"######## ratio {old_label} / {new_label} (> 1: {new_label} is faster; on a loaded machine read the CPU ratio)"]
     by = {r.bench: r for r in old}
     for n in new:
         o = by.get(n.bench)
@@ -244,7 +244,10 @@ def main(argv: list[str] | None = None) -> int:
             trees.insert(0, (f"rev {args.compare}", export_rev(args.compare, Path(td) / "rev")))
         for _, src in trees:
             check_tree(src)
-        results = {label: [run_bench(known[n], scripts, src, label, args.quick) for n in names] for label, src in trees}
+        results: dict[str, list[Result]] = {label: [] for label, _ in trees}
+        for n in names:  # bench by bench, the trees one after the other: the machine's load drifts less between them
+            for label, src in trees:
+                results[label].append(run_bench(known[n], scripts, src, label, args.quick))
     for label, res in results.items():
         print(report(res, label))
     if args.compare:
