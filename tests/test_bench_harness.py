@@ -1,0 +1,78 @@
+"""benchmarks/run_all.py (``make bench``): runs benchmarks as children on a chosen tree, reads their
+``--json`` rows, prints one table per tree and the ratios between two trees; a benchmark without
+``--json`` has its output kept as it is.  Fake benchmark scripts stand in for the real (slow) ones."""
+
+from __future__ import annotations
+
+import importlib.util
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def run_all():
+    spec = importlib.util.spec_from_file_location("run_all", ROOT / "benchmarks" / "run_all.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["run_all"] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+JSON_BENCH = '''import argparse, json, os, sys, evocad
+ap = argparse.ArgumentParser(); ap.add_argument("sizes", nargs="*"); ap.add_argument("--json")
+a = ap.parse_args()
+scale = float(os.environ.get("FAKE_SCALE", "1"))
+rows = []
+for n in a.sizes:
+    t = scale * int(n) ** 2 / 100
+    rows += [{"stage": "step", "size": f"{n}x{n}", "wall_s": t / 2, "cpu_s": t / 4, "share": 0.5, "bytes": 4096},
+             {"stage": "total", "size": f"{n}x{n}", "wall_s": t, "cpu_s": t / 2, "share": 1.0}]
+print("evocad from", evocad.__file__)
+json.dump({"bench": "fake", "rows": rows, "exponents": {}, "floors": {"raw XDE": {"wall_s": 0.25}},
+           "peak_rss_mb": 12.5}, open(a.json, "w"))
+'''
+PLAIN_BENCH = 'print("plain table: 1.00 s")\n'
+
+
+def test_bench_rows_table_and_ratios(run_all, tmp_path, monkeypatch):
+    scripts = tmp_path / "benchmarks"
+    scripts.mkdir()
+    (scripts / "bench_fake.py").write_text(JSON_BENCH)
+    (scripts / "bench_plain.py").write_text(PLAIN_BENCH)
+    fake = run_all.Bench("fake", "bench_fake.py", ("10", "20"), ("10",))
+    plain = run_all.Bench("plain", "bench_plain.py", (), ())
+    src = ROOT / "src"
+    run_all.check_tree(src)
+    new = [run_all.run_bench(fake, scripts, src, "new", quick=False), run_all.run_bench(plain, scripts, src, "new", False)]
+    monkeypatch.setenv("FAKE_SCALE", "3")
+    old = [run_all.run_bench(fake, scripts, src, "old", quick=False)]
+    assert new[0].exit == 0 and str(src) in new[0].stdout  # PYTHONPATH chose the tree
+    assert [r["size"] for r in new[0].rows] == ["10x10", "10x10", "20x20", "20x20"]
+    assert new[1].rows == [] and "plain table: 1.00 s" in new[1].stdout and new[1].data is None
+    text = run_all.report(new, "new")
+    assert "step" in text and "10x10" in text and "20x20" in text and "4K" in text and "50.0%" in text
+    assert "exponent total ~ cells^p: 1.00" in text  # fitted from the totals: t ~ n^2 = cells^1
+    assert "floor raw XDE: wall_s 0.250" in text and "(no --json: its output is above)" in text
+    ratio = run_all.ratios(old, new, "old", "new")
+    assert "3.00x" in ratio and "CPU" in ratio and "plain" not in ratio
+
+
+@pytest.mark.skipif(subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True).returncode != 0,
+                    reason="not a git checkout")
+def test_compare_exports_a_revision_tree(run_all, tmp_path):
+    src = run_all.export_rev("HEAD", tmp_path / "rev")
+    assert (src / "evocad" / "__init__.py").is_file() and (tmp_path / "rev" / "primitives").is_dir()
+    run_all.check_tree(src)
+    with pytest.raises(SystemExit, match="git archive no-such-rev failed"):
+        run_all.export_rev("no-such-rev", tmp_path / "bad")
+
+
+def test_unknown_benchmark_is_refused(run_all, capsys):
+    with pytest.raises(SystemExit) as exc:
+        run_all.main(["--only", "startup,nope"])
+    assert exc.value.code == 2 and "unknown benchmark(s) nope" in capsys.readouterr().err
