@@ -230,10 +230,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--tree", type=Path, default=ROOT, help="the source tree to measure (default: this checkout)")
     ap.add_argument("--compare", metavar="REV", default=None, help="also measure git revision REV's src, then print ratios")
     ap.add_argument("--json", type=Path, default=None, help="write every result as one JSON document")
+    ap.add_argument("--args", action="append", default=[], metavar="NAME=ARGS",
+                    help="replace one benchmark's arguments, e.g. --args 'build=20 --warm' (repeatable)")
     args = ap.parse_args(argv)
     names = args.only.split(",") if args.only else [b.name for b in BENCHES if b.default]
     known = {b.name: b for b in BENCHES}
     bad = [n for n in names if n not in known]
+    for item in args.args:
+        name, sep, rest = item.partition("=")
+        if not sep or name not in known:
+            ap.error(f"--args wants NAME=ARGS with NAME one of {', '.join(known)}, got {item!r}")
+        b = known[name]
+        known[name] = Bench(b.name, b.script, tuple(rest.split()), tuple(rest.split()), b.default)
     if bad:
         ap.error(f"unknown benchmark(s) {', '.join(bad)}; valid: {', '.join(known)}")
     with tempfile.TemporaryDirectory(prefix="evocad-bench-") as td:

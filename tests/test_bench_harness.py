@@ -76,3 +76,9 @@ def test_unknown_benchmark_is_refused(run_all, capsys):
     with pytest.raises(SystemExit) as exc:
         run_all.main(["--only", "startup,nope"])
     assert exc.value.code == 2 and "unknown benchmark(s) nope" in capsys.readouterr().err
+
+
+def test_bad_args_override_is_refused(run_all, capsys):
+    with pytest.raises(SystemExit) as exc:
+        run_all.main(["--args", "nope=1"])
+    assert exc.value.code == 2 and "--args wants NAME=ARGS" in capsys.readouterr().err
