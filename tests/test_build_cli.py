@@ -101,6 +101,13 @@ def test_formats_choose_the_files_and_the_report_states_their_sizes(tmp_path, ca
     assert "stl_per_material_bytes" not in rep and set(rep["timing_s"]) == {"layout", "assembly", "step", "json"}
     assert len(read_step(out / "sine.step")) == rep["assembly"]["bodies"]
     assert "files        STEP" in capsys.readouterr().out
+    # the layout JSON is compact (the C encoder) and reads back as the same layout
+    from evocad.layout import Layout
+
+    text = (out / "sine.layout.json").read_text()
+    assert text.count("\n") == 1 and '": ' not in text and '", "' not in text
+    lay = Layout.from_json(text)
+    assert json.loads(lay.to_json()) == json.loads(text) == json.loads(lay.to_json(indent=1))
 
 
 def test_default_formats_report_the_stl_total(tmp_path, capsys):
