@@ -93,16 +93,20 @@ def location_matrix(loc: Location) -> np.ndarray:
 
 
 def location_from_matrix(m: "np.ndarray | Sequence[Sequence[float]]") -> Location:
-    """Location from a 4x4 (or 3x4) rigid transform; the rotation block must be orthonormal."""
+    """Location from a 4x4 (or 3x4) rigid transform; the rotation block must be orthonormal (to 1e-9)
+    with determinant +1.  Checked in plain floats and set straight into a ``gp_Trsf`` (a grid places
+    thousands: ``np.allclose`` per call was ten times the rest)."""
     from OCP.gp import gp_Trsf
     from OCP.TopLoc import TopLoc_Location
 
-    a = np.asarray(m, dtype=float)
-    r = a[:3, :3]
-    if not np.allclose(r @ r.T, np.eye(3), atol=1e-9) or np.linalg.det(r) < 0:
+    (a, b, c, x), (d, e, f, y), (g, h, i, z) = np.asarray(m, dtype=float)[:3, :4].tolist()
+    err = max(abs(a * a + b * b + c * c - 1.0), abs(d * d + e * e + f * f - 1.0), abs(g * g + h * h + i * i - 1.0),
+              abs(a * d + b * e + c * f), abs(a * g + b * h + c * i), abs(d * g + e * h + f * i))
+    det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+    if not err <= 1e-9 or det < 0:  # "not <=" also catches NaN
         raise ParameterError("matrix", "non-rigid", "the rotation part must be a proper rotation")
     t = gp_Trsf()
-    t.SetValues(*(float(x) for x in a[0, :4]), *(float(x) for x in a[1, :4]), *(float(x) for x in a[2, :4]))
+    t.SetValues(a, b, c, x, d, e, f, y, g, h, i, z)
     return Location(TopLoc_Location(t))
 
 

@@ -17,6 +17,7 @@ Both are plain XML written here (deterministically, attribute order fixed) and r
 from __future__ import annotations
 
 import zipfile
+from functools import lru_cache
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -41,9 +42,16 @@ class Volume:
     last: int
 
 
-def _meta(kind: str | None, key: str, value: object, indent: str) -> str:
+@lru_cache(maxsize=256)
+def _meta_head(kind: str | None, key: str, indent: str) -> str:
     t = f" type={quoteattr(kind)}" if kind else ""
-    return f"{indent}<metadata{t} key={quoteattr(key)} value={quoteattr(str(value))}/>\n"
+    return f"{indent}<metadata{t} key={quoteattr(key)} value="
+
+
+def _meta(kind: str | None, key: str, value: object, indent: str) -> str:
+    if isinstance(value, int):  # numbers need no quoting (a large grid has hundreds of thousands)
+        return f'{_meta_head(kind, key, indent)}"{value}"/>\n'
+    return f"{_meta_head(kind, key, indent)}{quoteattr(str(value))}/>\n"
 
 
 def prusa_config(object_id: int, object_name: str, volumes: Sequence[Volume]) -> bytes:

@@ -198,49 +198,49 @@ def _build_document(asm: Assembly):
     return doc, designations
 
 
-def _add_material_designations(model: Any, designations: "dict[str, str]") -> int:
-    """Add ``MATERIAL_DESIGNATION(<material key>, <product definition>)`` for every solid product (the
-    form AP214/AP242 readers look for), beside OCCT's XCAF material properties; returns how many."""
-    from OCP.StepBasic import StepBasic_ProductDefinition
+def _fix_materials(model: Any, designations: "dict[str, str]") -> tuple[int, int]:
+    """In one walk over the transferred STEP model: set the density unit OCCT writes (g^3 cm^2) to
+    g cm^-3, and add ``MATERIAL_DESIGNATION(<material key>, <product definition>)`` for every solid
+    product (the form AP214/AP242 readers look for), beside OCCT's XCAF material properties.  Returns
+    (units corrected, designations added)."""
+    from OCP.StepBasic import (StepBasic_DerivedUnit, StepBasic_ProductDefinition, StepBasic_SiUnitAndLengthUnit,
+                               StepBasic_SiUnitAndMassUnit)
     from OCP.StepRepr import StepRepr_CharacterizedDefinition, StepRepr_MaterialDesignation
     from OCP.TCollection import TCollection_HAsciiString
 
+    fixed = 0
     found = []
+    value = model.Value
     for i in range(1, model.NbEntities() + 1):
-        ent = model.Value(i)
+        ent = value(i)
         if isinstance(ent, StepBasic_ProductDefinition):
             name = ent.Formation().OfProduct().Name().ToCString()
             if name in designations:
                 found.append((name, ent))
+        elif isinstance(ent, StepBasic_DerivedUnit):
+            fixed += _fix_density_unit(ent, StepBasic_SiUnitAndMassUnit, StepBasic_SiUnitAndLengthUnit)
     for name, pd in found:
         of = StepRepr_CharacterizedDefinition()
         of.SetValue(pd)
         md = StepRepr_MaterialDesignation()
         md.Init(TCollection_HAsciiString(designations[name]), of)
         model.AddWithRefs(md)
-    return len(found)
+    return fixed, len(found)
 
 
-def _fix_density_units(model: Any) -> int:
-    """Set the density unit OCCT writes (g^3 cm^2) to g cm^-3; returns the number of units corrected."""
-    from OCP.StepBasic import StepBasic_DerivedUnit, StepBasic_SiUnitAndLengthUnit, StepBasic_SiUnitAndMassUnit
-
-    fixed = 0
-    for i in range(1, model.NbEntities() + 1):
-        ent = model.Value(i)
-        if not isinstance(ent, StepBasic_DerivedUnit):
-            continue
-        els = ent.Elements()
-        kinds = []
-        for k in range(els.Lower(), els.Upper() + 1):
-            el = els.Value(k)
-            u = el.Unit()
-            kinds.append((el, isinstance(u, StepBasic_SiUnitAndMassUnit), isinstance(u, StepBasic_SiUnitAndLengthUnit)))
-        if len(kinds) == 2 and sum(m for _, m, _ in kinds) == 1 and sum(ln for _, _, ln in kinds) == 1:
-            for el, is_mass, _ in kinds:
-                el.SetExponent(1.0 if is_mass else -3.0)
-            fixed += 1
-    return fixed
+def _fix_density_unit(ent: Any, mass_type: type, length_type: type) -> int:
+    """Exponents g^1 cm^-3 on a derived unit of one mass and one length element (1 if changed, else 0)."""
+    els = ent.Elements()
+    kinds = []
+    for k in range(els.Lower(), els.Upper() + 1):
+        el = els.Value(k)
+        u = el.Unit()
+        kinds.append((el, isinstance(u, mass_type), isinstance(u, length_type)))
+    if len(kinds) == 2 and sum(m for _, m, _ in kinds) == 1 and sum(ln for _, _, ln in kinds) == 1:
+        for el, is_mass, _ in kinds:
+            el.SetExponent(1.0 if is_mass else -3.0)
+        return 1
+    return 0
 
 
 def file_timestamp(timestamp: "str | None" = None) -> "str | None":
@@ -342,8 +342,7 @@ def export_step(obj: Any, path: "str | os.PathLike[str]", schema: Schema = "AP21
             if not writer.Transfer(doc, STEPControl_StepModelType.STEPControl_AsIs):
                 raise ExportError(f"cannot write {dest}: OCCT could not transfer the document to STEP")
             model = writer.ChangeWriter().Model()
-            _fix_density_units(model)
-            _add_material_designations(model, designations)
+            _fix_materials(model, designations)
             _set_header(model, dest.name, asm.name, stamp)
             _write_file(writer, tmp)
     return dest

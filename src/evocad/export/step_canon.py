@@ -1,12 +1,20 @@
 """Canonical entity order for STEP files, so that the same model always gives the same bytes.
 
-OCCT's writer numbers some entities (the presentation styles of the colours) in an order that depends on
-memory addresses, which changes from run to run.  :func:`canonical_step` renumbers the DATA section
-deterministically: every entity gets a content hash that includes the hashes of the entities it refers
-to (a Merkle hash, independent of numbering); the entities are then written depth first (children
-before parents, in argument order) starting from the entities nothing refers to, taken in their original
-order where that order is already determined by content, else by hash.  The result references exactly
-the same graph, so any reader sees the same model.
+OCCT's writer numbers the colour presentation of the solids in an order that depends on memory
+addresses, which changes from run to run; everything else it writes in an order fixed by the document.
+Each solid's colour is one self-contained block at the end of the DATA section: a
+``MECHANICAL_DESIGN_GEOMETRIC_PRESENTATION_REPRESENTATION`` (nothing refers to it) followed by its
+``STYLED_ITEM`` and the style chain down to the ``COLOUR_RGB``, all referring only into the block or to
+the (deterministically numbered) geometry and contexts before it.
+
+:func:`canonical_step` (the fast path) checks that structure - contiguous blocks, no reference into a
+block from outside it - and sorts the blocks by their content (internal references made relative,
+external ones kept), renumbering only them: a few thousand entities instead of the whole file.  Where the
+check fails (another writer version, another layout) it falls back to :func:`merkle_canonical`: every
+entity gets a content hash that includes the hashes of the entities it refers to (a Merkle hash,
+independent of numbering); the entities are then written depth first (children before parents, in
+argument order) starting from the entities nothing refers to, ordered by type name and hash.  Either way
+the result references exactly the same graph, so any reader sees the same model.
 """
 
 from __future__ import annotations
@@ -14,101 +22,203 @@ from __future__ import annotations
 import hashlib
 import re
 
-__all__ = ["canonical_step"]
+__all__ = ["canonical_step", "merkle_canonical"]
 
 _TOKEN = re.compile(r"'(?:[^']|'')*'|#(\d+)")
-_HEAD = re.compile(r"\s*#(\d+)\s*=\s*", re.S)
+#: a statement ``#id = rhs;``: the rhs is runs of characters other than quote and ';' or quoted strings
+_STMT = re.compile(r"\s*#(\d+)\s*=\s*((?:[^';]+|'(?:[^']|'')*')*);", re.S)
+#: text / quoted string / reference pieces of a right-hand side
+_PIECES = re.compile(r"('(?:[^']|'')*')|#(\d+)")
 
 
-def _split_entities(data: str) -> list[str]:
-    """The statements of a DATA section (each ending before its ';'), quotes respected."""
-    out, start, i, n = [], 0, 0, len(data)
-    while i < n:
-        c = data[i]
-        if c == "'":
-            j = data.find("'", i + 1)
-            while j != -1 and j + 1 < n and data[j + 1] == "'":
-                j = data.find("'", j + 2)
-            i = n if j == -1 else j + 1
-            continue
-        if c == ";":
-            out.append(data[start:i])
-            start = i + 1
-        i += 1
-    if data[start:].strip():
+def _statements(body: str) -> tuple[list[int], list[str]]:
+    """Ids and right-hand sides (newlines and the indentation after them removed) of a DATA section."""
+    flat = re.sub(r"\n\s*", "", body)
+    ids: list[int] = []
+    rhs: list[str] = []
+    pos = 0
+    for m in _STMT.finditer(flat):
+        if m.start() != pos and flat[pos:m.start()].strip():
+            raise ValueError(f"unexpected statement in the DATA section: {flat[pos:m.start()].strip()[:60]!r}")
+        ids.append(int(m.group(1)))
+        rhs.append(m.group(2).strip())
+        pos = m.end()
+    rest = flat[pos:].strip()
+    if rest:
+        if ";" in rest:
+            raise ValueError(f"unexpected statement in the DATA section: {rest[:60]!r}")
         raise ValueError("unterminated entity in the DATA section")
-    return out
+    return ids, rhs
 
 
-def canonical_step(text: str) -> str:
-    """``text`` (a STEP Part 21 file) with its DATA section renumbered canonically (see module docs)."""
+def merkle_canonical(text: str) -> str:
+    """``text`` (a STEP Part 21 file) with its whole DATA section renumbered canonically by content hashes
+    (see the module docs; the general method, used when :func:`canonical_step`'s fast path does not apply)."""
     m = re.search(r"\nDATA;\n", text)
     end = text.rfind("ENDSEC;")
     if m is None or end < m.end():
         return text
-    body = text[m.end():end]
-    ids: list[int] = []
-    rhs: dict[int, str] = {}
-    refs: dict[int, list[int]] = {}
-    for stmt in _split_entities(body):
-        h = _HEAD.match(stmt)
-        if h is None:
-            if stmt.strip():
-                raise ValueError(f"unexpected statement in the DATA section: {stmt.strip()[:60]!r}")
+    ids, rhs_list = _statements(text[m.end():end])
+    pos = {k: i for i, k in enumerate(ids)}
+    n = len(ids)
+    # pieces[i]: split of rhs i into [text, quoted, ref, text, quoted, ref, ..., text]
+    pieces = [_PIECES.split(r) for r in rhs_list]
+    refs: list[list[int]] = []
+    for p in pieces:
+        refs.append([pos.get(int(x), -1 - int(x)) for x in p[2::3] if x is not None])
+
+    # post-order (children first, argument order) from every entity in file order, cycles cut
+    state = bytearray(n)  # 0 new, 1 on the stack, 2 done
+    digest: list[str] = [""] * n
+    sha1 = hashlib.sha1
+
+    def finish(e: int) -> None:
+        p = pieces[e]
+        if len(p) == 1:
+            s = p[0]
+        else:
+            out = [p[0]]
+            for j in range(1, len(p), 3):
+                q, r = p[j], p[j + 1]
+                if q is not None:
+                    out.append(q)
+                else:
+                    c = pos.get(int(r))
+                    out.append("#" + digest[c] if c is not None and state[c] == 2 else "#" + r)
+                out.append(p[j + 2])
+            s = "".join(out)
+        digest[e] = sha1(s.encode("utf-8")).hexdigest()[:16]
+        state[e] = 2
+
+    for k in range(n):
+        if state[k]:
             continue
-        k = int(h.group(1))
-        r = re.sub(r"\n\s*", "", stmt[h.end():]).strip()
-        ids.append(k)
-        rhs[k] = r
-        refs[k] = [int(t.group(1)) for t in _TOKEN.finditer(r) if t.group(1)]
-
-    digest: dict[int, str] = {}
-
-    def dig(k: int) -> str:
-        stack = [k]
-        active = {k}
+        state[k] = 1
+        stack = [(k, 0)]
         while stack:
-            e = stack[-1]
-            if e in digest:
+            e, i = stack[-1]
+            rs = refs[e]
+            while i < len(rs) and (rs[i] < 0 or state[rs[i]]):
+                i += 1
+            if i < len(rs):
+                stack[-1] = (e, i + 1)
+                c = rs[i]
+                state[c] = 1
+                stack.append((c, 0))
+            else:
                 stack.pop()
-                active.discard(e)
-                continue
-            todo = [c for c in refs[e] if c not in digest and c in rhs and c not in active]  # no cycles
-            active.update(todo)
-            if todo:
-                stack.extend(todo)
-                continue
-            s = _TOKEN.sub(lambda t: "#" + digest[int(t.group(1))] if t.group(1) and int(t.group(1)) in digest
-                           else t.group(0), rhs[e])
-            digest[e] = hashlib.sha1(s.encode("utf-8")).hexdigest()[:16]
-            stack.pop()
-            active.discard(e)
-        return digest[k]
+                finish(e)
+    return _renumber(text, m.end(), end, ids, rhs_list, refs, digest)
 
-    for k in ids:
-        dig(k)
-    referenced = {c for k in ids for c in refs[k]}
-    roots = sorted((k for k in ids if k not in referenced), key=lambda k: (rhs[k].split("(", 1)[0], digest[k]))
-    order: dict[int, int] = {}
 
-    def visit(root: int) -> None:
+def _renumber(text: str, start: int, end: int, ids: list[int], rhs_list: list[str], refs: list[list[int]],
+              digest: list[str]) -> str:
+    n = len(ids)
+    referenced = bytearray(n)
+    for rs in refs:
+        for c in rs:
+            if c >= 0:
+                referenced[c] = 1
+    roots = sorted((k for k in range(n) if not referenced[k]), key=lambda k: (rhs_list[k].split("(", 1)[0], digest[k]))
+    order = [0] * n  # new number (1-based) of each entity, 0 not yet placed
+    seq: list[int] = []
+    for root in roots:
         stack = [(root, False)]
         while stack:
             e, done = stack.pop()
-            if e in order:
+            if order[e]:
                 continue
             if done:
-                order[e] = len(order) + 1
+                seq.append(e)
+                order[e] = len(seq)
                 continue
             stack.append((e, True))
             for c in reversed(refs[e]):
-                if c not in order and c in rhs:
+                if c >= 0 and not order[c]:
                     stack.append((c, False))
+    new_id = {str(ids[k]): str(order[k]) for k in range(n) if order[k]}
+    lines = _TOKEN.sub(lambda t: "#" + new_id[t.group(1)] if t.group(1) and t.group(1) in new_id else t.group(0),
+                       "".join(f"{rhs_list[e]};\n" for e in seq))
+    out = [f"#{i + 1} = {line}" for i, line in enumerate(lines.splitlines(keepends=True))]
+    return text[:start] + "".join(out) + text[end:]
 
-    for r in roots:
-        visit(r)
-    lines = []
-    for old in sorted(order, key=order.get):
-        r = _TOKEN.sub(lambda t: f"#{order[int(t.group(1))]}" if t.group(1) else t.group(0), rhs[old])
-        lines.append(f"#{order[old]} = {r};\n")
-    return text[:m.end()] + "".join(lines) + text[end:]
+
+_MDGPR = re.compile(r"\n#(\d+)\s*=\s*MECHANICAL_DESIGN_GEOMETRIC_PRESENTATION_REPRESENTATION\(")
+
+
+def _refs(rhs: str) -> list[int]:
+    return [int(x) for x in _TOKEN.findall(rhs) if x]
+
+
+def _style_blocks(text: str) -> "str | None":
+    """The fast path of :func:`canonical_step`; None if the file does not have the expected structure."""
+    m = re.search(r"\nDATA;\n", text)
+    end = text.rfind("ENDSEC;")
+    if m is None or end < m.end():
+        return text
+    first = _MDGPR.search(text, m.end() - 1, end)
+    if first is None:
+        return text  # no colours: nothing is numbered by address
+    cut = first.start() + 1
+    try:
+        ids, rhs = _statements(text[cut:end])
+    except ValueError:
+        return None
+    lo = ids[0]
+    if ids != list(range(lo, lo + len(ids))):
+        return None
+    heads = [i for i, r in enumerate(rhs) if r.startswith("MECHANICAL_DESIGN_GEOMETRIC_PRESENTATION_REPRESENTATION(")]
+    # the last block: the closure of its head inside the region
+    last = heads[-1]
+    reach, stack = {last}, [last]
+    while stack:
+        for c in _refs(rhs[stack.pop()]):
+            i = c - lo
+            if i > last and i < len(ids) and i not in reach:
+                reach.add(i)
+                stack.append(i)
+    stop = max(reach) + 1
+    if reach != set(range(last, stop)):
+        return None
+    bounds = list(zip(heads, heads[1:] + [stop]))
+    hi = lo + stop  # block ids: lo .. hi - 1
+    owner = [0] * stop
+    for k, (a, b) in enumerate(bounds):
+        owner[a:b] = [k] * (b - a)
+    refs = [_refs(rhs[i]) for i in range(stop)]
+    shared = {c - lo for i in range(stop) for c in refs[i] if lo <= c < hi and owner[c - lo] != owner[i]}
+    for j in shared:  # shared entities (the colours) must be leaves of the region, and distinct
+        if any(lo <= c < hi for c in refs[j]):
+            return None
+    if len({rhs[j] for j in shared}) != len(shared):
+        return None
+    blocks = []
+    for a, b in bounds:
+        own = [i for i in range(a, b) if i not in shared]
+        rel = {lo + i: k for k, i in enumerate(own)}
+
+        def mark(t: "re.Match[str]") -> str:
+            if not t.group(1):
+                return t.group(0)
+            c = int(t.group(1))
+            return f"@{rel[c]}" if c in rel else (f"${rhs[c - lo]}" if lo <= c < hi else t.group(0))
+
+        blocks.append(([_TOKEN.sub(mark, rhs[i]) for i in own], own))
+    for i in range(stop, len(ids)):  # what follows the blocks must not refer into them
+        if any(lo <= c < hi for c in _refs(rhs[i])):
+            return None
+    if any(lo <= int(x) < hi for x in _TOKEN.findall(text, m.end(), cut) if x):
+        return None
+    blocks.sort(key=lambda blk: blk[0])
+    order = sorted(shared, key=lambda j: rhs[j]) + [i for _key, own in blocks for i in own]
+    new_id = {lo + i: lo + k for k, i in enumerate(order)}
+    sub = lambda t: f"#{new_id[int(t.group(1))]}" if t.group(1) and int(t.group(1)) in new_id else t.group(0)  # noqa: E731
+    out = [f"#{new_id[lo + i]} = {_TOKEN.sub(sub, rhs[i])};\n" for i in order]
+    tail = [f"#{ids[i]} = {rhs[i]};\n" for i in range(stop, len(ids))]
+    return text[:cut] + "".join(out) + "".join(tail) + text[end:]
+
+
+def canonical_step(text: str) -> str:
+    """``text`` (a STEP Part 21 file) with its DATA section in canonical order (see the module docs)."""
+    fast = _style_blocks(text)
+    return fast if fast is not None else merkle_canonical(text)

@@ -2,7 +2,9 @@
 
 Each file holds every placed body of one material in world coordinates (mm): each body is one closed,
 outward-oriented shell (the welded mesh of its prototype solid, :func:`evocad.export.mesh.mesh_solid`,
-moved to its placement).  Bodies are not fused: touching bodies of the same material stay separate
+moved to its placement), in placement order.  Each prototype is meshed once; the records are computed
+with numpy for all placements of a prototype at once and written in chunks of about
+:data:`CHUNK_TRIANGLES` triangles, so memory stays bounded however large the grid.  Bodies are not fused: touching bodies of the same material stay separate
 shells, which slicers union.  Materials no body uses get no file.
 """
 
@@ -17,10 +19,13 @@ import numpy as np
 from ..errors import EvocadError, ExportError
 from ..model import location_matrix
 from ._atomic import atomic_outputs
-from ._common import materials_of, resolve, safe_name
-from .mesh import mesh_solid, transform_points
+from ._common import materials_of, part_instances, resolve, safe_name, solid_key
+from .mesh import mesh_solid
 
-__all__ = ["export_stl_per_material", "write_binary_stl", "stl_triangles"]
+__all__ = ["export_stl_per_material", "write_binary_stl", "stl_triangles", "StlStream", "CHUNK_TRIANGLES"]
+
+#: triangles per chunk of a streamed STL (50 bytes each: about 25 MB)
+CHUNK_TRIANGLES = 500_000
 
 _STL_DTYPE = np.dtype([("normal", "<f4", (3,)), ("v", "<f4", (3, 3)), ("attr", "<u2")])
 
@@ -37,15 +42,84 @@ def stl_triangles(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     return rec
 
 
-def write_binary_stl(path: "str | os.PathLike[str]", records: np.ndarray, header: str = "") -> None:
-    """Write binary STL records (see :func:`stl_triangles`) to ``path`` (not atomic; see the exporter)."""
+def _corner_records(corners: np.ndarray) -> np.ndarray:
+    """Records of triangles given by their corners (k, 3, 3) in mm (float64)."""
+    n = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    length = np.linalg.norm(n, axis=1, keepdims=True)
+    n = np.divide(n, length, out=np.zeros_like(n), where=length > 0)
+    rec = np.zeros(len(corners), dtype=_STL_DTYPE)
+    rec["normal"] = n
+    rec["v"] = corners
+    return rec
+
+
+class StlStream:
+    """The records of many placed meshes, produced chunk by chunk in placement order.
+
+    ``items`` lists ``(corners, matrix)``: a prototype's triangle corners (m, 3, 3, mm, float64; shared by
+    all its placements) and one placement's 4x4 world matrix.  Within a chunk the placements of each
+    prototype are transformed in one numpy operation (vertices @ R^T + t, as
+    :func:`evocad.export.mesh.transform_points` does one at a time).  ``len()`` is the triangle count.
+    """
+
+    def __init__(self, items: "list[tuple[np.ndarray, np.ndarray]]", chunk: int = CHUNK_TRIANGLES):
+        self.items = items
+        self.chunk = max(1, int(chunk))
+        self._count = sum(len(c) for c, _ in items)
+
+    def __len__(self) -> int:
+        return self._count
+
+    def chunks(self):
+        """Record arrays of consecutive placements, about ``chunk`` triangles each."""
+        start = 0
+        while start < len(self.items):
+            stop, n = start, 0
+            while stop < len(self.items) and (n == 0 or n + len(self.items[stop][0]) <= self.chunk):
+                n += len(self.items[stop][0])
+                stop += 1
+            yield self._records(self.items[start:stop], n)
+            start = stop
+
+    @staticmethod
+    def _records(items: "list[tuple[np.ndarray, np.ndarray]]", n: int) -> np.ndarray:
+        out = np.empty(n, dtype=_STL_DTYPE)
+        groups: dict[int, list[tuple[int, np.ndarray]]] = {}
+        protos: dict[int, np.ndarray] = {}
+        offset = 0
+        for corners, m in items:
+            groups.setdefault(id(corners), []).append((offset, m))
+            protos[id(corners)] = corners
+            offset += len(corners)
+        for key, placed in groups.items():
+            c = protos[key]
+            k = len(c)
+            mats = np.stack([m for _, m in placed])  # (P, 4, 4)
+            pts = c.reshape(1, 3 * k, 3) @ np.transpose(mats[:, :3, :3], (0, 2, 1)) + mats[:, None, :3, 3]
+            rec = _corner_records(pts.reshape(len(placed) * k, 3, 3))
+            idx = (np.array([o for o, _ in placed])[:, None] + np.arange(k)).ravel()
+            out[idx] = rec
+        return out
+
+    def __getitem__(self, index: slice) -> np.ndarray:
+        """The records of a slice (materialises them; for tests and small meshes)."""
+        return np.concatenate(list(self.chunks()) or [np.zeros(0, _STL_DTYPE)])[index]
+
+
+def write_binary_stl(path: "str | os.PathLike[str]", records: "np.ndarray | StlStream", header: str = "") -> None:
+    """Write binary STL records (see :func:`stl_triangles`, or a :class:`StlStream` written chunk by chunk)
+    to ``path`` (not atomic; see the exporter)."""
     head = header.encode("ascii", "replace")[:80].ljust(80, b" ")
     if head.lower().startswith(b"solid"):  # a binary STL must not look like an ASCII one
         head = (b"evocad " + head)[:80]
     with open(path, "wb") as f:
         f.write(head)
         f.write(np.uint32(len(records)).tobytes())
-        f.write(np.ascontiguousarray(records, dtype=_STL_DTYPE).tobytes())
+        if isinstance(records, StlStream):
+            for chunk in records.chunks():
+                f.write(chunk.tobytes())
+        else:
+            f.write(np.ascontiguousarray(records, dtype=_STL_DTYPE).tobytes())
 
 
 def export_stl_per_material(obj: Any, directory: "str | os.PathLike[str]", *, stem: str | None = None,
@@ -66,11 +140,7 @@ def export_stl_per_material(obj: Any, directory: "str | os.PathLike[str]", *, st
     mats = materials_of(asm)
     base = safe_name(stem if stem is not None else asm.name)
     try:
-        per_material: dict[str, list[np.ndarray]] = {}
-        for pl in asm.placements():
-            v, t = mesh_solid(pl.body.solid, tolerance)
-            world = transform_points(location_matrix(pl.location), v)
-            per_material.setdefault(pl.body.material, []).append(stl_triangles(world, t))
+        per_material = _placed_corners(asm, tolerance)
     except EvocadError:
         raise
     except Exception as exc:
@@ -81,9 +151,30 @@ def export_stl_per_material(obj: Any, directory: "str | os.PathLike[str]", *, st
     paths = {k: d / f"{base}_{safe_name(k)}.stl" for k in keys}
     with atomic_outputs([paths[k] for k in keys]) as temps:
         for k, tmp in zip(keys, temps):
-            records = np.concatenate(per_material[k])
-            _write_file(tmp, records, f"evocad {asm.name} material {k} (mm)")
+            _write_file(tmp, StlStream(per_material[k]), f"evocad {asm.name} material {k} (mm)")
     return paths
+
+
+def _placed_corners(asm: Any, tolerance: float) -> "dict[str, list[tuple[np.ndarray, np.ndarray]]]":
+    """Per material, (prototype triangle corners, world matrix) of every placed body in placement order."""
+    corners: dict[tuple[int, str], np.ndarray] = {}
+    body_mats: dict[int, list[tuple[str, np.ndarray, np.ndarray]]] = {}
+    out: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+    for part, world, _path in part_instances(asm):
+        per_body = body_mats.get(id(part))
+        if per_body is None:
+            per_body = []
+            for b in part.bodies:
+                key = solid_key(b)
+                c = corners.get(key)
+                if c is None:
+                    v, t = mesh_solid(b.solid, tolerance)
+                    c = corners[key] = np.asarray(v, dtype=np.float64)[np.asarray(t, dtype=np.int64)]
+                per_body.append((b.material, c, location_matrix(b.location)))
+            body_mats[id(part)] = per_body
+        for material, c, bm in per_body:
+            out.setdefault(material, []).append((c, world @ bm))
+    return out
 
 
 def _write_file(tmp: Path, records: np.ndarray, header: str) -> None:

@@ -199,8 +199,20 @@ def _build_slicer_model(asm: Assembly, tolerance: float, angular_tolerance: floa
     for uri, data in ((PRUSA_CONFIG, prusa_config(oid, asm.name, volumes)),
                       (BAMBU_CONFIG, bambu_config(oid, asm.name, volumes))):
         att = model.AddAttachment("/" + uri, "http://schemas.evocad.org/3mf/slicer-config")
-        att.ReadFromBuffer(data)
+        _attach_bytes(att, data)
     return model
+
+
+def _attach_bytes(attachment: Any, data: bytes) -> None:
+    """``attachment.ReadFromBuffer(data)`` in one C call (the binding builds its ctypes array element by
+    element from a Python list: seconds for the megabytes of a large grid's slicer config)."""
+    w = attachment._wrapper
+    fn = getattr(w.lib, "lib3mf_attachment_readfrombuffer", None)
+    if fn is None:  # pragma: no cover - other binding versions: slow but correct
+        attachment.ReadFromBuffer(data)
+        return
+    buf = (ctypes.c_uint8 * len(data)).from_buffer_copy(data)
+    w.checkError(attachment, fn(attachment._handle, ctypes.c_uint64(len(data)), buf))
 
 
 def _build_model(asm: Assembly, tolerance: float, angular_tolerance: float):
