@@ -15,6 +15,17 @@ per-placement record: (b)'s STEP must stay under 3x (a)'s.  Run::
 Prints a table (sizes in KiB, times in seconds) and the size ratios.  Each write is timed ``--repeat``
 times and the best is reported; meshing is cached per solid, so the first 3MF write of a case (reported
 separately as "3MF 1st") includes tessellation and the later ones do not.
+
+Then, for each ``--grid`` size (default 10 and 30), the double-curvature grid of bench_layout.py (its
+layout solved once; the mechanics equilibrium prediction is replaced by the tree prediction, since it is
+not an export cost): assembly, STEP, 3MF and STL with a cold prototype cache (a fresh folder) and then
+warm (same folder, in-process caches cleared), wall and CPU seconds; the old per-placement STL loop
+against the streamed per-prototype writer in the same run (records compared); and two floors: raw OCCT
+XDE (``STEPCAFControl_Writer`` on the same document: same instances and hierarchy, no material fixes, no
+canonical order) and meshing alone (BRepMesh of every distinct solid).  ``--json PATH`` writes::
+
+    {"bench": "export", "rows": [{"stage", "size": "NxN", "wall_s", "cpu_s", "bytes"?}],
+     "floors": {name: {"wall_s"}}, "peak_rss_mb"}
 """
 
 from __future__ import annotations
@@ -30,6 +41,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from build123d import Location  # noqa: E402
 
@@ -74,7 +86,23 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", type=Path, default=None, help="directory for the files (default: a temp dir)")
     ap.add_argument("--repeat", type=int, default=3, help="timed repetitions per write (best reported)")
+    ap.add_argument("--grid", type=int, nargs="*", default=[10, 30], help="grid sizes N (NxN cells) to build")
+    ap.add_argument("--json", type=Path, default=None, help="write the figures as JSON to this path")
     args = ap.parse_args(argv)
+    status = _cases(args)
+    from _export_grid import grid_rows, peak_rss_mb  # noqa: E402 - beside this file
+
+    rows, floors = grid_rows(args.grid)
+    if args.json is not None:
+        import json
+
+        args.json.write_text(json.dumps({"bench": "export", "rows": rows, "floors": floors,
+                                         "peak_rss_mb": peak_rss_mb()}, indent=1) + "\n")
+        print(f"wrote {args.json}")
+    return status
+
+
+def _cases(args: argparse.Namespace) -> int:
 
     clear_cache()
     clear_solid_cache()

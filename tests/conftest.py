@@ -1,6 +1,10 @@
 import os
+import tempfile
 
 import pytest
+
+# the prototype cache (evocad.prototype_cache) of a test run lives in a fresh folder, not the user's
+os.environ.setdefault("EVOCAD_CACHE_DIR", tempfile.mkdtemp(prefix="evocad-test-cache-"))
 from hypothesis import HealthCheck, settings
 
 settings.register_profile(

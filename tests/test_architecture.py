@@ -37,6 +37,7 @@ UNITS = {
     "simulation": "solvers", "layout": "solvers", "align": "solvers",
     "assembly": "parts", "primitives": "parts", "design": "parts", "model": "parts", "chain": "parts",
     "coupon": "parts", "target": "parts",
+    "prototype_cache": "parts",  # the on-disk cache of prototype B-reps and meshes (assembly, export use it)
     "_lazy": "base",  # lazy module attributes of the package root and app.lab
     "_notebook": "base",  # the Jupyter display mixin of layouts and primitives (see PRESENTATION_HOOKS)
     "physics": "base", "geometry": "base", "profile": "base", "errors": "base", "expr": "base", "metrics": "base",

@@ -4,6 +4,8 @@
 with four groups - ``nodes``, ``bars``, ``joints`` and ``stretch`` - that the exporters and
 :func:`evocad.show` accept.  Prototypes are cached on their quantized parameters, so the number of
 distinct solids (and the STEP size) grows with the number of distinct primitives, not with placements.
+The prototypes come from :func:`evocad.prototype_cache.cached_prototype`: read back from the on-disk cache
+when an earlier run built them (``EVOCAD_CACHE=0`` switches that off).
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from .errors import DesignError, ParameterError
 from .model import Assembly, IDENTITY, Part, location_from_matrix, location_matrix
 from .primitives import Bar, CrossNode, FoldJoint, FoldParams, LinearParams, LinearStretch, RingParams, RingStretch
 from .primitives import params_from_dict
+from .prototype_cache import cached_prototype
 
 __all__ = ["build_assembly", "joint_primitive", "stretch_primitive", "assembly_placements"]
 
@@ -58,13 +61,13 @@ def build_assembly(layout: Any, progress: Callable[[int, int], None] | None = No
             part = node_parts.get(key)
             if part is None:
                 node = arm_cache.setdefault(key, CrossNode(arms=b.arms, arm_length=b.arm_length, profile=p))
-                part = node_parts[key] = node.prototype()
+                part = node_parts[key] = cached_prototype(node)
             groups["nodes"].add(part, loc, b.id)
         else:
             key = round(b.length, 7)
             part = bar_parts.get(key)
             if part is None:
-                part = bar_parts[key] = Bar(b.length, profile=p).prototype()
+                part = bar_parts[key] = cached_prototype(Bar(b.length, profile=p))
             groups["bars"].add(part, loc, b.id)
         done += 1
         if progress:
@@ -75,10 +78,10 @@ def build_assembly(layout: Any, progress: Callable[[int, int], None] | None = No
         if j.kind == "fold":
             prim = joint_primitive(j, p)
             if prim is not None:
-                groups["joints"].add(prim.prototype(), location_from_matrix(base) * prim.placement, j.id)
+                groups["joints"].add(cached_prototype(prim), location_from_matrix(base) * prim.placement, j.id)
         elif j.kind == "stretch" and j.primitive is not None:
             prim = stretch_primitive(j.primitive, p)
-            groups["stretch"].add(prim.prototype(), location_from_matrix(base), j.id)
+            groups["stretch"].add(cached_prototype(prim), location_from_matrix(base), j.id)
         done += 1
         if progress:
             progress(done, total)

@@ -8,7 +8,9 @@ vertices that coincide within :data:`WELD_TOLERANCE` are merged, so faces share 
 shell is closed; triangles of reversed faces are flipped, so every triangle is wound counter-clockwise
 seen from outside (outward normals).
 
-Results are cached per solid object and tolerances; the cache holds the solid only weakly.  Coordinates
+Results are cached per solid object and tolerances; the cache holds the solid only weakly.  Solids that
+came from the prototype cache (:mod:`evocad.prototype_cache`) also have their meshes cached on disk,
+keyed by the solid's content, so a later run reads them instead of meshing.  Coordinates
 are the solid's own (its ``TopoDS`` location included), in millimetres.
 """
 
@@ -102,7 +104,14 @@ def mesh_solid(solid: Any, tolerance: float = 0.01, angular_tolerance: float = 0
         hit = _CACHE.get(key)
         if hit is not None and _alive(hit[0]) is solid:
             return hit[1]
-    data = _tessellate(_topods(solid), tol, atol)
+    from ..prototype_cache import load_mesh, store_mesh
+
+    stored = load_mesh(solid, tol, atol, WELD_TOLERANCE)
+    if stored is not None:
+        data = MeshData(*stored)
+    else:
+        data = _tessellate(_topods(solid), tol, atol)
+        store_mesh(solid, tol, atol, WELD_TOLERANCE, data.vertices, data.triangles)
     with _LOCK:
         _CACHE[key] = (_ref(solid), data)
     return data

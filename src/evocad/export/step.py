@@ -277,13 +277,16 @@ def _set_header(model: Any, file_name: str, asm_name: str, timestamp: "str | Non
 
 
 def _write_file(writer: Any, tmp: Path) -> None:
-    """Write the transferred model to ``tmp`` in canonical entity order (separate so tests can inject a
-    failure)."""
+    """Write the transferred model to ``tmp`` as OCCT writes it (separate so tests can inject a failure)."""
     from OCP.IFSelect import IFSelect_ReturnStatus
 
     status = writer.Write(os.fspath(tmp))
     if status != IFSelect_ReturnStatus.IFSelect_RetDone:
         raise ExportError(f"OCCT STEP writer returned {status.name}")
+
+
+def _canonicalize(tmp: Path) -> None:
+    """Rewrite ``tmp`` in canonical entity order, occurrence ids numbered in file order."""
     text = tmp.read_text(encoding="latin-1")
     # occurrence ids come from a process-wide counter in OCCT: number them in (deterministic) file order
     counter = iter(range(1, 1 << 62))
@@ -345,6 +348,8 @@ def export_step(obj: Any, path: "str | os.PathLike[str]", schema: Schema = "AP21
             _fix_materials(model, designations)
             _set_header(model, dest.name, asm.name, stamp)
             _write_file(writer, tmp)
+            del model, writer, doc  # free OCCT's model (hundreds of MB on a large grid) before the text pass
+            _canonicalize(tmp)
     return dest
 
 
