@@ -169,14 +169,14 @@ def _build_slicer_model(asm: Assembly, tolerance: float, angular_tolerance: floa
     protos = collect(asm)
     meshes = {key: mesh_solid(b.solid, tolerance, angular_tolerance) for key, b in protos.solids.items()}
     names = UniqueNames()
-    verts, tris, mat_keys, volumes = [], [], [], []
+    verts, placed, mat_keys, volumes = [], [], [], []
     nv = nt = 0
     for part, world, path in part_instances(asm):
         for b in part.bodies:
             v, t = meshes[solid_key(b)]
             m = world @ location_matrix(b.location)
             verts.append(transform_points(m, v))
-            tris.append(t + nv)
+            placed.append((t, nv, nt))
             mat_keys.append((b.material, len(t)))
             volumes.append(Volume(names("_".join(path[1:] + (b.name,))), b.material, mats[b.material].extruder,
                                   nt, nt + len(t) - 1))
@@ -185,16 +185,24 @@ def _build_slicer_model(asm: Assembly, tolerance: float, angular_tolerance: floa
     if not volumes:
         raise ExportError(f"cannot export {asm.name!r}: the assembly places no parts")
     vertices = np.concatenate(verts)
+    del verts
     vertices[:, 2] -= vertices[:, 2].min()  # the part lies on the bed as printed
+    vertices = vertices.astype(np.float32)
+    triangles = np.empty((nt, 3), dtype=np.uint32)  # filled in place: no per-body copies to concatenate
+    for t, v0, t0 in placed:
+        np.add(t, v0, out=triangles[t0:t0 + len(t)], casting="unsafe")
+    del placed
     model, gid, pids = _new_model(asm)
     mo = model.AddMeshObject()
     mo.SetName(asm.name)
     mo.SetType(lib3mf.ObjectType.Model)
-    _set_geometry(mo, vertices, np.concatenate(tris))
+    _set_geometry(mo, vertices, triangles)
     mo.SetObjectLevelProperty(gid, pids[volumes[0].material])
     _set_triangle_materials(mo, gid, np.repeat([pids[k] for k, _ in mat_keys], [n for _, n in mat_keys]))
     model.AddBuildItem(mo, _wrapper().GetIdentityTransform())
-    _stable_uuids(model, _content_seed(asm, {0: (vertices, np.concatenate(tris))}))
+    seed = _content_seed(asm, {0: (vertices, triangles)})
+    del vertices, triangles  # lib3mf holds its own copy
+    _stable_uuids(model, seed)
     oid = mo.GetResourceID()
     for uri, data in ((PRUSA_CONFIG, prusa_config(oid, asm.name, volumes)),
                       (BAMBU_CONFIG, bambu_config(oid, asm.name, volumes))):
