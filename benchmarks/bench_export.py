@@ -88,8 +88,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeat", type=int, default=3, help="timed repetitions per write (best reported)")
     ap.add_argument("--grid", type=int, nargs="*", default=[10, 30], help="grid sizes N (NxN cells) to build")
     ap.add_argument("--json", type=Path, default=None, help="write the figures as JSON to this path")
+    ap.add_argument("--no-cases", action="store_true", help="skip the a/b/c prototype cases (grids only)")
     args = ap.parse_args(argv)
-    status = _cases(args)
+    status = 0 if args.no_cases else _cases(args)
     from _export_grid import grid_rows, peak_rss_mb  # noqa: E402 - beside this file
 
     rows, floors = grid_rows(args.grid)
