@@ -335,3 +335,31 @@ def test_path_predictor_extrapolates_a_steady_rigid_motion(layouts):
     for f in (0.5, 0.8, 1.0):
         eq = p2.solve(f)
     assert eq.converged and np.abs(eq.poses[:, :3, 3] - fresh.poses[:, :3, 3]).max() < 1e-4
+
+
+# ---------------------------------------------------------------------------------------- warm starts
+
+def test_warm_start_from_an_equilibrium_or_poses(layouts, tmp_path):
+    """``initial=``: a solve started from a converged equilibrium stays there, and one started from the
+    equilibrium of other materials lands on the cold solve of those materials."""
+    from evocad.errors import ParameterError
+
+    L = layouts("hyperbolic_grid")
+    cold = equilibrium(L, 1.0)
+    again = equilibrium(L, 1.0, initial=cold)
+    assert again.converged and again.info.iterations <= 2 < cold.info.iterations
+    assert np.abs(_points(L, again) - _points(L, cold)).max() < 1e-6
+    p20 = _profile_with_wet_modulus(tmp_path, 20.0)
+    ref = equilibrium(L, 1.0, profile=p20)
+    for start in (cold, cold.poses):
+        warm = equilibrium(L, 1.0, profile=p20, initial=start)
+        assert warm.converged and np.abs(_points(L, warm) - _points(L, ref)).max() < 1e-6
+        assert warm.stops_engaged == ref.stops_engaged
+    with pytest.raises(ParameterError, match="initial"):
+        equilibrium(L, 1.0, initial=cold.poses[:-1])
+    with pytest.raises(ParameterError, match="initial"):
+        equilibrium(L, 1.0, initial="poses")
+    bad = cold.poses.copy()
+    bad[0, 0, 3] = np.nan
+    with pytest.raises(ParameterError, match="initial"):
+        equilibrium(L, 1.0, initial=bad)

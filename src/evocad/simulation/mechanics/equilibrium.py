@@ -73,19 +73,29 @@ class Path:
         P[:, :3, 3] = t
         return P
 
-    def solve(self, f: float, **overrides: Any) -> Equilibrium:
+    def start_from(self, poses: np.ndarray, lam: np.ndarray | None = None) -> None:
+        """Make ``poses`` (n, 4, 4) and the multipliers ``lam`` (default: none engaged) the current state."""
+        self.R = np.array(poses[:, :3, :3], float)
+        self.t = np.array(poses[:, :3, 3], float)
+        self.lam = np.zeros(len(self.model.fold_ids)) if lam is None else np.array(lam, float)
+        self.prev = None
+
+    def solve(self, f: float, warm: bool = False, **overrides: Any) -> Equilibrium:
         """Solve the state at activation ``f`` from the current one (best of: current poses, current poses
-        moved by the kinematic increment, the kinematic guess)."""
+        moved by the kinematic increment, the kinematic guess; with ``warm`` the current poses only)."""
         m = self.model
         st = m.state(f)
         cur = self._poses(self.R, self.t)
-        root = cur[m.root]
-        k0, k1 = m.tree_poses(self.f, root), m.tree_poses(f, root)
-        cands = [cur, cur @ np.linalg.inv(k0) @ k1, k1]
-        if self.prev is not None and self.f > self.prev[0]:
-            cands.append(self._predict(f))
         rho = self.options.get("rho_factor", 1e4) * st.k_hinge
-        best = min(cands, key=lambda P: _finite(evaluate(m, st, P[:, :3, :3], P[:, :3, 3], self.lam, rho).phi))
+        if warm:
+            best = cur
+        else:
+            root = cur[m.root]
+            k0, k1 = m.tree_poses(self.f, root), m.tree_poses(f, root)
+            cands = [cur, cur @ np.linalg.inv(k0) @ k1, k1]
+            if self.prev is not None and self.f > self.prev[0]:
+                cands.append(self._predict(f))
+            best = min(cands, key=lambda P: _finite(evaluate(m, st, P[:, :3, :3], P[:, :3, 3], self.lam, rho).phi))
         R, t, lam, info = solve(m, st, best[:, :3, :3].copy(), best[:, :3, 3].copy(), self.lam, assembler=self.asm,
                                 **{**self.options, **overrides})
         self.prev = (self.f, self.R, self.t)
@@ -125,22 +135,54 @@ def _finite(x: float) -> float:
 
 
 def equilibrium(layout: Any, fraction: float = 1.0, *, profile: Any = None, steps: int = 1,
-                stiffness_scale: dict[str, float] | None = None, **solver_options: Any) -> Equilibrium:
+                stiffness_scale: dict[str, float] | None = None, initial: Any = None,
+                **solver_options: Any) -> Equilibrium:
     """The layout's equilibrium at activation ``fraction`` (one static solve from the kinematic guess, or
     ``steps`` warm-started solves along the path).  ``profile`` overrides the layout's materials
     (e.g. another wet modulus); ``solver_options``: ``tol_grad`` (N, N mm), ``tol_contact`` (rad),
-    ``rho_factor``; ``stiffness_scale`` see :class:`~evocad.simulation.mechanics.model.MechanicsModel`."""
+    ``rho_factor``; ``stiffness_scale`` see :class:`~evocad.simulation.mechanics.model.MechanicsModel`.
+
+    ``initial`` (warm start, e.g. the equilibrium of a slightly changed layout): an :class:`Equilibrium`
+    (its poses and contact multipliers) or world poses (n, 4, 4) mm of the layout's bodies; the solve of
+    ``fraction`` then starts there (``steps`` ignored), falling back to the cold path if it does not
+    converge."""
     if isinstance(fraction, bool) or not isinstance(fraction, (int, float)) or not 0.0 <= fraction <= 1.0:
         raise ParameterError("fraction", fraction, "must be an activation fraction in 0..1")
     if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
         raise ParameterError("steps", steps, "must be an integer >= 1")
     path = Path(layout, profile, stiffness_scale, **solver_options)
+    if initial is not None:
+        path.start_from(*_initial_state(initial, path.model))
+        out = path.solve(float(fraction), warm=True)
+        if out.converged:
+            return out
+        path = Path(layout, profile, stiffness_scale, **solver_options)
     out = None
     for k in range(1, steps + 1):
         out = path.solve(fraction * k / steps)
     if not out.converged and steps == 1:
         return equilibrium(layout, fraction, profile=profile, steps=4, stiffness_scale=stiffness_scale, **solver_options)
     return out
+
+
+def _initial_state(initial: Any, model: MechanicsModel) -> tuple[np.ndarray, np.ndarray | None]:
+    """Poses (n, 4, 4) and multipliers (or None) of a warm start, checked against ``model``."""
+    lam = None
+    if isinstance(initial, Equilibrium):
+        poses, lam = initial.poses, np.asarray(initial.lam, float)
+        if lam.shape != (len(model.fold_ids),):
+            raise ParameterError("initial", f"Equilibrium with {lam.size} contact multipliers",
+                                 f"must come from a layout with the same {len(model.fold_ids)} fold joints")
+    else:
+        poses = initial
+    try:
+        P = np.asarray(poses, float)
+    except (TypeError, ValueError):
+        raise ParameterError("initial", type(poses).__name__, "must be an Equilibrium or poses (n, 4, 4)") from None
+    if P.shape != (model.n, 4, 4) or not np.all(np.isfinite(P)):
+        raise ParameterError("initial", f"array of shape {P.shape}",
+                             f"must be finite world poses of shape ({model.n}, 4, 4), one per layout body (mm)")
+    return P, lam
 
 
 def _joint_angles(layout: Any, model: MechanicsModel, poses: np.ndarray) -> np.ndarray:
