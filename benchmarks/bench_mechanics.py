@@ -1,70 +1,120 @@
-"""Mechanics benchmark: equilibrium and activation-path times for 10x10, 20x20 and 40x40 grids, growth exponent.
+"""Mechanics benchmark: equilibrium and activation-path times for 10x10, 20x20 and 40x40 grids, old vs new.
 
-The grids are the simulator benchmark's double-curvature shape at a fixed cell size (15 mm).  Prints one
-row per grid: bodies, elements, one static equilibrium at full activation (seconds, Gauss-Newton
-iterations), a ``frames``-frame simulation (seconds, iterations in all, iterations per state), the final
-shape error and the engaged stops; then the exponent of time ~ elements^p (least squares over the
-grids) and the machine load before and after (other jobs share the machine: read the times against it).
-Run: ``PYTHONPATH=src .venv/bin/python benchmarks/bench_mechanics.py [--frames N] [--sim-max N] [sizes...]``
-(``--frames 0``: equilibrium only; ``--sim-max N``: simulate only grids up to NxN, default all).
+The grids are the simulator benchmark's double-curvature shape at a fixed cell size (15 mm).  For every
+grid and solver path (``old``: Gauss-Newton only, ``newton=False``, the previous algorithm's iterates;
+``new``: Gauss-Newton with the secant (limited-memory) correction of its tail, the default) it prints one
+static equilibrium at full activation and a ``frames``-frame simulation: wall and CPU seconds
+(``time.process_time``), Gauss-Newton iterations, and how far the new final shape lies from the old one
+(mm).  Then the growth exponents (time ~ elements^p, least squares in log-log), and the floor: one sparse
+LU factorization (SuperLU, the solver's options) of the final Hessian, alone.
+Run: ``PYTHONPATH=src .venv/bin/python benchmarks/bench_mechanics.py [--frames N] [--sim-max N]
+[--paths old,new] [--json PATH] [sizes...]`` (``--frames 0``: equilibrium only; ``--sim-max N``: simulate
+only grids up to NxN).  BLAS runs single-threaded (threadpoolctl): more threads burn CPU for no wall time.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import sys
 import time
+from typing import Any
 
 import numpy as np
 
 from evocad import solve_layout
-from evocad.design import load_design
-from evocad.metrics import shape_error
 from evocad.simulation.mechanics import equilibrium, simulate_mechanics
 
-from bench_simulate import design  # the same double-curvature grids at a fixed cell size
+from bench_simulate import design, exponent, timed, write_json  # the same grids at a fixed cell size
+
+PATHS = {"old": {"newton": False}, "new": {}}
 
 
-def _exponent(rows: list[tuple[int, float]]) -> float:
-    return float(np.polyfit(np.log([r[0] for r in rows]), np.log([r[1] for r in rows]), 1)[0])
+def factorization_floor(layout: Any, eq: Any) -> float:
+    """CPU seconds of one SuperLU factorization of the Gauss-Newton Hessian at the equilibrium ``eq``."""
+    from scipy.sparse.linalg import splu
+
+    from evocad.simulation.mechanics.model import MechanicsModel
+    from evocad.simulation.mechanics.solver import _Assembler, evaluate
+
+    m = MechanicsModel(layout)
+    asm = _Assembler(m)
+    st = m.state(eq.fraction)
+    ev = evaluate(m, st, eq.poses[:, :3, :3], eq.poses[:, :3, 3], eq.lam, 1e4 * st.k_hinge, derivatives=True)
+    H = asm.hessian(ev.hess_blocks)
+    best = np.inf
+    for _ in range(3):
+        c0 = time.process_time()
+        splu(H, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options=dict(SymmetricMode=True))
+        best = min(best, time.process_time() - c0)
+    return float(best)
 
 
-def main(sizes=(10, 20, 40), frames: int = 25, sim_max: int | None = None) -> None:
+def _points(layout, poses):
+    return layout.points({b.id: poses[i] for i, b in enumerate(layout.bodies)})
+
+
+def main(sizes=(10, 20, 40), frames: int = 25, sim_max: int | None = None, paths=("old", "new"),
+         json_path: str | None = None) -> None:
     print(f"load average before: {os.getloadavg()[0]:.2f} (cores: {os.cpu_count()})")
-    print(f"{'grid':>7s} {'bodies':>7s} {'elements':>8s} {'equil s':>8s} {'iters':>6s} {'conv':>5s} {'simulate s':>11s} "
-          f"{'iters':>6s} {'it/state':>8s} {'conv':>5s} {'RMS %diag':>10s} {'stops':>9s} {'load':>5s}")
-    eq_rows, sim_rows = [], []
+    print(f"{'grid':>7s} {'path':>4s} {'elements':>8s} {'stage':>11s} {'wall s':>8s} {'cpu s':>8s} {'iters':>6s} "
+          f"{'conv':>5s} {'vs old mm':>10s} {'stops':>9s} {'load':>5s}")
+    rows: list[dict[str, Any]] = []
+    floors: dict[str, float] = {}
     for n in sizes:
         d = design(n)
         L = solve_layout(d)
         el = len(L.joints)
-        t0 = time.perf_counter()
-        eq = equilibrium(L, 1.0)
-        t1 = time.perf_counter()
-        eq_rows.append((el, t1 - t0))
-        sim = f"{'-':>11s} {'-':>6s} {'-':>8s} {'-':>5s}"
-        if frames and (sim_max is None or n <= sim_max):
-            tr = simulate_mechanics(L, frames=frames, design=d)
-            t2 = time.perf_counter()
-            sim_rows.append((el, t2 - t1))
-            s = tr.metrics["solver"]["iterations"]
-            sim = f"{t2 - t1:11.2f} {s:6d} {s / frames:8.1f} {str(tr.metrics['converged']):>5s}"
-        rms = shape_error(L.points({b.id: eq.poses[i] for i, b in enumerate(L.bodies)}), L.target_points)["rms_pct_diag"]
-        print(f"{n:>3d}x{n:<3d} {len(L.bodies):7d} {el:8d} {t1 - t0:8.2f} {eq.info.iterations:6d} {str(eq.converged):>5s} "
-              f"{sim} {rms:10.3f} {eq.stops_engaged:4d}/{eq.stops_total:<4d} {os.getloadavg()[0]:5.2f}")
-        sys.stdout.flush()
-    for rows, label in ((eq_rows, "equilibrium"), (sim_rows, "simulation")):
-        if len(rows) >= 2:
-            print(f"growth exponent, {label} (time ~ elements^p): p = {_exponent(rows):.2f}  (goal <= 1.27)")
+        finals: dict[str, dict[str, np.ndarray]] = {}
+        for name in paths:
+            opts = PATHS[name]
+            stages = [("equilibrium", lambda: equilibrium(L, 1.0, **opts))]
+            if frames and (sim_max is None or n <= sim_max):
+                stages.append(("simulate", lambda: simulate_mechanics(L, frames=frames, design=d, **opts)))
+            for stage, run in stages:
+                out, wall, cpu = timed(run)
+                if stage == "equilibrium":
+                    poses, its, conv = out.poses, out.info.iterations, out.converged
+                    stops = f"{out.stops_engaged}/{out.stops_total}"
+                    if name == paths[-1]:
+                        floors[f"{n}x{n}"] = factorization_floor(L, out)
+                else:
+                    poses, its, conv = out.poses[-1], out.metrics["solver"]["iterations"], out.metrics["converged"]
+                    stops = f"{out.metrics['stops_engaged']}/{out.metrics['final']['stops_total']}"
+                pts = _points(L, poses)
+                finals.setdefault(stage, {})[name] = pts
+                ref = finals[stage].get("old")
+                diff = float(np.abs(pts - ref).max()) if ref is not None else 0.0
+                rows.append({"stage": f"{stage}/{name}", "size": f"{n}x{n}", "wall_s": wall, "cpu_s": cpu,
+                             "elements": el, "bodies": len(L.bodies), "iterations": int(its), "converged": bool(conv),
+                             "max_diff_vs_old_mm": diff, "stops": stops})
+                print(f"{n:>3d}x{n:<3d} {name:>4s} {el:8d} {stage:>11s} {wall:8.2f} {cpu:8.2f} {its:6d} {str(conv):>5s} "
+                      f"{diff:10.2e} {stops:>9s} {os.getloadavg()[0]:5.2f}")
+                sys.stdout.flush()
+        print(f"{'':7s} floor: one factorization of the final Hessian {floors.get(f'{n}x{n}', float('nan')):.3f} s CPU")
+    exps = {}
+    for r0 in {r["stage"] for r in rows}:
+        pts = [(r["elements"], r["cpu_s"]) for r in rows if r["stage"] == r0]
+        if len(pts) >= 2:
+            exps[r0] = exponent(pts)
+            print(f"growth exponent, {r0} (cpu ~ elements^p): p = {exps[r0]:.2f}  (goal <= 1.15)")
     print(f"load average after: {os.getloadavg()[0]:.2f}; goals: 10x10 simulation < 5 s, 40x40 < 60 s")
+    if json_path:
+        write_json(json_path, {"bench": "mechanics", "rows": rows, "exponents": exps,
+                               "floors": {f"factorization {k}": v for k, v in floors.items()}})
 
 
 if __name__ == "__main__":
+    from threadpoolctl import threadpool_limits
+
     args = sys.argv[1:]
-    opts = {"--frames": 25, "--sim-max": None}
+    opts: dict[str, Any] = {"--frames": "25", "--sim-max": None, "--paths": "old,new", "--json": None}
     for key in list(opts):
         if key in args:
             i = args.index(key)
-            opts[key] = int(args[i + 1])
+            opts[key] = args[i + 1]
             del args[i:i + 2]
-    main(tuple(int(a) for a in args) or (10, 20, 40), opts["--frames"], opts["--sim-max"])
+    with threadpool_limits(1):
+        main(tuple(int(a) for a in args) or (10, 20, 40), int(opts["--frames"]),
+             None if opts["--sim-max"] is None else int(opts["--sim-max"]), tuple(opts["--paths"].split(",")),
+             opts["--json"])

@@ -23,6 +23,7 @@ from scipy.sparse.linalg import splu
 
 from ...physics.frames import rotation_vector as rotvec
 from .model import ElementState, MechanicsModel, fold_family
+from .newton import secant_direction
 
 __all__ = ["Evaluation", "evaluate", "solve", "SolveResult"]
 
@@ -66,14 +67,14 @@ def rigid_inverse(X: np.ndarray) -> np.ndarray:
     return out
 
 
-def _strain(R, t, ia, ib, Ca, Cb):
+def _strain(Ra, ta, Rb, tb, Ca, Cb):
     """Strain e (m, 6) = (rotation vector, translation) of frame b against frame a, in frame a, and the
-    pieces of its Jacobian."""
-    Qa = R[ia] @ Ca[:, :3, :3]
-    Qb = R[ib] @ Cb[:, :3, :3]
-    ra = np.einsum("mij,mj->mi", R[ia], Ca[:, :3, 3])
-    rb = np.einsum("mij,mj->mi", R[ib], Cb[:, :3, 3])
-    d = (rb + t[ib]) - (ra + t[ia])
+    pieces of its Jacobian; ``Ra``, ``ta`` (``Rb``, ``tb``): the poses of each element's bodies."""
+    Qa = Ra @ Ca[:, :3, :3]
+    Qb = Rb @ Cb[:, :3, :3]
+    ra = np.einsum("mij,mj->mi", Ra, Ca[:, :3, 3])
+    rb = np.einsum("mij,mj->mi", Rb, Cb[:, :3, 3])
+    d = (rb + tb) - (ra + ta)
     QaT = np.swapaxes(Qa, 1, 2)
     phi = rotvec(QaT @ Qb)
     u = np.einsum("mij,mj->mi", QaT, d)
@@ -112,81 +113,109 @@ class Evaluation:
     roundoff: float = 0.0  # gradient at round-off: 1e-14 x largest stiffness x model size
     grad_blocks: np.ndarray | None = None  # (m, 12)
     hess_blocks: np.ndarray | None = None  # (m, 12, 12)
+    dq_blocks: np.ndarray | None = None  # (nf, 12) d q_eff / d x of the fold elements (the stop gaps' -gradient)
 
 
 def evaluate(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarray, lam: np.ndarray,
-             rho: np.ndarray, derivatives: bool = False) -> Evaluation:
-    """Total energy of the poses ``R`` (n,3,3), ``t`` (n,3) at state ``st`` with contact multipliers ``lam``."""
+             rho: np.ndarray, derivatives: bool = False, hessian: str = "gn") -> Evaluation:
+    """Total energy of the poses ``R`` (n,3,3), ``t`` (n,3) at state ``st`` with contact multipliers ``lam``.
+
+    With ``derivatives`` also the element gradient blocks and (``hessian="gn"``) the Gauss-Newton Hessian
+    blocks ``J^T K J`` (``hessian="none"``: gradient only)."""
     mo = model
-    parts_f = None
-    if mo.fold_ids.size:
-        Fa = R[mo.ia_f] @ mo.Aa_f[:, :3, :3]
-        Fb = R[mo.ib_f] @ mo.Ab_f[:, :3, :3]
-        rel = rotvec(np.swapaxes(Fa, 1, 2) @ Fb)
-        Sx = _rx3(mo.psi)
-        q = -np.einsum("mj,mj->m", Sx[:, 1, :], rel)
-
-        def strain_at(qq):
-            X, M = fold_family(mo.gap, mo.dia, mo.off, mo.thick, mo.gaps, mo.psi, qq)
-            return _strain(R, t, mo.ia_f, mo.ib_f, mo.Aa_f @ M, mo.Ab_f @ rigid_inverse(X) @ M)
-
-        e, parts_f = strain_at(q)
-        q_eff = q - e[:, 1]
-        kf = st.k_fold.copy()
-        kf[:, 1] = 0.0
-        e_h = 0.5 * st.k_hinge * (q_eff - st.q_nat) ** 2
-        e_o = 0.5 * np.einsum("mi,mi->m", kf, e * e)
-        g = mo.q_stop - q_eff
-        mu = np.maximum(0.0, lam - rho * g)
-        psi = (mu**2 - lam**2) / (2 * rho)
+    el = _element_poses(mo, R, t)
+    hess = hessian == "gn"
+    fold = _fold_terms(mo, st, el[:4], lam, rho, derivatives, hess) if mo.fold_ids.size else None
+    other = _other_terms(st, el[4:], derivatives, hess) if mo.other_ids.size else None
+    if fold is not None:
+        q_eff, g, mu, e_h, e_o, psi = fold["q_eff"], fold["gap"], fold["mu"], fold["e_h"], fold["e_o"], fold["psi"]
     else:
-        q_eff = g = mu = np.zeros(0)
-        e_h = e_o = psi = np.zeros(0)
-    if mo.other_ids.size:
-        eo, parts_o = _strain(R, t, mo.ia_o, mo.ib_o, st.Ca, st.Cb)
-        en_o = 0.5 * np.einsum("mi,mi->m", st.k_other, eo * eo)
-    else:
-        en_o = np.zeros(0)
+        q_eff = g = mu = e_h = e_o = psi = np.zeros(0)
+    en_o = other["energy"] if other is not None else np.zeros(0)
     energy = float(e_h.sum() + e_o.sum() + en_o.sum())
     out = Evaluation(energy + float(psi.sum()), energy, float(e_h.sum()), float(e_o.sum()), en_o, q_eff, g, mu)
     loads = [np.zeros(1)]
-    if mo.fold_ids.size:
-        loads += [np.abs(st.k_hinge * (q_eff - st.q_nat)), mu, np.abs(kf * e).ravel()]
-    if mo.other_ids.size:
-        loads.append(np.abs(st.k_other * eo).ravel())
+    if fold is not None:
+        loads += [np.abs(st.k_hinge * (q_eff - st.q_nat)), mu, np.abs(fold["kf"] * fold["e"]).ravel()]
+    if other is not None:
+        loads.append(np.abs(st.k_other * other["e"]).ravel())
     out.load_scale = float(max(x.max(initial=0.0) for x in loads))
     kmax = max(float(st.k_fold.max(initial=0.0)), float(st.k_other.max(initial=0.0)))
     out.roundoff = 1e-14 * kmax * max(1.0, float(np.abs(t).max(initial=0.0)))
     if not derivatives:
         return out
-    blocks_g, blocks_h = [], []
-    if mo.fold_ids.size:
-        Jf = _jacobian(parts_f)
-        ep, _ = strain_at(q + _FD_Q)
-        em, _ = strain_at(q - _FD_Q)
-        de_dq = (ep - em) / (2 * _FD_Q)  # (nf, 6)
-        # d q* / d x: q* = -(Rx(psi) log(Fa^T Fb))_y, d log = Jr^-1 Fb^T (w_b - w_a)
-        row = -np.einsum("mj,mjk->mk", Sx[:, 1, :], jr_inv(rel) @ np.swapaxes(Fb, 1, 2))
-        a_q = np.zeros((len(q), 12))
-        a_q[:, 3:6] = -row
-        a_q[:, 9:12] = row
-        Jt = Jf + de_dq[:, :, None] * a_q[:, None, :]
-        m_h = st.k_hinge * (q_eff - st.q_nat) + mu  # d Phi / d q_eff
-        grad_e = kf * e
-        grad_e[:, 1] = -m_h
-        gblk = np.einsum("mij,mi->mj", Jt, grad_e) + m_h[:, None] * a_q
-        a_eff = a_q - Jt[:, 1, :]
+    parts = [x for x in (fold, other) if x is not None]
+    out.grad_blocks = np.concatenate([x["grad"] for x in parts]) if parts else np.zeros((0, 12))
+    out.dq_blocks = fold["dq"] if fold is not None else np.zeros((0, 12))
+    if hessian == "gn":
+        out.hess_blocks = np.concatenate([x["hess"] for x in parts]) if parts else np.zeros((0, 12, 12))
+    return out
+
+
+def _element_poses(mo: MechanicsModel, R: np.ndarray, t: np.ndarray) -> list[np.ndarray]:
+    """The poses of each element's two bodies: fold (Ra, ta, Rb, tb), then the other elements'."""
+    return [R[mo.ia_f], t[mo.ia_f], R[mo.ib_f], t[mo.ib_f], R[mo.ia_o], t[mo.ia_o], R[mo.ib_o], t[mo.ib_o]]
+
+
+def _fold_terms(mo: MechanicsModel, st: ElementState, el, lam, rho, derivatives: bool,
+                hessian: bool = True) -> dict[str, Any]:
+    """Energies, gap and (with ``derivatives``) gradient and Gauss-Newton Hessian blocks of the fold
+    elements, from the poses ``el`` = (Ra, ta, Rb, tb) of their bodies."""
+    Ra, ta, Rb, tb = el
+    Fa = Ra @ mo.Aa_f[:, :3, :3]
+    Fb = Rb @ mo.Ab_f[:, :3, :3]
+    rel = rotvec(np.swapaxes(Fa, 1, 2) @ Fb)
+    Sx = _rx3(mo.psi)
+    q = -np.einsum("mj,mj->m", Sx[:, 1, :], rel)
+
+    def strain_at(qq):
+        X, M = fold_family(mo.gap, mo.dia, mo.off, mo.thick, mo.gaps, mo.psi, qq)
+        return _strain(Ra, ta, Rb, tb, mo.Aa_f @ M, mo.Ab_f @ rigid_inverse(X) @ M)
+
+    e, parts_f = strain_at(q)
+    q_eff = q - e[:, 1]
+    kf = st.k_fold.copy()
+    kf[:, 1] = 0.0
+    g = mo.q_stop - q_eff
+    mu = np.maximum(0.0, lam - rho * g)
+    out = {"q_eff": q_eff, "gap": g, "mu": mu, "e": e, "kf": kf, "e_h": 0.5 * st.k_hinge * (q_eff - st.q_nat) ** 2,
+           "e_o": 0.5 * np.einsum("mi,mi->m", kf, e * e), "psi": (mu**2 - lam**2) / (2 * rho)}
+    if not derivatives:
+        return out
+    Jf = _jacobian(parts_f)
+    ep, _ = strain_at(q + _FD_Q)
+    em, _ = strain_at(q - _FD_Q)
+    de_dq = (ep - em) / (2 * _FD_Q)  # (nf, 6)
+    # d q* / d x: q* = -(Rx(psi) log(Fa^T Fb))_y, d log = Jr^-1 Fb^T (w_b - w_a)
+    row = -np.einsum("mj,mjk->mk", Sx[:, 1, :], jr_inv(rel) @ np.swapaxes(Fb, 1, 2))
+    a_q = np.zeros((len(q), 12))
+    a_q[:, 3:6] = -row
+    a_q[:, 9:12] = row
+    Jt = Jf + de_dq[:, :, None] * a_q[:, None, :]
+    m_h = st.k_hinge * (q_eff - st.q_nat) + mu  # d Phi / d q_eff
+    grad_e = kf * e
+    grad_e[:, 1] = -m_h
+    out["grad"] = np.einsum("mij,mi->mj", Jt, grad_e) + m_h[:, None] * a_q
+    a_eff = a_q - Jt[:, 1, :]  # d q_eff / d x
+    out["dq"] = a_eff
+    if hessian:
         active = (lam - rho * g) >= 0
         kh = st.k_hinge + np.where(active, rho, 0.0)
-        hblk = np.einsum("mik,mi,mil->mkl", Jt, kf, Jt) + kh[:, None, None] * a_eff[:, :, None] * a_eff[:, None, :]
-        blocks_g.append(gblk)
-        blocks_h.append(hblk)
-    if mo.other_ids.size:
+        out["hess"] = (np.einsum("mik,mi,mil->mkl", Jt, kf, Jt)
+                       + kh[:, None, None] * a_eff[:, :, None] * a_eff[:, None, :])
+    return out
+
+
+def _other_terms(st: ElementState, el, derivatives: bool, hessian: bool = True) -> dict[str, Any]:
+    """Energies and (with ``derivatives``) gradient and Gauss-Newton Hessian blocks of the stretch and
+    rigid elements, from the poses ``el`` = (Ra, ta, Rb, tb) of their bodies."""
+    eo, parts_o = _strain(*el, st.Ca, st.Cb)
+    out = {"e": eo, "energy": 0.5 * np.einsum("mi,mi->m", st.k_other, eo * eo)}
+    if derivatives:
         Jo = _jacobian(parts_o)
-        blocks_g.append(np.einsum("mij,mi->mj", Jo, st.k_other * eo))
-        blocks_h.append(np.einsum("mik,mi,mil->mkl", Jo, st.k_other, Jo))
-    out.grad_blocks = np.concatenate(blocks_g) if blocks_g else np.zeros((0, 12))
-    out.hess_blocks = np.concatenate(blocks_h) if blocks_h else np.zeros((0, 12, 12))
+        out["grad"] = np.einsum("mij,mi->mj", Jo, st.k_other * eo)
+        if hessian:
+            out["hess"] = np.einsum("mik,mi,mil->mkl", Jo, st.k_other, Jo)
     return out
 
 
@@ -213,6 +242,8 @@ class _Assembler:
         fmap[self.fi] = np.arange(len(self.fi))
         cols = np.concatenate([fmap[6 * ia[:, None] + np.arange(6)], fmap[6 * ib[:, None] + np.arange(6)]], 1)
         self.nf = len(self.fi)
+        self.cols = cols
+        self.nfold = len(model.ia_f)
         self.gcols = cols.ravel()
         self.gkeep = self.gcols >= 0
         r = np.broadcast_to(cols[:, :, None], (len(cols), 12, 12)).ravel()
@@ -222,13 +253,22 @@ class _Assembler:
         uniq, self.hpos = np.unique(lin, return_inverse=True)
         self.hrow, self.hcol = np.divmod(uniq, self.nf)
         self.nnz = len(uniq)
+        # the compressed-column layout of that pattern, computed once: data is scattered straight into it
+        self.csc_order = np.lexsort((self.hrow, self.hcol))
+        self.indices = self.hrow[self.csc_order].astype(np.int32)
+        self.indptr = np.concatenate([[0], np.cumsum(np.bincount(self.hcol, minlength=self.nf))]).astype(np.int32)
+        self.diag_pos = np.flatnonzero(self.hrow[self.csc_order] == self.hcol[self.csc_order])
+        if len(self.diag_pos) != self.nf:
+            raise ValueError("mechanics model has a free coordinate on no element")
 
     def gradient(self, blocks: np.ndarray) -> np.ndarray:
         return np.bincount(self.gcols[self.gkeep], weights=blocks.ravel()[self.gkeep], minlength=self.nf)
 
     def hessian(self, blocks: np.ndarray) -> sp.csc_matrix:
         data = np.bincount(self.hpos, weights=blocks.ravel()[self.hkeep], minlength=self.nnz)
-        return sp.csc_matrix((data, (self.hrow, self.hcol)), shape=(self.nf, self.nf))
+        H = sp.csc_matrix((data[self.csc_order], self.indices, self.indptr), shape=(self.nf, self.nf))
+        H.has_sorted_indices = True
+        return H
 
 
 @dataclass
@@ -241,11 +281,13 @@ class SolveResult:
     complementarity_max: float  # N mm rad
     seconds: float
     phi_history: list[list[float]] = field(default_factory=list)  # merit at every accepted step, per inner solve
+    hessian_products: int = 0  # full-Hessian products (two gradient evaluations each) of the Newton refinement
 
     def to_dict(self) -> dict[str, Any]:
         return {"converged": bool(self.converged), "iterations": int(self.iterations), "outer": int(self.outer),
                 "gradient_max": float(self.gradient_max), "penetration_max_deg": math.degrees(self.penetration_max),
-                "complementarity_max": float(self.complementarity_max), "seconds": float(self.seconds)}
+                "complementarity_max": float(self.complementarity_max), "seconds": float(self.seconds),
+                "hessian_products": int(self.hessian_products)}
 
 
 def _tolerance(ev: Evaluation, tol_grad: float, tol_rel: float) -> float:
@@ -259,17 +301,104 @@ def _apply(R, t, dx_free, fi, n, scale):
     return expmap(d[:, 3:]) @ R, t + d[:, :3]
 
 
+def _direction(H: sp.csc_matrix, diag_pos: np.ndarray, g: np.ndarray, mu_damp: float):
+    """Levenberg-Marquardt direction ``-(H + mu diag(H))^-1 g`` and the factorization (None if singular)."""
+    A = H.copy()
+    diag = H.data[diag_pos]
+    A.data[diag_pos] = diag + mu_damp * np.maximum(diag, 1e-12)
+    try:
+        lu = splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options=dict(SymmetricMode=True))
+        return -lu.solve(g), lu
+    except RuntimeError:
+        return np.full_like(g, np.nan), None
+
+
+def _contact_direction(asm: _Assembler, ev: Evaluation, lam, rho, g, dx, lu, rounds: int = 4, max_rank: int = 64):
+    """The step with the stops' active set predicted along it (primal-dual active set on the quadratic
+    model): a stop whose linearised gap ``g - dq.dx`` would close (``lam - rho g_lin >= 0``) gets its
+    penalty term in the model, one predicted to open loses it; the changed terms are a low-rank update of
+    the factorized Hessian (Woodbury: one triangular solve per changed stop, no refactorization).  None when
+    the prediction keeps the current active set or changes more than ``max_rank`` stops."""
+    nf = asm.nfold
+    if nf == 0:
+        return None
+    cols = asm.cols[:nf]
+    keep = cols >= 0
+    idx = np.where(keep, cols, 0)
+    a0 = (lam - rho * ev.gap) >= 0
+    cur, out = a0, None
+    for _ in range(rounds):
+        g_lin = ev.gap - np.einsum("mj,mj->m", ev.dq_blocks, np.where(keep, dx[idx], 0.0))
+        new = (lam - rho * g_lin) >= 0
+        if np.array_equal(new, cur):
+            break
+        cur = new
+        ch = np.flatnonzero(cur != a0)
+        if len(ch) == 0:
+            return None
+        if len(ch) > max_rank:
+            return out
+        sign = np.where(cur[ch], 1.0, -1.0)
+        U = np.zeros((len(g), len(ch)))
+        for j, k in enumerate(ch):
+            np.add.at(U[:, j], cols[k][keep[k]], ev.dq_blocks[k][keep[k]])
+        c = sign * (lam - rho * ev.gap)[ch]
+        b = -(g + U @ c)
+        Hb, HU = lu.solve(b), lu.solve(U)
+        S = np.diag(1.0 / (sign * rho[ch])) + U.T @ HU
+        try:
+            dx = Hb - HU @ np.linalg.solve(S, U.T @ Hb)
+        except np.linalg.LinAlgError:
+            return out
+        out = dx
+    return out
+
+
+def _step(model, st, R, t, lam, rho, ev, g, asm, mu_damp: float, pairs: list, contacts: bool):
+    """One damped (Gauss-)Newton step with Armijo backtracking on the merit.  Returns
+    ``(accepted, R, t, step, mu_damp, dx)``; with secant ``pairs`` the Gauss-Newton direction is corrected
+    by them (:func:`~evocad.simulation.mechanics.newton.secant_direction`)."""
+    H = asm.hessian(ev.hess_blocks)
+    for _ in range(12):
+        dx, lu = _direction(H, asm.diag_pos, g, mu_damp)
+        slope = float(dx @ g)
+        if not np.all(np.isfinite(dx)) or slope >= 0:
+            mu_damp = max(mu_damp * 100, 1e-8)
+            continue
+        dc = _contact_direction(asm, ev, lam, rho, g, dx, lu) if contacts else None
+        if dc is not None:
+            sn = float(dc @ g)
+            if np.all(np.isfinite(dc)) and sn < 0:
+                dx, slope = dc, sn
+        elif pairs:
+            dn = secant_direction(g, lu.solve, pairs)
+            sn = float(dn @ g)
+            if np.all(np.isfinite(dn)) and sn < 0:
+                dx, slope = dn, sn
+        step = 1.0
+        for _ls in range(40):
+            Rn, tn = _apply(R, t, dx, asm.fi, model.n, step)
+            trial = evaluate(model, st, Rn, tn, lam, rho)
+            if np.isfinite(trial.phi) and trial.phi <= ev.phi + 1e-4 * step * slope:
+                return True, Rn, tn, step, mu_damp, step * dx
+            step *= 0.5
+        mu_damp = max(mu_damp * 100, 1e-8)
+    return False, R, t, 0.0, mu_damp, None
+
+
 def solve(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarray, lam: np.ndarray, *,
           tol_grad: float = 1e-12, tol_rel: float = 1e-6, tol_contact: float = 1e-10, rho_factor: float = 1e4, max_iter: int = 500,
-          assembler: _Assembler | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, SolveResult]:
+          assembler: _Assembler | None = None, newton: bool = True, memory: int = 8) -> tuple[np.ndarray, np.ndarray, np.ndarray, SolveResult]:
     """Minimise from the poses ``R``, ``t`` (warm start) with multipliers ``lam``; returns the new poses,
     multipliers and a :class:`SolveResult`.  The gradient (N, N mm) is converged at ``tol_grad`` or at
-    ``tol_rel`` times the largest element force or moment (the internal load scale); ``tol_contact``: rad."""
+    ``tol_rel`` times the largest element force or moment (the internal load scale); ``tol_contact``: rad.
+    ``newton``: once full Gauss-Newton steps are accepted, refine them toward full-Hessian Newton steps
+    (False: Gauss-Newton only, the previous algorithm)."""
     t0 = time.perf_counter()
     asm = assembler or _Assembler(model)
     rho = rho_factor * st.k_hinge
     lam = lam.copy()
-    it = outer = 0
+    it = outer = products = 0
     history: list[list[float]] = []
     gmax = math.inf
     converged = False
@@ -278,41 +407,25 @@ def solve(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarray,
         ev = evaluate(model, st, R, t, lam, rho, derivatives=True)
         history.append([ev.phi])
         mu_damp = 1e-10
+        pairs: list[tuple[np.ndarray, np.ndarray]] = []
+        active = None
         while it < max_iter:
             g = asm.gradient(ev.grad_blocks)
             gmax = float(np.abs(g).max()) if g.size else 0.0
             if gmax <= _tolerance(ev, tol_grad, tol_rel):
                 break
-            H = asm.hessian(ev.hess_blocks)
-            accepted = False
-            for _ in range(12):
-                diag = H.diagonal()
-                A = H + sp.diags(mu_damp * np.maximum(diag, 1e-12), format="csc")
-                try:
-                    lu = splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options=dict(SymmetricMode=True))
-                    dx = -lu.solve(g)
-                except RuntimeError:
-                    dx = np.full_like(g, np.nan)
-                slope = float(dx @ g)
-                if not np.all(np.isfinite(dx)) or slope >= 0:
-                    mu_damp = max(mu_damp * 100, 1e-8)
-                    continue
-                step = 1.0
-                for _ls in range(40):
-                    Rn, tn = _apply(R, t, dx, asm.fi, model.n, step)
-                    trial = evaluate(model, st, Rn, tn, lam, rho)
-                    if np.isfinite(trial.phi) and trial.phi <= ev.phi + 1e-4 * step * slope:
-                        accepted = True
-                        break
-                    step *= 0.5
-                if accepted:
-                    break
-                mu_damp = max(mu_damp * 100, 1e-8)
+            accepted, R, t, step, mu_damp, s_k = _step(model, st, R, t, lam, rho, ev, g, asm, mu_damp, pairs, newton)
+            products += bool(pairs)
             it += 1
             if not accepted:
                 break
-            R, t = Rn, tn
             ev = evaluate(model, st, R, t, lam, rho, derivatives=True)
+            act = (lam - rho * ev.gap) >= 0
+            if newton and step == 1.0 and active is not None and np.array_equal(act, active):
+                pairs = (pairs + [(s_k, asm.gradient(ev.grad_blocks) - g)])[-memory:]
+            else:
+                pairs = []
+            active = act
             history[-1].append(ev.phi)
             mu_damp = max(mu_damp / 10, 1e-12) if step == 1.0 else mu_damp
         g = asm.gradient(ev.grad_blocks)
@@ -323,7 +436,6 @@ def solve(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarray,
                 break
         new_lam = ev.mu
         pen = float(np.maximum(0.0, -ev.gap).max()) if ev.gap.size else 0.0
-        comp = float(np.abs(new_lam * ev.gap).max()) if ev.gap.size else 0.0
         change = float(np.abs(new_lam - lam).max()) if lam.size else 0.0
         lam = new_lam
         if pen <= tol_contact and change <= float(np.max(rho, initial=1.0)) * tol_contact:
@@ -334,4 +446,4 @@ def solve(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarray,
     # keep rotations orthonormal to round-off
     u_, _, vt_ = np.linalg.svd(R)
     R = u_ @ vt_
-    return R, t, lam, SolveResult(converged, it, outer, gmax, pen, comp, time.perf_counter() - t0, history)
+    return R, t, lam, SolveResult(converged, it, outer, gmax, pen, comp, time.perf_counter() - t0, history, products)
