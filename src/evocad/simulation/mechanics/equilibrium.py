@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from dataclasses import dataclass, field
@@ -130,6 +131,16 @@ class Path:
                            np.degrees(ev.q_eff), info, self.lam.copy())
 
 
+def _one_blas_thread() -> Any:
+    """Single-threaded BLAS for the solve (threadpoolctl, when installed): the sparse factorizations'
+    dense kernels are small, and more threads burned 1.36x the CPU for no wall time (issue 13)."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # optional: without it BLAS keeps its own thread count
+        return contextlib.nullcontext()
+    return threadpool_limits(1, user_api="blas")
+
+
 def _finite(x: float) -> float:
     return x if np.isfinite(x) else np.inf
 
@@ -150,6 +161,11 @@ def equilibrium(layout: Any, fraction: float = 1.0, *, profile: Any = None, step
         raise ParameterError("fraction", fraction, "must be an activation fraction in 0..1")
     if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
         raise ParameterError("steps", steps, "must be an integer >= 1")
+    with _one_blas_thread():
+        return _equilibrium(layout, fraction, profile, steps, stiffness_scale, initial, solver_options)
+
+
+def _equilibrium(layout, fraction, profile, steps, stiffness_scale, initial, solver_options) -> Equilibrium:
     path = Path(layout, profile, stiffness_scale, **solver_options)
     if initial is not None:
         path.start_from(*_initial_state(initial, path.model))
@@ -161,7 +177,7 @@ def equilibrium(layout: Any, fraction: float = 1.0, *, profile: Any = None, step
     for k in range(1, steps + 1):
         out = path.solve(fraction * k / steps)
     if not out.converged and steps == 1:
-        return equilibrium(layout, fraction, profile=profile, steps=4, stiffness_scale=stiffness_scale, **solver_options)
+        return _equilibrium(layout, fraction, profile, 4, stiffness_scale, None, solver_options)
     return out
 
 
@@ -215,18 +231,19 @@ def simulate_mechanics(layout: Any, times: Sequence[float] | None = None, frames
     path = Path(layout, profile, **solver_options)
     ids = [b.id for b in layout.bodies]
     P_all, pos, ang, log, states = [], [], [], [], []
-    for k, (tk, fk) in enumerate(zip(ts, fr)):
-        last = k == len(ts) - 1
-        preview = {"tol_rel": max(frame_tol_rel, solver_options.get("tol_rel", 0.0)),
-                   "tol_contact": max(100 * frame_tol_rel ** 1.5, solver_options.get("tol_contact", 0.0))}
-        eq = path.solve(float(fk)) if last else path.solve(float(fk), **preview)
-        states.append(eq)
-        log.append({"fraction": float(fk), "time_min": float(tk), **eq.summary()})
-        P_all.append(eq.poses)
-        pos.append(layout.points({bid: eq.poses[i] for i, bid in enumerate(ids)}))
-        ang.append(_joint_angles(layout, path.model, eq.poses))
-        if progress:
-            progress(k + 1, len(ts))
+    with _one_blas_thread():
+        for k, (tk, fk) in enumerate(zip(ts, fr)):
+            last = k == len(ts) - 1
+            preview = {"tol_rel": max(frame_tol_rel, solver_options.get("tol_rel", 0.0)),
+                       "tol_contact": max(100 * frame_tol_rel ** 1.5, solver_options.get("tol_contact", 0.0))}
+            eq = path.solve(float(fk)) if last else path.solve(float(fk), **preview)
+            states.append(eq)
+            log.append({"fraction": float(fk), "time_min": float(tk), **eq.summary()})
+            P_all.append(eq.poses)
+            pos.append(layout.points({bid: eq.poses[i] for i, bid in enumerate(ids)}))
+            ang.append(_joint_angles(layout, path.model, eq.poses))
+            if progress:
+                progress(k + 1, len(ts))
     positions = np.array(pos)
     target = layout.target_points
     R, t = rigid_register(positions[-1], target)

@@ -281,13 +281,13 @@ class SolveResult:
     complementarity_max: float  # N mm rad
     seconds: float
     phi_history: list[list[float]] = field(default_factory=list)  # merit at every accepted step, per inner solve
-    hessian_products: int = 0  # full-Hessian products (two gradient evaluations each) of the Newton refinement
+    secant_steps: int = 0  # steps whose direction the secant pairs corrected
 
     def to_dict(self) -> dict[str, Any]:
         return {"converged": bool(self.converged), "iterations": int(self.iterations), "outer": int(self.outer),
                 "gradient_max": float(self.gradient_max), "penetration_max_deg": math.degrees(self.penetration_max),
                 "complementarity_max": float(self.complementarity_max), "seconds": float(self.seconds),
-                "hessian_products": int(self.hessian_products)}
+                "secant_steps": int(self.secant_steps)}
 
 
 def _tolerance(ev: Evaluation, tol_grad: float, tol_rel: float) -> float:
