@@ -24,8 +24,9 @@ import numpy as np
 
 from ..align.grid import SurfaceAlignment
 from ..profile import Profile
-from ..physics import fold_and_plane, hinge_rotation, ideal_gap, ideal_offset, pose4 as _m4, rx4 as _rx4, rz, rz4 as _rz4
+from ..physics import fold_and_plane, ideal_gap, ideal_offset, pose4 as _m4, rx4 as _rx4, rz, rz4 as _rz4
 from ..physics import fold_vertex_distance as vertex_distances, tx4 as _tx
+from .compat import BarTopology, bar_twist, compatible_frames
 from .model import Issue, Joint, Layout, LayoutBody
 from .quantize import Quantizer
 
@@ -115,6 +116,8 @@ class _IdealBars:
     flat: np.ndarray  # printed section length (mm)
     ext: np.ndarray  # required extension (mm)
     twist: np.ndarray  # bar twist the node frames imply (deg)
+    ta: np.ndarray  # virtual-vertex distances (mm) at the ideal folds
+    tb: np.ndarray
 
 
 @dataclass
@@ -164,6 +167,29 @@ def _hinges(bars: _Bars, a: float, t_a: np.ndarray, t_b: np.ndarray):
     return dist, u, fa, pa, fb, pb
 
 
+def _topology(al: SurfaceAlignment, bars: _Bars) -> BarTopology:
+    """The grid's bars as flat node indices (row-major ``j * (nx + 1) + i``) and arm directions."""
+    w = al.grid.cells[0] + 1
+    return BarTopology(bars.jA * w + bars.iA, bars.jB * w + bars.iB, bars.armA, bars.armB)
+
+
+def compatible_node_frames(al: SurfaceAlignment, p: Profile, a: float, column: str = "real",
+                           R0: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
+    """Node frames (ny+1, nx+1, 3, 3) whose hinges need as little bar twist as possible
+    (:func:`evocad.layout.compat.compatible_frames`, from the normal-following :func:`node_frames`), and
+    the optimizer's record."""
+    R0 = node_frames(al) if R0 is None else R0
+    shape = R0.shape
+    topo = _topology(al, _grid_bars(al, R0))
+
+    def vertices(R: np.ndarray):
+        ideal = _ideal_bars(_grid_bars(al, R.reshape(shape)), p, a, column)
+        return ideal.ta, ideal.tb, np.stack([ideal.ga, ideal.gb], 1)
+
+    res = compatible_frames(al.points.reshape(-1, 3), R0.reshape(-1, 3, 3), topo, a, vertices, p)
+    return res.frames.reshape(shape), res.record
+
+
 def _ideal_bars(bars: _Bars, p: Profile, a: float, column: str) -> _IdealBars:
     """The ideal joints: vertex distances and hinges iterated to their fixed point, then the bar's
     required length, extension and twist."""
@@ -186,13 +212,9 @@ def _ideal_bars(bars: _Bars, p: Profile, a: float, column: str) -> _IdealBars:
     lb_id = (K + 1) * d + K * gb
     act_ideal = dist - t_a - t_b
     flat_ideal = bars.spacing - 2 * a - la_id - lb_id
-    # bar twist implied by the two hinges
-    HA = bars.MA @ hinge_rotation(fa, pa)
-    HB = bars.MB @ hinge_rotation(fb, pb)
-    Q = np.einsum("nji,njk->nik", HA, HB) @ rz(180.0).T
-    twist = np.degrees(np.arctan2(Q[:, 2, 1], Q[:, 1, 1]))
+    twist = bar_twist(bars.MA, bars.MB, u)[4]  # the bar twist the two hinges imply
     return _IdealBars(fa, pa, fb, pb, ga, gb, oa, ob, la_id, lb_id, act_ideal, flat_ideal, act_ideal - flat_ideal,
-                      twist)
+                      twist, t_a, t_b)
 
 
 def _quantized_bars(bars: _Bars, ideal: _IdealBars, q: Quantizer, p: Profile, a: float) -> _QuantBars:
@@ -345,9 +367,10 @@ def _joint_issues(pairs, issues: list[Issue]) -> None:
 
 def solve_grid(al: SurfaceAlignment, profile: Profile, *, node_arm: float | None = None, stretch: str = "auto",
                shrink_tolerance: float = 0.05, column: str = "real", twist_warning: float = 2.0,
-               name: str = "grid") -> Layout:
-    """The grid layout of an aligned surface (see the module docs): nodes on the aligned points, ideal
-    joints by the vertex fixed point, quantized joints and stretch primitives, bodies and joints."""
+               name: str = "grid", compatibility: bool = True) -> Layout:
+    """The grid layout of an aligned surface (see the module docs): nodes on the aligned points, node
+    frames that need no bar twist (``compatibility``; else the normal-following ones), ideal joints by the
+    vertex fixed point, quantized joints and stretch primitives, bodies and joints."""
     p = profile
     grid = al.grid
     nx, ny = grid.cells
@@ -357,6 +380,9 @@ def solve_grid(al: SurfaceAlignment, profile: Profile, *, node_arm: float | None
     q = Quantizer(p, column, stretch)
     issues: list[Issue] = []
     R = node_frames(al)
+    optimizer: dict = {}
+    if compatibility:
+        R, optimizer["compatibility"] = compatible_node_frames(al, p, a, column, R)
     bars = _grid_bars(al, R)
     ideal = _ideal_bars(bars, p, a, column)
     qb = _quantized_bars(bars, ideal, q, p, a)
@@ -379,7 +405,9 @@ def solve_grid(al: SurfaceAlignment, profile: Profile, *, node_arm: float | None
                   alignment=al.summary(),
                   meta={"root": centre, "tree": tree, "grid": {"size_mm": list(grid.size), "cells": list(grid.cells)},
                         "node_arm_mm": a, "bars": bar_info,
-                        "twist_max_deg": float(np.abs(ideal.twist).max()) if bars.n else 0.0})
+                        "twist_max_deg": float(np.abs(ideal.twist).max()) if bars.n else 0.0,
+                        "twist_rms_deg": float(np.sqrt(np.mean(ideal.twist**2))) if bars.n else 0.0,
+                        "optimizer": optimizer})
 
 
 def _comb_order(nx: int, ny: int, joints: list[Joint], node_id) -> list[str]:
