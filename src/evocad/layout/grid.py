@@ -26,7 +26,7 @@ from ..align.grid import SurfaceAlignment
 from ..profile import Profile
 from ..physics import fold_and_plane, ideal_gap, ideal_offset, pose4 as _m4, rx4 as _rx4, rz, rz4 as _rz4
 from ..physics import fold_vertex_distance as vertex_distances, tx4 as _tx
-from .compat import BarTopology, bar_twist, compatible_frames
+from .compat import BarTopology, bar_twist, compatible_frames, abs_stats
 from .model import Issue, Joint, Layout, LayoutBody
 from .quantize import Quantizer
 
@@ -116,8 +116,6 @@ class _IdealBars:
     flat: np.ndarray  # printed section length (mm)
     ext: np.ndarray  # required extension (mm)
     twist: np.ndarray  # bar twist the node frames imply (deg)
-    ta: np.ndarray  # virtual-vertex distances (mm) at the ideal folds
-    tb: np.ndarray
 
 
 @dataclass
@@ -174,20 +172,26 @@ def _topology(al: SurfaceAlignment, bars: _Bars) -> BarTopology:
 
 
 def compatible_node_frames(al: SurfaceAlignment, p: Profile, a: float, column: str = "real",
-                           R0: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
+                           R0: np.ndarray | None = None, **options) -> tuple[np.ndarray, dict]:
     """Node frames (ny+1, nx+1, 3, 3) whose hinges need as little bar twist as possible
     (:func:`evocad.layout.compat.compatible_frames`, from the normal-following :func:`node_frames`), and
-    the optimizer's record."""
+    the optimizer's record (``options`` go to it)."""
     R0 = node_frames(al) if R0 is None else R0
-    shape = R0.shape
-    topo = _topology(al, _grid_bars(al, R0))
+    bars = _grid_bars(al, R0)
+    q = Quantizer(p, column)
 
-    def vertices(R: np.ndarray):
-        ideal = _ideal_bars(_grid_bars(al, R.reshape(shape)), p, a, column)
-        return ideal.ta, ideal.tb, np.stack([ideal.ga, ideal.gb], 1)
+    def pins(fa: np.ndarray, fb: np.ndarray) -> np.ndarray:
+        """Folds below the smallest printable one: held at what the quantizer makes of them (0: a rigid
+        connection, else its smallest joint's stop)."""
+        f = np.stack([fa, fb], 1)
+        out = np.full(f.shape, np.nan)
+        for idx in zip(*np.nonzero(f < q.min_fold)):
+            out[idx] = q.fold(float(f[idx])).fold
+        return out
 
-    res = compatible_frames(al.points.reshape(-1, 3), R0.reshape(-1, 3, 3), topo, a, vertices, p)
-    return res.frames.reshape(shape), res.record
+    res = compatible_frames(al.points.reshape(-1, 3), R0.reshape(-1, 3, 3), _topology(al, bars), a, bars.spacing,
+                            p, column, fold_pins=pins, **options)
+    return res.frames.reshape(R0.shape), res.record
 
 
 def _ideal_bars(bars: _Bars, p: Profile, a: float, column: str) -> _IdealBars:
@@ -214,7 +218,7 @@ def _ideal_bars(bars: _Bars, p: Profile, a: float, column: str) -> _IdealBars:
     flat_ideal = bars.spacing - 2 * a - la_id - lb_id
     twist = bar_twist(bars.MA, bars.MB, u)[4]  # the bar twist the two hinges imply
     return _IdealBars(fa, pa, fb, pb, ga, gb, oa, ob, la_id, lb_id, act_ideal, flat_ideal, act_ideal - flat_ideal,
-                      twist, t_a, t_b)
+                      twist)
 
 
 def _quantized_bars(bars: _Bars, ideal: _IdealBars, q: Quantizer, p: Profile, a: float) -> _QuantBars:
@@ -367,10 +371,11 @@ def _joint_issues(pairs, issues: list[Issue]) -> None:
 
 def solve_grid(al: SurfaceAlignment, profile: Profile, *, node_arm: float | None = None, stretch: str = "auto",
                shrink_tolerance: float = 0.05, column: str = "real", twist_warning: float = 2.0,
-               name: str = "grid", compatibility: bool = True) -> Layout:
+               name: str = "grid", compatibility: bool = True, compat_options: dict | None = None) -> Layout:
     """The grid layout of an aligned surface (see the module docs): nodes on the aligned points, node
     frames that need no bar twist (``compatibility``; else the normal-following ones), ideal joints by the
-    vertex fixed point, quantized joints and stretch primitives, bodies and joints."""
+    vertex fixed point, quantized joints and stretch primitives, bodies and joints.  ``compat_options`` go
+    to :func:`evocad.layout.compat.compatible_frames`; the optimizer's record is ``meta["optimizer"]``."""
     p = profile
     grid = al.grid
     nx, ny = grid.cells
@@ -382,9 +387,11 @@ def solve_grid(al: SurfaceAlignment, profile: Profile, *, node_arm: float | None
     R = node_frames(al)
     optimizer: dict = {}
     if compatibility:
-        R, optimizer["compatibility"] = compatible_node_frames(al, p, a, column, R)
+        R, optimizer["compatibility"] = compatible_node_frames(al, p, a, column, R, **(compat_options or {}))
     bars = _grid_bars(al, R)
     ideal = _ideal_bars(bars, p, a, column)
+    if compatibility:  # the layout's own (exact) fixed point, not the optimizer's tabulated joints
+        optimizer["compatibility"]["twist_after_deg"] = abs_stats(ideal.twist)
     qb = _quantized_bars(bars, ideal, q, p, a)
     bodies = _node_bodies(al, R, a)
     ctx = _BarContext(p, q, a, shrink_tolerance, twist_warning, 2 * p.resolution,
