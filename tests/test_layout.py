@@ -260,3 +260,128 @@ def test_joint_params_are_typed():
         else:
             t = j.params
             assert isinstance(t, (FoldParams, LinearParams, RingParams)) and t.to_dict() == j.primitive
+
+
+# ------------------------------------------------------------------- compatibility before quantization
+
+def _model_design(name):
+    from evocad.app.demo import models_dir
+
+    return load_design(models_dir() / f"{name}.toml")
+
+
+def _grid(design, **kw):
+    from evocad.align import align_surface
+    from evocad.layout.grid import solve_grid
+
+    al = align_surface(design.target, design.grid, design.method, regularization=design.regularization)
+    o = design.layout
+    return solve_grid(al, design.profile, stretch=o.stretch, column=o.column, name=design.name, **kw)
+
+
+def test_bar_twist_of_a_rolled_node_is_the_roll():
+    from evocad.layout.compat import bar_twist
+    from evocad.physics import rx, rz
+
+    # a straight bar along +X between two flat nodes; node B rolled by 5 deg about the bar axis
+    MA = np.eye(3)[None]
+    MB = (rx(5.0) @ rz(180.0))[None]
+    fa, pa, fb, pb, tw = bar_twist(MA, MB, np.array([[1.0, 0.0, 0.0]]))
+    assert abs(fa[0]) < 1e-12 and abs(fb[0]) < 1e-12
+    assert abs(abs(tw[0]) - 5.0) < 1e-9
+
+
+def test_levenberg_marquardt_finds_a_sparse_least_squares_minimum():
+    from scipy.sparse import coo_matrix
+
+    from evocad.layout.compat import levenberg_marquardt
+
+    # chained Rosenbrock residuals: r_2k = 10 (x_{k+1} - x_k^2), r_2k+1 = 1 - x_k; minimum at all ones
+    n = 12
+
+    def fun(x):
+        return np.concatenate([10 * (x[1:] - x[:-1] ** 2), 1 - x[:-1]])
+
+    rows = np.concatenate([np.repeat(np.arange(n - 1), 2), n - 1 + np.arange(n - 1)])
+    cols = np.concatenate([np.stack([np.arange(n - 1), np.arange(1, n)], 1).ravel(), np.arange(n - 1)])
+    pattern = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(2 * (n - 1), n))
+    res = levenberg_marquardt(fun, np.full(n, -0.5), pattern, np.arange(n) % 2, max_iterations=200)
+    assert res.converged and res.cost < 1e-12
+    assert np.allclose(res.x, 1.0, atol=1e-5)
+
+
+def test_compatible_frames_remove_the_bar_twist_of_double_curvature():
+    d = _model_design("double_curvature")
+    off = _grid(d, compatibility=False)
+    on = _grid(d)
+    rec = on.meta["optimizer"]["compatibility"]
+    assert off.meta["twist_max_deg"] > 10.0  # the normal-following frames imply 14 deg of twist
+    assert rec["twist_before_deg"]["max"] == pytest.approx(off.meta["twist_max_deg"], abs=0.05)
+    assert rec["converged"] and rec["iterations"] >= 1 and rec["cost_Nmm"] < rec["cost_start_Nmm"] / 100
+    assert on.meta["twist_max_deg"] < 0.05 and rec["twist_after_deg"]["max"] == on.meta["twist_max_deg"]
+    assert on.meta["twist_rms_deg"] < off.meta["twist_rms_deg"] / 100
+    # the ideal model still rebuilds the alignment exactly: only frames, folds and plane rotations moved
+    assert _ideal_error(on) < 1e-9
+    # the record survives the JSON form
+    assert Layout.from_json(on.to_json()).meta["optimizer"]["compatibility"]["iterations"] == rec["iterations"]
+
+
+def test_compatible_double_curvature_equilibrium_is_near_its_target():
+    """The mechanics (what will really happen) lands within the issue's 1.5 % for the twist-free frames;
+    the normal-following frames' equilibrium missed by several %."""
+    from evocad.metrics import shape_error
+    from evocad.simulation.mechanics import equilibrium
+
+    d = _model_design("double_curvature")
+    errs = {}
+    for on in (True, False):
+        L = _grid(d, compatibility=on)
+        eq = equilibrium(L)
+        pts = L.points({b.id: eq.poses[i] for i, b in enumerate(L.bodies)})
+        errs[on] = shape_error(pts, L.target_points, register=True)["rms_pct_diag"]
+    assert errs[True] < 1.5 and errs[False] > 3.0, errs
+
+
+def test_developable_target_keeps_its_normal_frames():
+    # a cylinder (developable): the normal-following frames already need no twist; nothing moves
+    d = _surface("sqrt(3600 - x*x)", 60.0, 6, "sectional")
+    on, off = _grid(d), _grid(d, compatibility=False)
+    rec = on.meta["optimizer"]["compatibility"]
+    assert rec["twist_before_deg"]["max"] < 1e-6 and rec["node_rotation_deg"]["max"] < 1e-6
+    for a, b in zip(on.joints, off.joints):
+        assert abs(a.fold_required - b.fold_required) < 1e-6
+        assert np.allclose(a.anchor_a, b.anchor_a, atol=1e-9) and np.allclose(a.anchor_b, b.anchor_b, atol=1e-9)
+    for a, b in zip(on.bodies, off.bodies):
+        assert np.allclose(a.target, b.target, atol=1e-7)
+
+
+def test_compatible_frames_are_deterministic():
+    d = _model_design("hyperbolic_grid")
+    a, b = _grid(d), _grid(d)
+    assert [x.target.tolist() for x in a.bodies] == [x.target.tolist() for x in b.bodies]
+    assert [j.plane_rotation for j in a.joints] == [j.plane_rotation for j in b.joints]
+    ra, rb = a.meta["optimizer"]["compatibility"], b.meta["optimizer"]["compatibility"]
+    assert ra["cost_Nmm"] == rb["cost_Nmm"] and ra["iterations"] == rb["iterations"]
+
+
+def test_unprintable_folds_can_be_pinned_to_what_the_quantizer_makes():
+    from evocad.layout.quantize import Quantizer
+
+    d = _model_design("double_curvature")
+    L = _grid(d, compat_options={"pin_rounds": 2})
+    rec = L.meta["optimizer"]["compatibility"]
+    assert rec["pinned_folds"] > 0 and rec["pinned_fold_error_deg"]["max"] < 0.2
+    assert len(rec["rounds"]) >= 2 and rec["rounds"][1]["pins"] > 0
+    q = Quantizer(d.profile, d.layout.column)
+    # a pinned fold sits where the quantizer puts it, so fewer folds land in its dead band
+    dead = [j for j in L.joints if j.kind == "fold" and 0.3 < j.fold_required < q.min_fold
+            and abs(j.fold_realized - j.fold_required) > 0.3]
+    assert len(dead) <= 4, [(j.id, j.fold_required, j.fold_realized) for j in dead]
+
+
+def test_compat_options_are_checked():
+    d = _model_design("hyperbolic_grid")
+    from evocad.errors import ParameterError
+
+    with pytest.raises(ParameterError, match="solver"):
+        _grid(d, compat_options={"solver": "newton"})

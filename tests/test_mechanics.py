@@ -214,7 +214,13 @@ SADDLE4 = {"name": "saddle4", "target": {"surface": "(x**2 - y**2)/60"}, "grid":
 
 
 @pytest.mark.slow
-def test_raising_torsion_stiffness_converges_to_the_pure_hinge_solution():
+def test_raising_torsion_stiffness_converges_to_the_pure_hinge_solution(monkeypatch):
+    # the limit needs a part whose hinges cannot close the loops: the surface-normal node frames (the
+    # compatible frames of evocad.layout.compat already need no twist, so there is nothing to converge)
+    import evocad.layout.grid as grid
+
+    plain = grid.solve_grid
+    monkeypatch.setattr(grid, "solve_grid", lambda *a, **k: plain(*a, **{**k, "compatibility": False}))
     L = solve_layout(load_design(SADDLE4))
     pts = {}
     for s in (1.0, 1e2, 1e4, 1e6):

@@ -31,12 +31,12 @@ def test_models_end_within_their_limits(name, limit):
 
 
 @pytest.mark.slow  # the double-curvature grid's activation path, ~1 min
-def test_double_curvature_is_predicted_to_miss_its_target():
-    """The mechanics says the bundled double-curvature grid will NOT reach its target: its hydrogel stacks
-    bend and twist like extra joints and hold most folds off their stops (README, "Bundled models")."""
+def test_double_curvature_reaches_its_target_with_compatible_frames():
+    """With node frames that need no bar twist (evocad.layout.compat) the mechanics puts the bundled
+    double-curvature grid within 1.5 % of its diagonal (the normal-following frames missed by 5 %)."""
     L, tr = _sim("double_curvature", frames=3)
     f = tr.metrics["final"]
-    assert f["rms_pct_diag"] > 1.5 and f["stops_engaged"] < f["stops_total"] / 2, f
+    assert f["rms_pct_diag"] < 1.5, f
     # the build report predicts the same final shape (one prediction)
     assert abs(L.predicted["rms_pct_diag"] - f["rms_pct_diag"]) < 0.05
 

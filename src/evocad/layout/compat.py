@@ -10,22 +10,32 @@ such twist wherever the surface is doubly curved (the holonomy of the normal fie
 
 :func:`compatible_frames` turns every node frame by a rotation vector ``w_n`` (world frame, relative to
 the normal-following frame ``R0_n``: ``R_n = exp([w_n]x) R0_n``) to minimise, by a sparse nonlinear least
-squares (:func:`scipy.optimize.least_squares`, ``method="trf"``, finite differences over the
-``jac_sparsity`` pattern)::
+squares (:func:`levenberg_marquardt`: a forward-difference Jacobian on the known sparsity pattern, one
+residual evaluation per node colour and axis, sparse direct solves; or scipy's ``least_squares`` "trf")::
 
     1/2 sum_bars k_t,b tau_b(w)^2  +  1/2 lambda k_ref sum_nodes |w_n|^2
+      [ + 1/2 sum_bars w_l,b (e_b(w) - e_b(0))^2  + 1/2 sum_pinned k_h (phi_j(w) - phi_pin,j)^2 ]
 
 ``tau_b`` the bar twist (rad) the frames imply, ``k_t,b`` the torsional stiffness (N mm/rad) of the bar's
 two fold strips in series (St Venant, :class:`evocad.physics.elements.LayeredStrip`, swollen modulus,
-each strip ``K g`` long for its ideal stopper gap ``g``): the first term is the elastic energy the part
-would store by twisting its fold strips; the second, a small regulariser (``lambda`` relative to the
-median ``k_t``), picks the frames closest to the surface-normal ones among the (many) twist-free ones.
-A grid has three rotations per node and one twist per bar (about two per node), so twist-free frames
-exist: rolling a node about its x arm changes only the twist of the x bars at first order, about its
-y arm only that of the y bars, so along every grid line the rolls integrate the twist away.  The node
-positions are not moved: the target stays the alignment's, and the folds, plane rotations and stretches
-follow from the new frames exactly (the caller re-solves the virtual-vertex fixed point; vertex
-distances depend on the folds, so the two are alternated a few times).
+each strip ``K g`` long for its ideal stopper gap ``g``, at least a voxel): the first term is the elastic
+energy the part would store by twisting its fold strips; the second, a small regulariser (``lambda``
+relative to the median ``k_t``), picks the frames closest to the surface-normal ones among the (many)
+twist-free ones.  A grid has three rotations per node and one twist per bar (about two per node), so
+twist-free frames exist: rolling a node about its x arm changes only the twist of the x bars at first
+order, about its y arm only that of the y bars, so along every grid line the rolls integrate the twist
+away.  The bracketed terms are optional (off by default): keeping each bar's required extension ``e_b``
+(tilted arms lengthen bars and longer folds shorten the printed section), and holding folds below the
+smallest printable one at what the quantizer makes of them (0 = a rigid connection).  Measured on
+models/double_curvature.toml (mechanics equilibrium, % of the diagonal, RMS): normal frames 5.11, twist
+only 0.50 (the same from the design configuration and along a 4-step path), with the extension term
+(1 deg per 0.1 mm) 0.33 from the design configuration but 2.35 from the solver's default start (another
+equilibrium branch), with pins 0.85: hence the default.
+
+The node positions are not moved: the target stays the alignment's, and the folds, plane rotations and
+stretches follow from the new frames exactly (the layout re-solves its virtual-vertex fixed point).
+Inside the least squares the ideal joints (stopper gap, length, vertex distance against the fold) are
+cubic splines (:class:`IdealJoints`) and the vertex distances take three fixed-point sweeps.
 """
 
 from __future__ import annotations
@@ -41,6 +51,7 @@ from scipy.optimize import least_squares
 from scipy.sparse import coo_matrix, csr_matrix, diags
 from scipy.sparse.linalg import spsolve
 
+from ..errors import ParameterError
 from ..physics import (fold_and_plane, fold_length, fold_vertex_distance, hinge_rotation, ideal_gap, ideal_offset,
                        rodrigues, rz)
 from ..physics.elements import LayeredStrip
@@ -365,6 +376,6 @@ def _solve(prob: _Problem, x0: np.ndarray, n: int, topo: BarTopology, solver: st
                             xtol=1e-10, ftol=1e-8, gtol=1e-10, max_nfev=max_iterations)
         return LMResult(sol.x, float(sol.cost), int(sol.nfev), int(sol.nfev), sol.status > 0, str(sol.message))
     if solver != "lm":
-        raise ValueError(f"solver must be 'lm' or 'trf', not {solver!r}")
+        raise ParameterError("solver", solver, "must be 'lm' or 'trf'")
     colour = (3 * node_colors(n, topo)[:, None] + np.arange(3)).ravel()
     return levenberg_marquardt(prob.residuals, x0, prob.sparsity(), colour, max_iterations=max_iterations)

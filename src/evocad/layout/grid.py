@@ -4,15 +4,17 @@ Flat print: node ``(i, j)`` at the flat grid point, arms along +-X/+-Y of length
 joint (printed straight); between two joints a bar section, which holds a stretch primitive in its middle
 when the bar must lengthen.
 
-Activated (ideal): each node sits on its aligned target point with its frame from the surface normal and
-the best in-plane fit to its neighbours.  A joint's *virtual vertex* (where the axes of its two sides meet)
+Activated (ideal): each node sits on its aligned target point.  Its frame starts from the surface normal and
+the best in-plane fit to its neighbours (:func:`node_frames`) and is then turned so that the hinges need no
+bar twist (:mod:`evocad.layout.compat`, "compatibility before quantization"; ``compatibility=False`` keeps
+the normal-following frames; the optimizer's record is ``meta["optimizer"]["compatibility"]``).  A joint's *virtual vertex* (where the axes of its two sides meet)
 lies on its arm at ``a + t`` from the node centre, ``t`` the joint's vertex distance at its fold.  The bar
 runs between the two virtual vertices of its joints; each joint is the hinge taking its arm direction to
 the bar direction, which fixes its fold and plane rotation.  ``t`` depends on the fold, so these are
 iterated to a fixed point (machine precision in a few steps).  The bar's rigid length between the joint
 flanges follows, and the required stretch is that minus the printed section length.  Rigid round bars
-cannot twist: the small rotation about the bar axis that two independently chosen node frames imply is
-carried as ``twist_deg`` (a residual, and a warning above ``twist_warning``).
+cannot twist: the rotation about the bar axis that the node frames still imply is carried as ``twist_deg``
+(a residual, and a warning above ``twist_warning``).
 """
 
 from __future__ import annotations
