@@ -4,15 +4,17 @@ Flat print: node ``(i, j)`` at the flat grid point, arms along +-X/+-Y of length
 joint (printed straight); between two joints a bar section, which holds a stretch primitive in its middle
 when the bar must lengthen.
 
-Activated (ideal): each node sits on its aligned target point with its frame from the surface normal and
-the best in-plane fit to its neighbours.  A joint's *virtual vertex* (where the axes of its two sides meet)
+Activated (ideal): each node sits on its aligned target point.  Its frame starts from the surface normal and
+the best in-plane fit to its neighbours (:func:`node_frames`) and is then turned so that the hinges need no
+bar twist (:mod:`evocad.layout.compat`, "compatibility before quantization"; ``compatibility=False`` keeps
+the normal-following frames; the optimizer's record is ``meta["optimizer"]["compatibility"]``).  A joint's *virtual vertex* (where the axes of its two sides meet)
 lies on its arm at ``a + t`` from the node centre, ``t`` the joint's vertex distance at its fold.  The bar
 runs between the two virtual vertices of its joints; each joint is the hinge taking its arm direction to
 the bar direction, which fixes its fold and plane rotation.  ``t`` depends on the fold, so these are
 iterated to a fixed point (machine precision in a few steps).  The bar's rigid length between the joint
 flanges follows, and the required stretch is that minus the printed section length.  Rigid round bars
-cannot twist: the small rotation about the bar axis that two independently chosen node frames imply is
-carried as ``twist_deg`` (a residual, and a warning above ``twist_warning``).
+cannot twist: the rotation about the bar axis that the node frames still imply is carried as ``twist_deg``
+(a residual, and a warning above ``twist_warning``).
 """
 
 from __future__ import annotations
@@ -24,8 +26,9 @@ import numpy as np
 
 from ..align.grid import SurfaceAlignment
 from ..profile import Profile
-from ..physics import fold_and_plane, hinge_rotation, ideal_gap, ideal_offset, pose4 as _m4, rx4 as _rx4, rz, rz4 as _rz4
+from ..physics import fold_and_plane, ideal_gap, ideal_offset, pose4 as _m4, rx4 as _rx4, rz, rz4 as _rz4
 from ..physics import fold_vertex_distance as vertex_distances, tx4 as _tx
+from .compat import BarTopology, bar_twist, compatible_frames, abs_stats
 from .model import Issue, Joint, Layout, LayoutBody
 from .quantize import Quantizer
 
@@ -164,6 +167,35 @@ def _hinges(bars: _Bars, a: float, t_a: np.ndarray, t_b: np.ndarray):
     return dist, u, fa, pa, fb, pb
 
 
+def _topology(al: SurfaceAlignment, bars: _Bars) -> BarTopology:
+    """The grid's bars as flat node indices (row-major ``j * (nx + 1) + i``) and arm directions."""
+    w = al.grid.cells[0] + 1
+    return BarTopology(bars.jA * w + bars.iA, bars.jB * w + bars.iB, bars.armA, bars.armB)
+
+
+def compatible_node_frames(al: SurfaceAlignment, p: Profile, a: float, column: str = "real",
+                           R0: np.ndarray | None = None, **options) -> tuple[np.ndarray, dict]:
+    """Node frames (ny+1, nx+1, 3, 3) whose hinges need as little bar twist as possible
+    (:func:`evocad.layout.compat.compatible_frames`, from the normal-following :func:`node_frames`), and
+    the optimizer's record (``options`` go to it)."""
+    R0 = node_frames(al) if R0 is None else R0
+    bars = _grid_bars(al, R0)
+    q = Quantizer(p, column)
+
+    def pins(fa: np.ndarray, fb: np.ndarray) -> np.ndarray:
+        """Folds below the smallest printable one: held at what the quantizer makes of them (0: a rigid
+        connection, else its smallest joint's stop)."""
+        f = np.stack([fa, fb], 1)
+        out = np.full(f.shape, np.nan)
+        for idx in zip(*np.nonzero(f < q.min_fold)):
+            out[idx] = q.fold(float(f[idx])).fold
+        return out
+
+    res = compatible_frames(al.points.reshape(-1, 3), R0.reshape(-1, 3, 3), _topology(al, bars), a, bars.spacing,
+                            p, column, fold_pins=pins, **options)
+    return res.frames.reshape(R0.shape), res.record
+
+
 def _ideal_bars(bars: _Bars, p: Profile, a: float, column: str) -> _IdealBars:
     """The ideal joints: vertex distances and hinges iterated to their fixed point, then the bar's
     required length, extension and twist."""
@@ -186,11 +218,7 @@ def _ideal_bars(bars: _Bars, p: Profile, a: float, column: str) -> _IdealBars:
     lb_id = (K + 1) * d + K * gb
     act_ideal = dist - t_a - t_b
     flat_ideal = bars.spacing - 2 * a - la_id - lb_id
-    # bar twist implied by the two hinges
-    HA = bars.MA @ hinge_rotation(fa, pa)
-    HB = bars.MB @ hinge_rotation(fb, pb)
-    Q = np.einsum("nji,njk->nik", HA, HB) @ rz(180.0).T
-    twist = np.degrees(np.arctan2(Q[:, 2, 1], Q[:, 1, 1]))
+    twist = bar_twist(bars.MA, bars.MB, u)[4]  # the bar twist the two hinges imply
     return _IdealBars(fa, pa, fb, pb, ga, gb, oa, ob, la_id, lb_id, act_ideal, flat_ideal, act_ideal - flat_ideal,
                       twist)
 
@@ -345,9 +373,11 @@ def _joint_issues(pairs, issues: list[Issue]) -> None:
 
 def solve_grid(al: SurfaceAlignment, profile: Profile, *, node_arm: float | None = None, stretch: str = "auto",
                shrink_tolerance: float = 0.05, column: str = "real", twist_warning: float = 2.0,
-               name: str = "grid") -> Layout:
-    """The grid layout of an aligned surface (see the module docs): nodes on the aligned points, ideal
-    joints by the vertex fixed point, quantized joints and stretch primitives, bodies and joints."""
+               name: str = "grid", compatibility: bool = True, compat_options: dict | None = None) -> Layout:
+    """The grid layout of an aligned surface (see the module docs): nodes on the aligned points, node
+    frames that need no bar twist (``compatibility``; else the normal-following ones), ideal joints by the
+    vertex fixed point, quantized joints and stretch primitives, bodies and joints.  ``compat_options`` go
+    to :func:`evocad.layout.compat.compatible_frames`; the optimizer's record is ``meta["optimizer"]``."""
     p = profile
     grid = al.grid
     nx, ny = grid.cells
@@ -357,8 +387,13 @@ def solve_grid(al: SurfaceAlignment, profile: Profile, *, node_arm: float | None
     q = Quantizer(p, column, stretch)
     issues: list[Issue] = []
     R = node_frames(al)
+    optimizer: dict = {}
+    if compatibility:
+        R, optimizer["compatibility"] = compatible_node_frames(al, p, a, column, R, **(compat_options or {}))
     bars = _grid_bars(al, R)
     ideal = _ideal_bars(bars, p, a, column)
+    if compatibility:  # the layout's own (exact) fixed point, not the optimizer's tabulated joints
+        optimizer["compatibility"]["twist_after_deg"] = abs_stats(ideal.twist)
     qb = _quantized_bars(bars, ideal, q, p, a)
     bodies = _node_bodies(al, R, a)
     ctx = _BarContext(p, q, a, shrink_tolerance, twist_warning, 2 * p.resolution,
@@ -379,7 +414,9 @@ def solve_grid(al: SurfaceAlignment, profile: Profile, *, node_arm: float | None
                   alignment=al.summary(),
                   meta={"root": centre, "tree": tree, "grid": {"size_mm": list(grid.size), "cells": list(grid.cells)},
                         "node_arm_mm": a, "bars": bar_info,
-                        "twist_max_deg": float(np.abs(ideal.twist).max()) if bars.n else 0.0})
+                        "twist_max_deg": float(np.abs(ideal.twist).max()) if bars.n else 0.0,
+                        "twist_rms_deg": float(np.sqrt(np.mean(ideal.twist**2))) if bars.n else 0.0,
+                        "optimizer": optimizer})
 
 
 def _comb_order(nx: int, ny: int, joints: list[Joint], node_id) -> list[str]:
