@@ -106,7 +106,7 @@ class Joint:
     fold_printed: float = 0.0  # signed fold as printed (deg toward the stops; 0 = straight)
     plane_rotation: float = 0.0
     direction: int = 1
-    ideal: dict[str, float] = field(default_factory=dict)  # gap_mm, diameter_mm, offset_mm
+    ideal: dict[str, float] = field(default_factory=dict)  # gap_mm, diameter_mm, offset_mm (+ plane_rotation_deg once corrected)
     primitive: dict[str, Any] | None = None  # realized primitive parameters (FoldJoint / LinearStretch / RingStretch)
     extension_required: float = 0.0
     extension_realized: float = 0.0
@@ -137,7 +137,10 @@ class Joint:
             gap, off, fold = self.primitive["gap_mm"], self.primitive["offset_mm"], self.fold_realized
         else:
             gap, off, fold = self.ideal["gap_mm"], self.ideal["offset_mm"], self.fold_required
-        return {"kind": "fold", "gap": gap, "offset": off, "psi": self.psi_eff, "fold_printed": self.fold_printed,
+        psi = self.psi_eff
+        if which == "ideal" and "plane_rotation_deg" in self.ideal:  # the correction turned the printed plane
+            psi = float(effective_plane(self.ideal["plane_rotation_deg"], self.direction))
+        return {"kind": "fold", "gap": gap, "offset": off, "psi": psi, "fold_printed": self.fold_printed,
                 "fold_final": fold}
 
     def transform(self, fraction: float, profile: Profile, which: Literal["realized", "ideal"] = "realized") -> np.ndarray:

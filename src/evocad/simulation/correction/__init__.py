@@ -1,0 +1,236 @@
+"""Quantization-aware correction: change a quantized layout's printable choices until the simulated
+shape (the mechanics equilibrium at full activation) stops getting closer to the target.
+
+Each round (see :func:`correct_layout`):
+
+1. linearize the registered equilibrium shape in every neighbouring printable move
+   (:mod:`.sensitivity`: implicit-function derivative, one Hessian factorization per round);
+2. solve the continuous relaxation (fold-plane rotations in degrees, stopper gaps and diameters as if
+   continuous) as damped least squares inside a trust region;
+3. keep the relaxed plane rotations and choose the discrete moves (gap or diameter +-1 voxel, at most one
+   per joint) greedily on the linear model, then re-fit the plane rotations to them;
+4. verify the batch by a real equilibrium solve warm-started from the current one; accept it only if
+   the simulated RMS error went down, else halve it (planes halved, the better-ranked half of the
+   discrete moves kept) and solve again, at most ``backtracks`` times.
+
+It stops when a round gains less than ``tol_rel`` of the error, finds nothing to gain, or after
+``rounds`` rounds.  The error can only go down: every accepted layout is simulated and better.
+Warm starts go through :class:`~evocad.simulation.mechanics.equilibrium.Path` (its current poses and
+contact multipliers set to the previous equilibrium's).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from ...metrics import shape_error
+from ..mechanics.equilibrium import Equilibrium, Path, equilibrium
+from .moves import Move, apply_moves, candidate_moves, shifted_poses
+from .sensitivity import Linearization, linearize
+
+__all__ = ["correct_layout", "Correction", "Move", "apply_moves"]
+
+METHOD = ("implicit-function sensitivities of the mechanics equilibrium; damped least squares over the "
+          "relaxed choices, greedy voxel moves on the linear model, each batch verified by a warm-started "
+          "equilibrium solve")
+
+PLANE_LIMIT_DEG = 8.0  # trust region of one round's plane rotation change
+RELAXED_LIMIT = 1.5  # voxels, trust region of the relaxed gap / diameter change
+
+
+@dataclass
+class Correction:
+    """The corrected layout, its equilibrium, and the record (``record`` goes into the layout's
+    ``meta["optimizer"]["correction"]``)."""
+
+    layout: Any
+    equilibrium: Equilibrium
+    record: dict[str, Any] = field(default_factory=dict)
+
+
+def _error(layout: Any, eq: Equilibrium) -> dict[str, float]:
+    pts = layout.points({b.id: eq.poses[i] for i, b in enumerate(layout.bodies)})
+    e = shape_error(pts, layout.target_points, register=True)
+    return {k: float(e[k]) for k in ("rms_mm", "max_mm", "rms_pct_diag", "max_pct_diag")}
+
+
+def warm_equilibrium(layout: Any, previous: Equilibrium, shifts: dict[int, float]) -> Equilibrium:
+    """The full-activation equilibrium of ``layout`` from ``previous`` (a nearby layout's, same bodies;
+    ``shifts`` the bodies whose frames moved along their axes, mm); a cold solve if that fails."""
+    path = Path(layout)
+    P = shifted_poses(previous.poses, shifts)
+    path.R, path.t, path.lam, path.f = P[:, :3, :3].copy(), P[:, :3, 3].copy(), previous.lam.copy(), 1.0
+    eq = path.solve(1.0)
+    return eq if eq.converged else equilibrium(layout, 1.0)
+
+
+def _damped(J: np.ndarray, r: np.ndarray, limit: np.ndarray) -> np.ndarray:
+    """``argmin |r + J d|^2 + mu |d|^2`` with the smallest damping ``mu`` (a factor 4 ladder) that keeps
+    ``|d_i| <= limit_i``; solved in the residual space (``k x k``)."""
+    if J.shape[1] == 0:
+        return np.zeros(0)
+    JJ = J @ J.T
+    mu = 1e-8 * max(float(np.trace(JJ)) / max(len(r), 1), 1e-300)
+    for _ in range(40):
+        d = -J.T @ np.linalg.solve(JJ + mu * np.eye(len(r)), r)
+        if np.all(np.abs(d) <= limit):
+            return d
+        mu *= 4.0
+    return d * float(np.min(limit / np.maximum(np.abs(d), 1e-300)))
+
+
+def _greedy(C: np.ndarray, r: np.ndarray, joints: np.ndarray, cap: int) -> list[int]:
+    """Columns of ``C`` picked one at a time, each the one that lowers ``|r|^2`` most on the linear model
+    (interactions included), at most one per joint, until none lowers it."""
+    if C.shape[1] == 0:
+        return []
+    gain = 2 * (C.T @ r) + np.einsum("ij,ij->j", C, C)
+    r2 = float(r @ r)
+    picked: list[int] = []
+    while len(picked) < cap:
+        m = int(np.argmin(gain))
+        if not gain[m] < -1e-6 * r2:
+            break
+        picked.append(m)
+        r2 += float(gain[m])
+        gain = gain + 2 * (C.T @ C[:, m])
+        gain[joints == joints[m]] = np.inf
+    return picked
+
+
+def _propose(lin: Linearization, cap: int) -> tuple[list[Move], float]:
+    """One round's batch of moves (ranked: planes first, then the discrete ones in greedy order) and the
+    linear model's predicted residual norm."""
+    kinds = np.array([m.kind for m in lin.moves])
+    steps = np.array([m.step for m in lin.moves])
+    joints = np.array([m.joint for m in lin.moves])
+    plane = np.flatnonzero(kinds == "plane")
+    Jp = lin.J[:, plane] / steps[plane]
+    # relaxed problem: planes plus the discrete choices' central-difference columns
+    disc = np.flatnonzero(kinds != "plane")
+    up = {(joints[i], kinds[i]): i for i in disc if steps[i] > 0}
+    down = {(joints[i], kinds[i]): i for i in disc if steps[i] < 0}
+    pairs = [(up[key], down[key]) for key in up if key in down]
+    Jr = np.stack([(lin.J[:, a] - lin.J[:, b]) / 2 for a, b in pairs], 1) if pairs else np.zeros((len(lin.r), 0))
+    d = _damped(np.hstack([Jp, Jr]), lin.r,
+                np.concatenate([np.full(len(plane), PLANE_LIMIT_DEG), np.full(len(pairs), RELAXED_LIMIT)]))
+    dp = d[:len(plane)]
+    picked = [int(disc[i]) for i in _greedy(lin.J[:, disc], lin.r + Jp @ dp, joints[disc], cap)]
+    rd = lin.r + lin.J[:, picked].sum(axis=1) if picked else lin.r.copy()
+    dp = _damped(Jp, rd, np.full(len(plane), PLANE_LIMIT_DEG))
+    pred = rd + Jp @ dp
+    moves = [Move(int(joints[i]), "plane", float(x)) for i, x in zip(plane, dp) if abs(x) > 1e-3]
+    moves += [lin.moves[i] for i in picked]
+    return moves, float(np.linalg.norm(pred))
+
+
+def _halve(moves: list[Move]) -> list[Move]:
+    planes = [Move(m.joint, m.kind, m.step / 2) for m in moves if m.kind == "plane"]
+    disc = [m for m in moves if m.kind != "plane"]
+    return planes + disc[: len(disc) // 2]
+
+
+def correct_layout(layout: Any, *, rounds: int = 8, tol_rel: float = 2e-3, backtracks: int = 3,
+                   kinds: tuple[str, ...] = ("gap", "diameter", "plane"), initial: Equilibrium | None = None,
+                   progress: Callable[[str], None] | None = None) -> Correction:
+    """Correct ``layout``'s printable choices against its simulated equilibrium (see the module docs).
+
+    ``kinds``: which moves to use (``gap``, ``diameter``: +-1 XY voxel of a fold joint's stoppers;
+    ``plane``: its fold-plane rotation, continuous).  ``initial``: the layout's equilibrium if already
+    solved.  Returns a :class:`Correction`; ``layout`` itself is not changed."""
+    say = progress or (lambda _m: None)
+    t0, c0 = time.perf_counter(), time.process_time()
+    eq = initial if initial is not None else equilibrium(layout, 1.0)
+    cur, err = layout, _error(layout, eq)
+    before = dict(err)
+    history = [{"round": 0, **err}]
+    solves, sens_solves, n_rounds = 1 if initial is None else 0, 0, 0
+    cap = max(8, sum(1 for j in layout.joints if j.kind == "fold") // 3)
+    stop = "rounds"
+    for rnd in range(1, rounds + 1):
+        moves = candidate_moves(cur, kinds)
+        if not moves:
+            stop = "no moves"
+            break
+        say(f"correction round {rnd}: RMS {err['rms_mm']:.4f} mm")
+        lin = linearize(cur, eq, moves, seed=rnd)
+        sens_solves += lin.solves
+        n_rounds = rnd
+        batch, predicted = _propose(lin, cap)
+        accepted = None
+        for _ in range(backtracks + 1):
+            if not batch:
+                break
+            ms = apply_moves(cur, batch)
+            if ms is None:  # moves that are fine alone but not together: keep the better-ranked half
+                batch = _halve(batch)
+                continue
+            eq2 = warm_equilibrium(ms.layout, eq, ms.shifts)
+            solves += 1
+            e2 = _error(ms.layout, eq2)
+            if eq2.converged and e2["rms_mm"] < err["rms_mm"] * (1 - 1e-6):
+                accepted = (ms.layout, eq2, e2, batch)
+                break
+            batch = _halve(batch)
+        if accepted is None:
+            stop = "no improving batch"
+            break
+        gain = err["rms_mm"] - accepted[2]["rms_mm"]
+        cur, eq, err = accepted[0], accepted[1], accepted[2]
+        history.append({"round": rnd, **err, "moves": _count(accepted[3]), "predicted_rms_mm": _rms(predicted, lin, cur)})
+        if gain < tol_rel * before["rms_mm"]:
+            stop = "converged"
+            break
+    changes = _changes(layout, cur)
+    record = {
+        "method": METHOD, "model": "mechanics: elastic equilibrium at full activation",
+        "warm_start": "Path (simulation.mechanics.equilibrium) from the previous equilibrium",
+        "before": before, "after": err, "rounds": n_rounds, "equilibrium_solves": solves,
+        "sensitivity_solves": sens_solves, "stopped": stop, "history": history,
+        "changed": changes, "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0,
+    }
+    return Correction(cur, eq, record)
+
+
+def _rms(norm: float, lin: Linearization, layout: Any) -> float:
+    """The linear model's predicted RMS (mm) from its residual norm (sketched spaces keep norms unbiased)."""
+    return float(norm / np.sqrt(max(len(layout.target_points), 1)))
+
+
+def _count(moves: list[Move]) -> dict[str, int]:
+    out = {"gap": 0, "diameter": 0, "plane": 0}
+    for m in moves:
+        out[m.kind] += 1
+    return out
+
+
+def _changes(before: Any, after: Any) -> dict[str, Any]:
+    """Per joint what the correction changed (also written into each changed joint's ``meta``)."""
+    res = before.profile.printer.xy_resolution
+    n = {"gap": 0, "diameter": 0, "plane": 0}
+    plane_max = 0.0
+    for j0, j1 in zip(before.joints, after.joints):
+        if j1.kind != "fold" or j1.primitive is None or j1 is j0:
+            continue
+        c = {}
+        dg = round((j1.primitive["gap_mm"] - j0.primitive["gap_mm"]) / res)
+        dd = round((j1.primitive["stopper_diameter_mm"] - j0.primitive["stopper_diameter_mm"]) / res)
+        dp = float((j1.plane_rotation - j0.plane_rotation + 180.0) % 360.0 - 180.0)
+        if dg:
+            c["gap_voxels"] = int(dg)
+            n["gap"] += 1
+        if dd:
+            c["diameter_voxels"] = int(dd)
+            n["diameter"] += 1
+        if abs(dp) > 1e-9:
+            c["plane_rotation_deg"] = dp
+            n["plane"] += 1
+            plane_max = max(plane_max, abs(dp))
+        if c:
+            j1.meta["correction"] = c
+    return {"joints_gap": n["gap"], "joints_diameter": n["diameter"], "joints_plane": n["plane"],
+            "plane_rotation_max_deg": plane_max}

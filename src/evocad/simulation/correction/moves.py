@@ -1,0 +1,235 @@
+"""Edits of a quantized layout that stay printable: one fold joint's stopper gap or stopper diameter by
+whole XY voxels, or its fold-plane rotation by a continuous angle (mm, degrees).
+
+A gap change makes the joint longer or shorter along the bar by ``K dg`` (``K`` gaps); the flat print keeps
+its node spacing, so the bar pieces beside the joint give or take that length: a bar piece whose frame
+starts at the joint has its frame moved along its axis (``shift``), one that ends at the joint is
+shortened (``shorten``); with bar pieces on both sides (curves) each takes half.  Every anchor that
+refers to a moved frame is re-expressed so that nothing else moves, and the ideal model (``*_ideal``
+anchors, the target poses, the ideal plane rotation kept in ``Joint.ideal["plane_rotation_deg"]``) is
+left exactly as it was: only the realized, printable part changes.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from ...physics import fold_length
+from ...physics.frames import tx4
+from ...primitives import FoldParams
+from ...primitives.fold import MAX_FOLD_DEG
+
+__all__ = ["Move", "MoveSet", "apply_moves", "fold_primitive", "candidate_moves"]
+
+KINDS = ("gap", "diameter", "plane")
+
+
+@dataclass(frozen=True)
+class Move:
+    """Change fold joint ``joint`` (index into ``layout.joints``): ``gap`` / ``diameter`` by ``step``
+    whole XY voxels, or ``plane`` rotation by ``step`` degrees."""
+
+    joint: int
+    kind: str
+    step: float
+
+
+@dataclass
+class MoveSet:
+    """The layout after some moves: which bodies' frames moved along their axes (body index -> mm) and,
+    per move, which joints' elements changed (the move's own joint and the joints on moved frames)."""
+
+    layout: Any
+    shifts: dict[int, float]
+    touched: list[set[int]]
+
+
+def fold_primitive(profile: Any, gap: float, diameter: float, *, column: str, printed: float,
+                   calibrated_only: bool) -> dict[str, Any] | None:
+    """The fold primitive of stopper ``gap`` and ``diameter`` (mm), or None where the profile cannot print
+    it (the rules of :meth:`evocad.primitives.FoldJoint.choose_geometry`: whole voxels of at least one,
+    diameter within the stopper range and clear of strip and bar, stop below the largest fold, inside
+    Table 1 when ``calibrated_only``)."""
+    p = profile
+    f = p.fold
+    res = p.printer.xy_resolution
+    if gap < res - 1e-9 or not f.min_stopper_diameter - 1e-9 <= diameter <= f.max_stopper_diameter + 1e-9:
+        return None
+    if calibrated_only and not p.is_calibrated_distance(gap):
+        return None
+    corner = math.hypot(f.strip_width / 2, f.strip_rigid / 2 + f.strip_expanding)
+    if diameter / 2 <= corner or diameter / 2 <= p.bar.diameter / 2 + res:
+        return None
+    off = float(p.fold_offset(gap, column))
+    c = diameter / 2 - off
+    if c <= res:
+        return None
+    stop = math.degrees(f.gaps * gap / c)
+    if stop >= MAX_FOLD_DEG - 0.5 or stop <= printed + 0.2:
+        return None
+    prim = FoldParams(gap_mm=float(gap), stopper_diameter_mm=float(diameter), offset_mm=off, gaps=f.gaps,
+                      stop_fold_deg=stop, calibrated=p.is_calibrated_distance(gap), column=column,
+                      length_mm=float(fold_length(gap, f.stopper_thickness, f.gaps)), printed_fold_deg=printed)
+    return prim.to_dict()
+
+
+def candidate_moves(layout: Any, kinds: tuple[str, ...] = KINDS, plane_step: float = 0.25) -> list[Move]:
+    """Every neighbouring move of every fold joint that has a primitive: gap and diameter +-1 voxel,
+    plane rotation by ``plane_step`` degrees (a difference step: the plane is continuous)."""
+    out = []
+    for k, j in enumerate(layout.joints):
+        if j.kind != "fold" or j.primitive is None:
+            continue
+        for kind in kinds:
+            steps = (plane_step,) if kind == "plane" else (1.0, -1.0)
+            out += [Move(k, kind, s) for s in steps]
+    return out
+
+
+class _Editor:
+    """Copy-on-write edits of one layout (bodies and joints are copied when first changed)."""
+
+    def __init__(self, layout: Any):
+        self.src = layout
+        self.bodies = list(layout.bodies)
+        self.joints = list(layout.joints)
+        self._copied_b: set[int] = set()
+        self._copied_j: set[int] = set()
+        self.by_body: dict[int, list[int]] = {}
+        for k, j in enumerate(layout.joints):
+            self.by_body.setdefault(layout.body_index(j.a), []).append(k)
+            self.by_body.setdefault(layout.body_index(j.b), []).append(k)
+        self.shifts: dict[int, float] = {}
+        self.min_piece = 2 * layout.profile.resolution
+
+    def joint(self, k: int) -> Any:
+        if k not in self._copied_j:
+            j = self.joints[k]
+            self.joints[k] = replace(j, ideal=dict(j.ideal), meta=copy.deepcopy(j.meta))
+            self._copied_j.add(k)
+        return self.joints[k]
+
+    def body(self, i: int) -> Any:
+        if i not in self._copied_b:
+            self.bodies[i] = replace(self.bodies[i])
+            self._copied_b.add(i)
+        return self.bodies[i]
+
+    def result(self) -> Any:
+        lay = copy.copy(self.src)
+        lay.bodies, lay.joints = self.bodies, self.joints
+        lay.meta = copy.deepcopy(self.src.meta)
+        lay.predicted = {}
+        lay.__post_init__()
+        return lay
+
+    # ---- moves -------------------------------------------------------------------------------------
+
+    def plane(self, k: int, step: float) -> set[int]:
+        j = self.joint(k)
+        j.ideal.setdefault("plane_rotation_deg", float(j.plane_rotation))
+        j.plane_rotation = float((j.plane_rotation + step + 180.0) % 360.0 - 180.0)
+        return {k}
+
+    def fold_geometry(self, k: int, dgap: float, ddia: float) -> set[int] | None:
+        j = self.joints[k]
+        p = self.src.profile
+        res = p.printer.xy_resolution
+        pr = j.primitive
+        gap = round(pr["gap_mm"] / res + dgap) * res
+        dia = round(pr["stopper_diameter_mm"] / res + ddia) * res
+        new = fold_primitive(p, gap, dia, column=pr.get("column", "real"), printed=float(j.fold_printed),
+                             calibrated_only=bool(pr.get("calibrated", True)))
+        if new is None:
+            return None
+        delta = new["length_mm"] - pr["length_mm"]
+        sides = self._bar_sides(j)
+        if delta and not sides:
+            return None
+        share = delta / max(len(sides), 1)
+        if any(self.bodies[i].length - share < self.min_piece - 1e-9 for _, i, _ in sides):
+            return None
+        touched = {k}
+        for side, body_i, at_origin in sides:
+            touched |= self._shift(body_i, share, k, side) if at_origin else self._shorten(body_i, share, k, side)
+        jj = self.joint(k)
+        jj.primitive, jj.fold_realized = new, float(new["stop_fold_deg"])
+        jj.printed_length, jj.calibrated = float(new["length_mm"]), bool(new["calibrated"])
+        return touched
+
+    def _bar_sides(self, j: Any) -> list[tuple[str, int, bool]]:
+        """(side, body index, anchor at the body's origin) of the bar pieces beside joint ``j``."""
+        out = []
+        for side, bid, anchor in (("a", j.a, j.anchor_a), ("b", j.b, j.anchor_b)):
+            i = self.src.body_index(bid)
+            b = self.bodies[i]
+            if b.kind != "bar":
+                continue
+            x = float(anchor[0, 3])
+            if abs(x) < 1e-9:
+                out.append((side, i, True))
+            elif abs(x - b.length) < 1e-6:
+                out.append((side, i, False))
+        return out
+
+    def _shift(self, i: int, s: float, moved: int, side: str) -> set[int]:
+        """Move body ``i``'s frame by ``s`` mm along its axis (the joint ``moved`` grows into it)."""
+        b = self.body(i)
+        b.flat, b.target = b.flat @ tx4(s), b.target @ tx4(s)
+        b.length = float(b.length - s)
+        if b.ideal_length is not None:
+            b.ideal_length = float(b.ideal_length - s)
+        back = tx4(-s)
+        for k in self.by_body[i]:
+            j = self.joint(k)
+            for sd in ("a", "b"):
+                if getattr(j, sd) != b.id:
+                    continue
+                real, ideal = getattr(j, f"anchor_{sd}"), getattr(j, f"anchor_{sd}_ideal")
+                setattr(j, f"anchor_{sd}_ideal", back @ (real if ideal is None else ideal))
+                if not (k == moved and sd == side):
+                    setattr(j, f"anchor_{sd}", back @ real)
+        self.shifts[i] = self.shifts.get(i, 0.0) + s
+        return set(self.by_body[i])
+
+    def _shorten(self, i: int, s: float, moved: int, side: str) -> set[int]:
+        """Shorten body ``i`` by ``s`` mm at its far end, where joint ``moved`` is."""
+        b = self.body(i)
+        b.length = float(b.length - s)
+        j = self.joint(moved)
+        real, ideal = getattr(j, f"anchor_{side}"), getattr(j, f"anchor_{side}_ideal")
+        setattr(j, f"anchor_{side}_ideal", real if ideal is None else ideal)
+        setattr(j, f"anchor_{side}", tx4(-s) @ real)
+        return {moved}
+
+
+def apply_moves(layout: Any, moves: list[Move], skip_invalid: bool = False) -> MoveSet | None:
+    """The layout after ``moves`` (a new object; ``layout`` is not changed), or None if any move leaves
+    something unprintable; with ``skip_invalid`` such moves are left out instead (their ``touched`` entry
+    is None)."""
+    ed = _Editor(layout)
+    touched: list = []
+    for m in moves:
+        if m.kind == "plane":
+            t = ed.plane(m.joint, m.step)
+        elif m.kind in ("gap", "diameter"):
+            t = ed.fold_geometry(m.joint, m.step if m.kind == "gap" else 0.0, m.step if m.kind == "diameter" else 0.0)
+        else:
+            raise ValueError(f"unknown move kind {m.kind!r}; valid: {', '.join(KINDS)}")
+        if t is None and not skip_invalid:
+            return None
+        touched.append(t)
+    return MoveSet(ed.result(), ed.shifts, touched)
+
+
+def shifted_poses(poses: np.ndarray, shifts: dict[int, float]) -> np.ndarray:
+    """Body poses (n, 4, 4) re-expressed in frames moved along their axes by ``shifts`` (mm)."""
+    out = poses.copy()
+    for i, s in shifts.items():
+        out[i] = out[i] @ tx4(s)
+    return out

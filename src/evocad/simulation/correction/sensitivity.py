@@ -1,0 +1,196 @@
+"""Sensitivities of the registered equilibrium shape to the printable moves (implicit function theorem).
+
+At an equilibrium ``g(x, theta) = 0`` (``g`` the gradient of the merit over the free body poses ``x``,
+with the stops' augmented-Lagrangian terms at the converged multipliers, so an engaged stop acts as the
+stiff unilateral spring it is) a small change ``d theta`` moves the poses by
+``dx = -H^-1 (dg/dtheta) d theta``, ``H`` the Gauss-Newton Hessian.  ``dg/dtheta`` of a move is the change
+of its own elements' gradient blocks at the same poses (a secant over the move's real step: a stopper gap
+changes by a whole voxel, so the element response is taken exactly and only the structure is
+linearized).  Moves that touch no common element are evaluated together in one model.
+
+The measured residual is the registered point error ``r``; the rigid registration is free, so ``r`` and
+every column are projected onto the complement of the six rigid motions.  With many points the residual
+space is sketched: the exact direction of ``r`` plus random directions scaled so that squared norms stay
+unbiased; ``J`` costs one factorization of ``H`` and one solve per sketch direction (not per move).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.linalg import splu
+
+from ...metrics import rigid_register
+from ..mechanics.model import MechanicsModel
+from ..mechanics.solver import _Assembler, evaluate
+from .moves import Move, apply_moves, shifted_poses
+
+__all__ = ["Linearization", "linearize", "registered_residual"]
+
+#: residual spaces up to this many numbers are used exactly; larger ones are sketched to this size
+SKETCH = 480
+
+
+@dataclass
+class Linearization:
+    """``r`` (k,) the projected registered residual in the (possibly sketched) residual space, ``J`` (k, m)
+    its change per move (secant over the move's step), ``moves`` the m moves with a valid column,
+    ``solves`` the right-hand sides solved with the factorized Hessian."""
+
+    r: np.ndarray
+    J: np.ndarray
+    moves: list[Move]
+    solves: int
+    exact: bool
+
+
+def registered_residual(layout: Any, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(points (N, 3) registered onto the target, rotation, translation of the registration)."""
+    pts = layout.points({b.id: poses[i] for i, b in enumerate(layout.bodies)})
+    R, t = rigid_register(pts, layout.target_points)
+    return pts @ R.T + t, R, t
+
+
+def _rigid_basis(q: np.ndarray) -> np.ndarray:
+    """Orthonormal basis (3N, 6) of the registered points' rigid motions."""
+    c = q - q.mean(axis=0)
+    G = np.zeros((q.size, 6))
+    for a in range(3):
+        e = np.zeros(3)
+        e[a] = 1.0
+        G[:, a] = np.cross(e, c).ravel()
+        G[a::3, 3 + a] = 1.0
+    Q, _ = np.linalg.qr(G)
+    return Q
+
+
+def _points_adjoint(layout: Any, poses: np.ndarray, Rg: np.ndarray, V: np.ndarray, asm: _Assembler) -> np.ndarray:
+    """``D^T V`` (n_free, k): D the registered points' derivative by the free pose increments."""
+    n = len(layout.bodies)
+    fmap = np.full(6 * n, -1, np.int64)
+    fmap[asm.fi] = np.arange(asm.nf)
+    out = np.zeros((asm.nf, V.shape[1]))
+    if layout.kind == "grid":
+        idx = np.array([layout.body_index(b) for b in layout.point_bodies])
+        Vp = np.einsum("ji,njk->nik", Rg, V.reshape(len(idx), 3, -1))  # Rg^T v per point
+        for c in range(3):
+            rows = fmap[6 * idx + c]
+            keep = rows >= 0
+            np.add.at(out, rows[keep], Vp[keep, c, :])
+        return out
+    # curves: the vertices depend on the bar frames; difference quotients (small chains)
+    from ..mechanics.solver import expmap
+
+    base = layout.points({b.id: poses[i] for i, b in enumerate(layout.bodies)}) @ Rg.T
+    h = 1e-6
+    D = np.zeros((base.size, asm.nf))
+    for col, dof in enumerate(asm.fi):
+        i, c = divmod(int(dof), 6)
+        P = poses.copy()
+        if c < 3:
+            P[i, c, 3] += h
+        else:
+            w = np.zeros(3)
+            w[c - 3] = h
+            P[i, :3, :3] = expmap(w[None])[0] @ P[i, :3, :3]
+        pts = layout.points({b.id: P[k] for k, b in enumerate(layout.bodies)}) @ Rg.T
+        D[:, col] = (pts - base).ravel() / h
+    return D.T @ V
+
+
+def _batches(layout: Any, moves: list[Move]) -> list[list[int]]:
+    """Groups of move indices whose moves share no element (one model evaluation per group)."""
+    by_body: dict[str, list[int]] = {}
+    for k, j in enumerate(layout.joints):
+        by_body.setdefault(j.a, []).append(k)
+        by_body.setdefault(j.b, []).append(k)
+    groups: list[tuple[str, float, set[int], list[int]]] = []
+    for mi, m in enumerate(moves):
+        j = layout.joints[m.joint]
+        foot = {m.joint}
+        if m.kind != "plane":
+            for bid in (j.a, j.b):
+                if layout.body(bid).kind == "bar":
+                    foot |= set(by_body[bid])
+        for kind, step, used, members in groups:
+            if kind == m.kind and step == m.step and not (used & foot):
+                used |= foot
+                members.append(mi)
+                break
+        else:
+            groups.append((m.kind, m.step, set(foot), [mi]))
+    return [g[3] for g in groups]
+
+
+def linearize(layout: Any, eq: Any, moves: list[Move], *, seed: int = 0) -> Linearization:
+    """The linearized registered residual of ``layout`` at its equilibrium ``eq`` (full activation) and
+    its secant change for each of ``moves`` (see the module docs)."""
+    model = MechanicsModel(layout)
+    st = model.state(1.0)
+    asm = _Assembler(model)
+    R, t = eq.poses[:, :3, :3], eq.poses[:, :3, 3]
+    rho = 1e4 * st.k_hinge
+    ev = evaluate(model, st, R, t, eq.lam, rho, derivatives=True)
+    H = asm.hessian(ev.hess_blocks)
+    H = H + sp.diags(1e-12 * np.maximum(H.diagonal(), 1e-12), format="csc")
+    lu = splu(H.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options=dict(SymmetricMode=True))
+    q, Rg, _ = registered_residual(layout, eq.poses)
+    r = (q - layout.target_points).ravel()
+    Q = _rigid_basis(q)
+    r = r - Q @ (Q.T @ r)
+    nr = r.size
+    exact = nr <= SKETCH
+    if exact:
+        S = np.eye(nr)
+    else:
+        rng = np.random.default_rng(seed)
+        Z = rng.standard_normal((nr, SKETCH - 1))
+        rhat = r / max(np.linalg.norm(r), 1e-300)
+        Z -= np.outer(rhat, rhat @ Z)
+        Z, _ = np.linalg.qr(Z)
+        S = np.hstack([rhat[:, None], Z * np.sqrt((nr - 1) / (SKETCH - 1))])
+    V = S - Q @ (Q.T @ S)
+    Y = lu.solve(_points_adjoint(layout, eq.poses, Rg, V, asm))
+    B, valid = _move_columns(layout, eq, moves, model, asm, ev.grad_blocks)
+    J = -np.asarray((B.T @ Y).T)
+    keep = np.flatnonzero(valid)
+    return Linearization(S.T @ r, J[:, keep], [moves[i] for i in keep], int(V.shape[1]), exact)
+
+
+def _move_columns(layout: Any, eq: Any, moves: list[Move], model: MechanicsModel, asm: _Assembler,
+                  base_blocks: np.ndarray) -> tuple[sp.csc_matrix, np.ndarray]:
+    """``dg`` of every move (n_free, m) sparse, and which moves are printable."""
+    row_of = {int(k): i for i, k in enumerate(model.fold_ids)}
+    row_of.update({int(k): len(model.fold_ids) + i for i, k in enumerate(model.other_ids)})
+    rows, cols, vals = [], [], []
+    valid = np.zeros(len(moves), bool)
+    for group in _batches(layout, moves):
+        ms = apply_moves(layout, [moves[i] for i in group], skip_invalid=True)
+        lay = ms.layout
+        m2 = MechanicsModel(lay)
+        if len(m2.fold_ids) != len(model.fold_ids):
+            continue  # a joint changed kind: no common element order (not expected for printable moves)
+        st2 = m2.state(1.0)
+        P = shifted_poses(eq.poses, ms.shifts)
+        ev2 = evaluate(m2, st2, P[:, :3, :3], P[:, :3, 3], eq.lam, 1e4 * st2.k_hinge, derivatives=True)
+        diff = ev2.grad_blocks - base_blocks
+        for mi, touched in zip(group, ms.touched):
+            if touched is None:
+                continue
+            valid[mi] = True
+            for jk in touched:
+                e = row_of[jk]
+                c = asm.gcols[12 * e: 12 * e + 12]
+                ok = c >= 0
+                rows.append(c[ok])
+                cols.append(np.full(int(ok.sum()), mi))
+                vals.append(diff[e][ok])
+    if rows:
+        B = sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                          shape=(asm.nf, len(moves)))
+    else:
+        B = sp.csc_matrix((asm.nf, len(moves)))
+    return B, valid
