@@ -47,6 +47,10 @@ def report(layout: Any, assembly: Any = None, files: dict[str, int] | None = Non
     if layout.kind == "grid":
         r["twist_max_deg"] = layout.meta.get("twist_max_deg")
     r["fold_sensitivity"] = _sensitivity(layout)
+    corr = layout.meta.get("optimizer", {}).get("correction")
+    if corr is not None:
+        r["correction"] = {k: corr[k] for k in ("before", "after", "rounds", "equilibrium_solves", "stopped",
+                                                "changed", "wall_s") if k in corr}
     if assembly is not None:
         r["assembly"] = assembly.count()
     if files is not None:
@@ -78,6 +82,11 @@ def format_summary(rep: dict[str, Any]) -> str:
         f"  predicted    RMS {p['rms_mm']:.3f} mm ({p['rms_pct_diag']:.2f} % of diagonal), "
         f"max {p['max_mm']:.3f} mm ({p['max_pct_diag']:.2f} %) at the elastic equilibrium",
     ]
+    if "correction" in rep:
+        b, a = rep["correction"]["before"], rep["correction"]["after"]
+        lines.append(f"  correction   RMS {b['rms_pct_diag']:.2f} -> {a['rms_pct_diag']:.2f} % of diagonal, max "
+                     f"{b['max_pct_diag']:.2f} -> {a['max_pct_diag']:.2f} % ({rep['correction']['rounds']} rounds, "
+                     f"{rep['correction']['equilibrium_solves']} equilibrium solves)")
     if "stops_engaged" in p:
         lines.append(f"  mechanics    {p['stops_engaged']}/{p['stops_total']} fold stops engaged"
                      + ("" if p.get("converged", True) else "; EQUILIBRIUM NOT CONVERGED"))
@@ -93,8 +102,10 @@ def format_summary(rep: dict[str, Any]) -> str:
 
 
 def build_design(design_path: Any, outdir: "str | Path", *, method: str | None = None, strict: bool | None = None,
-                 quiet: bool = False, formats: Sequence[str] = ("step", "3mf", "stl")) -> BuildResult:
-    """Run the whole job for one design and write its outputs into ``outdir``."""
+                 quiet: bool = False, formats: Sequence[str] = ("step", "3mf", "stl"),
+                 correct: bool = True) -> BuildResult:
+    """Run the whole job for one design and write its outputs into ``outdir`` (``correct``: see
+    :func:`~evocad.app.pipeline.solve_layout`)."""
     from dataclasses import replace
 
     from ..assembly import build_assembly
@@ -113,7 +124,7 @@ def build_design(design_path: Any, outdir: "str | Path", *, method: str | None =
     timing: dict[str, float] = {}
     t = time.perf_counter()
     prog.stage("aligning and solving layout")
-    layout = solve_layout(design)
+    layout = solve_layout(design, correct=correct)
     timing["layout"] = time.perf_counter() - t
     t = time.perf_counter()
     prog.stage("building B-rep assembly")

@@ -153,7 +153,8 @@ def _cmd_build(args: argparse.Namespace) -> int:
             print(methods_table(results))
             job.on_commit.append(lambda files: print(f"wrote layouts, reports and the comparison into {args.output}"))
             return 0
-        res = build_design(design, args.output, method=args.method, strict=True if args.strict else None, quiet=args.quiet)
+        res = build_design(design, args.output, method=args.method, strict=True if args.strict else None, quiet=args.quiet,
+                           correct=not args.no_correct)
         print(format_summary(res.report))
         if args.simulate:
             from .simulate_job import run_simulation_for
@@ -276,6 +277,8 @@ def build_parser() -> argparse.ArgumentParser:
     pb.add_argument("--frames", type=int, default=None, help="with --simulate: trajectory frames")
     pb.add_argument("--show", action="store_true", help="with --simulate: animate in the OCP CAD Viewer if one is open")
     pb.add_argument("--force", action="store_true", help="build even beyond the size limits of docs/reliability.md")
+    pb.add_argument("--no-correct", action="store_true",
+                    help="skip the correction of the quantized layout against the mechanics (plain quantized layout)")
     pb.set_defaults(func=_cmd_build)
 
     ps = sub.add_parser("simulate", help="simulate the activation: NAME.sim.npz, NAME.sim.json, NAME.png, NAME.gif")

@@ -21,7 +21,7 @@ __all__ = ["solve_layout", "predict_equilibrium"]
 _TREE_KEYS = ("rms_mm", "max_mm", "rms_pct_diag", "max_pct_diag", "loop_mismatch_max_mm", "surface_distance_max_mm")
 
 
-def predict_equilibrium(layout: Layout, design: Any = None) -> dict[str, Any]:
+def predict_equilibrium(layout: Layout, design: Any = None, eq: Any = None) -> dict[str, Any]:
     """The predicted activated shape: the elastic equilibrium of the quantized part at full activation
     (:func:`evocad.simulation.mechanics.equilibrium`), measured against the target, with the elastic energy
     per element kind and how many stops engaged.  ``simulate`` ends in the same state.  The spanning-tree
@@ -33,7 +33,7 @@ def predict_equilibrium(layout: Layout, design: Any = None) -> dict[str, Any]:
     from ..simulation.mechanics import equilibrium
 
     tree = predict(layout, design)
-    eq = equilibrium(layout, 1.0)
+    eq = equilibrium(layout, 1.0) if eq is None else eq  # ``eq``: this layout's, already solved
     pts = layout.points({b.id: eq.poses[i] for i, b in enumerate(layout.bodies)})
     target = layout.target_points
     out: dict[str, Any] = {
@@ -54,8 +54,12 @@ def predict_equilibrium(layout: Layout, design: Any = None) -> dict[str, Any]:
     return out
 
 
-def solve_layout(design: Any, progress: Callable[[str], None] | None = None) -> Layout:
-    """Solve a :class:`~evocad.design.Design` (or a design file path / dict) into a :class:`Layout`."""
+def solve_layout(design: Any, progress: Callable[[str], None] | None = None, *, correct: bool = True) -> Layout:
+    """Solve a :class:`~evocad.design.Design` (or a design file path / dict) into a :class:`Layout`.
+
+    ``correct``: run the quantization-aware correction (:func:`evocad.simulation.correction.correct_layout`)
+    on the quantized layout; its record goes into ``layout.meta["optimizer"]["correction"]``.  With
+    ``correct=False`` the layout is the plain quantized one."""
     from ..design import Design, load_design
 
     if not isinstance(design, Design):
@@ -66,9 +70,19 @@ def solve_layout(design: Any, progress: Callable[[str], None] | None = None) -> 
     layout, t1 = solve(design, say)
     layout.design = design.raw
     t2 = time.perf_counter()
+    eq = None
+    if correct:
+        from ..simulation.correction import correct_layout
+
+        say("correcting the quantized layout against the mechanics")
+        res = correct_layout(layout, progress=say)
+        layout, eq = res.layout, res.equilibrium
+        layout.meta.setdefault("optimizer", {})["correction"] = res.record
+    t3 = time.perf_counter()
     say("predicting the shape (elastic equilibrium)")
-    layout.predicted = predict_equilibrium(layout, design)
-    layout.meta["timing_s"] = {"align": t1 - t0, "layout": t2 - t1, "predict": time.perf_counter() - t2}
+    layout.predicted = predict_equilibrium(layout, design, eq)
+    layout.meta["timing_s"] = {"align": t1 - t0, "layout": t2 - t1, "correct": t3 - t2,
+                               "predict": time.perf_counter() - t3}
     if design.layout.strict and layout.infeasible:
         raise InfeasibleDesignError(layout.infeasible)
     return layout

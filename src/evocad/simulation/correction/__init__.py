@@ -11,7 +11,12 @@ Each round (see :func:`correct_layout`):
    per joint) greedily on the linear model, then re-fit the plane rotations to them;
 4. verify the batch by a real equilibrium solve warm-started from the current one; accept it only if
    the simulated RMS error went down, else halve it (planes halved, the better-ranked half of the
-   discrete moves kept) and solve again, at most ``backtracks`` times.
+   discrete moves kept) and solve again, at most ``backtracks`` times; if nothing passes, propose again
+   without the largest moves (rigid connections made joints, stopper diameters).
+
+The corrected layout is finally solved cold, as :func:`~evocad.simulation.mechanics.equilibrium` does
+for the prediction, and that is what is reported; if that is not better than the input (a grid can have
+more than one equilibrium branch), the input layout is returned unchanged.
 
 It stops when a round gains less than ``tol_rel`` of the error, finds nothing to gain, or after
 ``rounds`` rounds.  The error can only go down: every accepted layout is simulated and better.
@@ -30,7 +35,7 @@ import numpy as np
 from ...metrics import shape_error
 from ..mechanics.equilibrium import Equilibrium, Path, equilibrium
 from .moves import Move, apply_moves, candidate_moves, shifted_poses
-from .sensitivity import Linearization, linearize
+from .sensitivity import Linearization, carried_multipliers, linearize
 
 __all__ = ["correct_layout", "Correction", "Move", "apply_moves"]
 
@@ -58,12 +63,14 @@ def _error(layout: Any, eq: Equilibrium) -> dict[str, float]:
     return {k: float(e[k]) for k in ("rms_mm", "max_mm", "rms_pct_diag", "max_pct_diag")}
 
 
-def warm_equilibrium(layout: Any, previous: Equilibrium, shifts: dict[int, float]) -> Equilibrium:
-    """The full-activation equilibrium of ``layout`` from ``previous`` (a nearby layout's, same bodies;
-    ``shifts`` the bodies whose frames moved along their axes, mm); a cold solve if that fails."""
+def warm_equilibrium(layout: Any, previous: Equilibrium, shifts: dict[int, float], fold_ids: np.ndarray) -> Equilibrium:
+    """The full-activation equilibrium of ``layout`` from ``previous`` (a nearby layout's, same bodies and
+    joints; ``shifts`` the bodies whose frames moved along their axes, mm; ``fold_ids`` the joints of
+    its fold elements); a cold solve if that fails."""
     path = Path(layout)
     P = shifted_poses(previous.poses, shifts)
-    path.R, path.t, path.lam, path.f = P[:, :3, :3].copy(), P[:, :3, 3].copy(), previous.lam.copy(), 1.0
+    lam = carried_multipliers(fold_ids, previous.lam, path.model.fold_ids)
+    path.R, path.t, path.lam, path.f = P[:, :3, :3].copy(), P[:, :3, 3].copy(), lam, 1.0
     eq = path.solve(1.0)
     return eq if eq.converged else equilibrium(layout, 1.0)
 
@@ -102,9 +109,11 @@ def _greedy(C: np.ndarray, r: np.ndarray, joints: np.ndarray, cap: int) -> list[
     return picked
 
 
-def _propose(lin: Linearization, cap: int) -> tuple[list[Move], float]:
-    """One round's batch of moves (ranked: planes first, then the discrete ones in greedy order) and the
-    linear model's predicted residual norm."""
+def _propose(lin: Linearization, cap: int, allowed: set[str]) -> tuple[list[Move], float]:
+    """One round's batch of moves of the ``allowed`` kinds (ranked: planes first, then the discrete ones in
+    greedy order) and the linear model's predicted residual norm."""
+    use = [i for i, m in enumerate(lin.moves) if m.kind in allowed]
+    lin = Linearization(lin.r, lin.J[:, use], [lin.moves[i] for i in use], lin.solves, lin.exact, lin.fold_ids)
     kinds = np.array([m.kind for m in lin.moves])
     steps = np.array([m.step for m in lin.moves])
     joints = np.array([m.joint for m in lin.moves])
@@ -128,30 +137,58 @@ def _propose(lin: Linearization, cap: int) -> tuple[list[Move], float]:
     return moves, float(np.linalg.norm(pred))
 
 
+def _verify(cur: Any, eq: Equilibrium, err: dict[str, float], batch: list[Move], lin: Linearization,
+            backtracks: int) -> tuple[tuple | None, int]:
+    """Apply ``batch`` and solve; halve it until the simulated RMS goes down (at most ``backtracks``
+    times).  Returns ((layout, equilibrium, error, batch) or None, equilibrium solves)."""
+    solves = 0
+    for _ in range(backtracks + 1):
+        if not batch:
+            break
+        ms = apply_moves(cur, batch)
+        if ms is None:  # moves that are fine alone but not together: keep the better-ranked half
+            batch = _halve(batch)
+            continue
+        eq2 = warm_equilibrium(ms.layout, eq, ms.shifts, lin.fold_ids)
+        solves += 1
+        e2 = _error(ms.layout, eq2)
+        if eq2.converged and e2["rms_mm"] < err["rms_mm"] * (1 - 1e-6):
+            return (ms.layout, eq2, e2, batch), solves
+        batch = _halve(batch)
+    return None, solves
+
+
 def _halve(moves: list[Move]) -> list[Move]:
     planes = [Move(m.joint, m.kind, m.step / 2) for m in moves if m.kind == "plane"]
     disc = [m for m in moves if m.kind != "plane"]
     return planes + disc[: len(disc) // 2]
 
 
-def correct_layout(layout: Any, *, rounds: int = 8, tol_rel: float = 2e-3, backtracks: int = 3,
-                   kinds: tuple[str, ...] = ("gap", "diameter", "plane"), initial: Equilibrium | None = None,
+def correct_layout(layout: Any, *, rounds: int = 8, tol_rel: float = 0.01, backtracks: int = 3,
+                   floor_mm: float | None = None,
+                   kinds: tuple[str, ...] = ("gap", "diameter", "plane", "enable"), initial: Equilibrium | None = None,
                    progress: Callable[[str], None] | None = None) -> Correction:
     """Correct ``layout``'s printable choices against its simulated equilibrium (see the module docs).
 
-    ``kinds``: which moves to use (``gap``, ``diameter``: +-1 XY voxel of a fold joint's stoppers;
+    ``floor_mm``: stop once the RMS error is below this (default half an XY voxel: finer than the
+    printer places anything); ``tol_rel``: stop when a round gains less than this fraction of the
+    input's RMS.  ``kinds``: which moves to use (``gap``, ``diameter``: +-1 XY voxel of a fold joint's stoppers;
     ``plane``: its fold-plane rotation, continuous).  ``initial``: the layout's equilibrium if already
     solved.  Returns a :class:`Correction`; ``layout`` itself is not changed."""
     say = progress or (lambda _m: None)
     t0, c0 = time.perf_counter(), time.process_time()
-    eq = initial if initial is not None else equilibrium(layout, 1.0)
+    eq = eq0 = initial if initial is not None else equilibrium(layout, 1.0)
     cur, err = layout, _error(layout, eq)
     before = dict(err)
     history = [{"round": 0, **err}]
     solves, sens_solves, n_rounds = 1 if initial is None else 0, 0, 0
     cap = max(8, sum(1 for j in layout.joints if j.kind == "fold") // 3)
     stop = "rounds"
+    floor = layout.profile.printer.xy_resolution / 2 if floor_mm is None else float(floor_mm)
     for rnd in range(1, rounds + 1):
+        if err["rms_mm"] < floor:
+            stop = f"RMS below {floor:.4g} mm"
+            break
         moves = candidate_moves(cur, kinds)
         if not moves:
             stop = "no moves"
@@ -160,22 +197,15 @@ def correct_layout(layout: Any, *, rounds: int = 8, tol_rel: float = 2e-3, backt
         lin = linearize(cur, eq, moves, seed=rnd)
         sens_solves += lin.solves
         n_rounds = rnd
-        batch, predicted = _propose(lin, cap)
-        accepted = None
-        for _ in range(backtracks + 1):
-            if not batch:
+        accepted, predicted, tried = None, 0.0, 0
+        # the full proposal, then one without the largest moves (new joints, diameters): each halved on failure
+        for allowed in (set(kinds), set(kinds) & {"gap", "plane"}):
+            batch, predicted = _propose(lin, cap, allowed)
+            accepted, n = _verify(cur, eq, err, batch, lin, backtracks)
+            solves += n
+            tried += n
+            if accepted is not None or allowed == set(kinds) & {"gap", "plane"}:
                 break
-            ms = apply_moves(cur, batch)
-            if ms is None:  # moves that are fine alone but not together: keep the better-ranked half
-                batch = _halve(batch)
-                continue
-            eq2 = warm_equilibrium(ms.layout, eq, ms.shifts)
-            solves += 1
-            e2 = _error(ms.layout, eq2)
-            if eq2.converged and e2["rms_mm"] < err["rms_mm"] * (1 - 1e-6):
-                accepted = (ms.layout, eq2, e2, batch)
-                break
-            batch = _halve(batch)
         if accepted is None:
             stop = "no improving batch"
             break
@@ -185,6 +215,16 @@ def correct_layout(layout: Any, *, rounds: int = 8, tol_rel: float = 2e-3, backt
         if gain < tol_rel * before["rms_mm"]:
             stop = "converged"
             break
+    if cur is not layout:
+        # the search warm-starts along its own path; the prediction is the cold solve: report that one,
+        # and never a layout worse than the input (a cold solve may land on another branch)
+        cold = equilibrium(cur, 1.0)
+        solves += 1
+        e_cold = _error(cur, cold)
+        if e_cold["rms_mm"] < before["rms_mm"]:
+            eq, err = cold, e_cold
+        else:
+            cur, eq, err, stop = layout, eq0, before, "cold solve of the corrected layout not better: input kept"
     changes = _changes(layout, cur)
     record = {
         "method": METHOD, "model": "mechanics: elastic equilibrium at full activation",
@@ -202,30 +242,42 @@ def _rms(norm: float, lin: Linearization, layout: Any) -> float:
 
 
 def _count(moves: list[Move]) -> dict[str, int]:
-    out = {"gap": 0, "diameter": 0, "plane": 0}
+    out = {"gap": 0, "diameter": 0, "plane": 0, "enable": 0}
     for m in moves:
         out[m.kind] += 1
     return out
 
 
 def _changes(before: Any, after: Any) -> dict[str, Any]:
-    """Per joint what the correction changed (also written into each changed joint's ``meta``)."""
+    """Per joint what the correction changed (also written into each changed joint's ``meta``); a rigid
+    connection made a fold joint outside the calibrated range gets its ``uncalibrated`` issue."""
+    from ...layout.model import Issue
+
     res = before.profile.printer.xy_resolution
-    n = {"gap": 0, "diameter": 0, "plane": 0}
+    n = {"gap": 0, "diameter": 0, "plane": 0, "enable": 0}
     plane_max = 0.0
     for j0, j1 in zip(before.joints, after.joints):
         if j1.kind != "fold" or j1.primitive is None or j1 is j0:
             continue
-        c = {}
-        dg = round((j1.primitive["gap_mm"] - j0.primitive["gap_mm"]) / res)
-        dd = round((j1.primitive["stopper_diameter_mm"] - j0.primitive["stopper_diameter_mm"]) / res)
+        c: dict[str, Any] = {}
+        if j0.primitive is None:
+            c["enabled"] = True
+            n["enable"] += 1
+            if not j1.calibrated:
+                after.issues.append(Issue("uncalibrated", j1.id, "extrapolated",
+                                          f"{180 - j1.fold_realized:.2f} deg between bars lies outside the calibrated "
+                                          "range (the correction made this rigid connection a fold joint); built "
+                                          "from the geometric model", j1.fold_realized))
+        else:
+            dg = round((j1.primitive["gap_mm"] - j0.primitive["gap_mm"]) / res)
+            dd = round((j1.primitive["stopper_diameter_mm"] - j0.primitive["stopper_diameter_mm"]) / res)
+            if dg:
+                c["gap_voxels"] = int(dg)
+                n["gap"] += 1
+            if dd:
+                c["diameter_voxels"] = int(dd)
+                n["diameter"] += 1
         dp = float((j1.plane_rotation - j0.plane_rotation + 180.0) % 360.0 - 180.0)
-        if dg:
-            c["gap_voxels"] = int(dg)
-            n["gap"] += 1
-        if dd:
-            c["diameter_voxels"] = int(dd)
-            n["diameter"] += 1
         if abs(dp) > 1e-9:
             c["plane_rotation_deg"] = dp
             n["plane"] += 1
@@ -233,4 +285,4 @@ def _changes(before: Any, after: Any) -> dict[str, Any]:
         if c:
             j1.meta["correction"] = c
     return {"joints_gap": n["gap"], "joints_diameter": n["diameter"], "joints_plane": n["plane"],
-            "plane_rotation_max_deg": plane_max}
+            "joints_enabled": n["enable"], "plane_rotation_max_deg": plane_max}

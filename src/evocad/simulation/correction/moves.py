@@ -26,13 +26,14 @@ from ...primitives.fold import MAX_FOLD_DEG
 
 __all__ = ["Move", "MoveSet", "apply_moves", "fold_primitive", "candidate_moves"]
 
-KINDS = ("gap", "diameter", "plane")
+KINDS = ("gap", "diameter", "plane", "enable")
 
 
 @dataclass(frozen=True)
 class Move:
     """Change fold joint ``joint`` (index into ``layout.joints``): ``gap`` / ``diameter`` by ``step``
-    whole XY voxels, or ``plane`` rotation by ``step`` degrees."""
+    whole XY voxels, ``plane`` rotation by ``step`` degrees, or ``enable`` a rigid connection (a fold too
+    small to print) as the smallest printable fold joint (one-voxel gap, largest stoppers)."""
 
     joint: int
     kind: str
@@ -83,9 +84,15 @@ def candidate_moves(layout: Any, kinds: tuple[str, ...] = KINDS, plane_step: flo
     plane rotation by ``plane_step`` degrees (a difference step: the plane is continuous)."""
     out = []
     for k, j in enumerate(layout.joints):
-        if j.kind != "fold" or j.primitive is None:
+        if j.kind != "fold":
+            continue
+        if j.primitive is None:
+            if "enable" in kinds:
+                out.append(Move(k, "enable", 1.0))
             continue
         for kind in kinds:
+            if kind == "enable":
+                continue
             steps = (plane_step,) if kind == "plane" else (1.0, -1.0)
             out += [Move(k, kind, s) for s in steps]
     return out
@@ -122,7 +129,7 @@ class _Editor:
 
     def result(self) -> Any:
         lay = copy.copy(self.src)
-        lay.bodies, lay.joints = self.bodies, self.joints
+        lay.bodies, lay.joints, lay.issues = self.bodies, self.joints, list(self.src.issues)
         lay.meta = copy.deepcopy(self.src.meta)
         lay.predicted = {}
         lay.__post_init__()
@@ -141,13 +148,21 @@ class _Editor:
         p = self.src.profile
         res = p.printer.xy_resolution
         pr = j.primitive
-        gap = round(pr["gap_mm"] / res + dgap) * res
-        dia = round(pr["stopper_diameter_mm"] / res + ddia) * res
-        new = fold_primitive(p, gap, dia, column=pr.get("column", "real"), printed=float(j.fold_printed),
-                             calibrated_only=bool(pr.get("calibrated", True)))
+        if pr is None:  # enable a rigid connection: the smallest fold the printer makes
+            gap, dia = res, math.floor(p.fold.max_stopper_diameter / res + 1e-9) * res
+            column = next((x.primitive.get("column", "real") for x in self.src.joints
+                           if x.kind == "fold" and x.primitive is not None), "real")
+            new = fold_primitive(p, gap, dia, column=column, printed=float(j.fold_printed), calibrated_only=False)
+            old_length = float(j.printed_length)
+        else:
+            gap = round(pr["gap_mm"] / res + dgap) * res
+            dia = round(pr["stopper_diameter_mm"] / res + ddia) * res
+            new = fold_primitive(p, gap, dia, column=pr.get("column", "real"), printed=float(j.fold_printed),
+                                 calibrated_only=bool(pr.get("calibrated", True)))
+            old_length = float(pr["length_mm"])
         if new is None:
             return None
-        delta = new["length_mm"] - pr["length_mm"]
+        delta = new["length_mm"] - old_length
         sides = self._bar_sides(j)
         if delta and not sides:
             return None
@@ -217,6 +232,8 @@ def apply_moves(layout: Any, moves: list[Move], skip_invalid: bool = False) -> M
     for m in moves:
         if m.kind == "plane":
             t = ed.plane(m.joint, m.step)
+        elif m.kind == "enable":
+            t = ed.fold_geometry(m.joint, 0.0, 0.0) if layout.joints[m.joint].primitive is None else None
         elif m.kind in ("gap", "diameter"):
             t = ed.fold_geometry(m.joint, m.step if m.kind == "gap" else 0.0, m.step if m.kind == "diameter" else 0.0)
         else:

@@ -28,7 +28,7 @@ from ..mechanics.model import MechanicsModel
 from ..mechanics.solver import _Assembler, evaluate
 from .moves import Move, apply_moves, shifted_poses
 
-__all__ = ["Linearization", "linearize", "registered_residual"]
+__all__ = ["Linearization", "linearize", "registered_residual", "carried_multipliers"]
 
 #: residual spaces up to this many numbers are used exactly; larger ones are sketched to this size
 SKETCH = 480
@@ -45,6 +45,7 @@ class Linearization:
     moves: list[Move]
     solves: int
     exact: bool
+    fold_ids: np.ndarray  # joints of the fold elements of the linearized model (order of the multipliers)
 
 
 def registered_residual(layout: Any, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -157,37 +158,50 @@ def linearize(layout: Any, eq: Any, moves: list[Move], *, seed: int = 0) -> Line
     B, valid = _move_columns(layout, eq, moves, model, asm, ev.grad_blocks)
     J = -np.asarray((B.T @ Y).T)
     keep = np.flatnonzero(valid)
-    return Linearization(S.T @ r, J[:, keep], [moves[i] for i in keep], int(V.shape[1]), exact)
+    return Linearization(S.T @ r, J[:, keep], [moves[i] for i in keep], int(V.shape[1]), exact,
+                         model.fold_ids.copy())
+
+
+def carried_multipliers(old_ids: np.ndarray, lam: np.ndarray, new_ids: np.ndarray) -> np.ndarray:
+    """Stop multipliers (N mm) of the fold elements ``new_ids`` (joint indices) from those of ``old_ids``;
+    a fold element that is new starts at 0."""
+    by_joint = dict(zip(np.asarray(old_ids).tolist(), np.asarray(lam).tolist()))
+    return np.array([by_joint.get(int(k), 0.0) for k in new_ids], float)
+
+
+def _rows(model: MechanicsModel) -> dict[int, int]:
+    """Joint index -> row of its element in the model's gradient blocks (fold elements first)."""
+    out = {int(k): i for i, k in enumerate(model.fold_ids)}
+    out.update({int(k): len(model.fold_ids) + i for i, k in enumerate(model.other_ids)})
+    return out
 
 
 def _move_columns(layout: Any, eq: Any, moves: list[Move], model: MechanicsModel, asm: _Assembler,
                   base_blocks: np.ndarray) -> tuple[sp.csc_matrix, np.ndarray]:
     """``dg`` of every move (n_free, m) sparse, and which moves are printable."""
-    row_of = {int(k): i for i, k in enumerate(model.fold_ids)}
-    row_of.update({int(k): len(model.fold_ids) + i for i, k in enumerate(model.other_ids)})
+    row_of = _rows(model)
     rows, cols, vals = [], [], []
     valid = np.zeros(len(moves), bool)
     for group in _batches(layout, moves):
         ms = apply_moves(layout, [moves[i] for i in group], skip_invalid=True)
         lay = ms.layout
         m2 = MechanicsModel(lay)
-        if len(m2.fold_ids) != len(model.fold_ids):
-            continue  # a joint changed kind: no common element order (not expected for printable moves)
+        row2 = _rows(m2)  # an enabled rigid connection becomes a fold element: rows differ
         st2 = m2.state(1.0)
         P = shifted_poses(eq.poses, ms.shifts)
-        ev2 = evaluate(m2, st2, P[:, :3, :3], P[:, :3, 3], eq.lam, 1e4 * st2.k_hinge, derivatives=True)
-        diff = ev2.grad_blocks - base_blocks
+        lam2 = carried_multipliers(model.fold_ids, eq.lam, m2.fold_ids)
+        ev2 = evaluate(m2, st2, P[:, :3, :3], P[:, :3, 3], lam2, 1e4 * st2.k_hinge, derivatives=True)
         for mi, touched in zip(group, ms.touched):
             if touched is None:
                 continue
             valid[mi] = True
             for jk in touched:
                 e = row_of[jk]
-                c = asm.gcols[12 * e: 12 * e + 12]
+                c = asm.gcols[12 * e: 12 * e + 12]  # the same two bodies in both models
                 ok = c >= 0
                 rows.append(c[ok])
                 cols.append(np.full(int(ok.sum()), mi))
-                vals.append(diff[e][ok])
+                vals.append((ev2.grad_blocks[row2[jk]] - base_blocks[e])[ok])
     if rows:
         B = sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
                           shape=(asm.nf, len(moves)))
