@@ -164,7 +164,7 @@ def _halve(moves: list[Move]) -> list[Move]:
     return planes + disc[: len(disc) // 2]
 
 
-def correct_layout(layout: Any, *, rounds: int = 8, tol_rel: float = 0.01, backtracks: int = 3,
+def correct_layout(layout: Any, *, rounds: int = 8, tol_rel: float = 2e-3, backtracks: int = 3,
                    floor_mm: float | None = None,
                    kinds: tuple[str, ...] = ("gap", "diameter", "plane", "enable"), initial: Equilibrium | None = None,
                    progress: Callable[[str], None] | None = None) -> Correction:
