@@ -165,13 +165,14 @@ def _halve(moves: list[Move]) -> list[Move]:
 
 
 def correct_layout(layout: Any, *, rounds: int = 8, tol_rel: float = 2e-3, backtracks: int = 3,
-                   floor_mm: float | None = None,
+                   floor_mm: float | None = None, max_solves: int = 16,
                    kinds: tuple[str, ...] = ("gap", "diameter", "plane", "enable"), initial: Equilibrium | None = None,
                    progress: Callable[[str], None] | None = None) -> Correction:
     """Correct ``layout``'s printable choices against its simulated equilibrium (see the module docs).
 
     ``floor_mm``: stop once the RMS error is below this (default half an XY voxel: finer than the
-    printer places anything); ``tol_rel``: stop when a round gains less than this fraction of the
+    printer places anything); ``max_solves``: no new round once this many equilibrium solves are spent
+    (the budget that matters on big grids); ``tol_rel``: stop when a round gains less than this fraction of the
     input's RMS.  ``kinds``: which moves to use (``gap``, ``diameter``: +-1 XY voxel of a fold joint's stoppers;
     ``plane``: its fold-plane rotation, continuous).  ``initial``: the layout's equilibrium if already
     solved.  Returns a :class:`Correction`; ``layout`` itself is not changed."""
@@ -182,12 +183,15 @@ def correct_layout(layout: Any, *, rounds: int = 8, tol_rel: float = 2e-3, backt
     before = dict(err)
     history = [{"round": 0, **err}]
     solves, sens_solves, n_rounds = 1 if initial is None else 0, 0, 0
-    cap = max(8, sum(1 for j in layout.joints if j.kind == "fold") // 3)
+    cap = min(300, max(8, sum(1 for j in layout.joints if j.kind == "fold") // 3))  # discrete moves per round
     stop = "rounds"
     floor = layout.profile.printer.xy_resolution / 2 if floor_mm is None else float(floor_mm)
     for rnd in range(1, rounds + 1):
         if err["rms_mm"] < floor:
             stop = f"RMS below {floor:.4g} mm"
+            break
+        if solves >= max_solves:
+            stop = f"solve budget ({max_solves}) spent"
             break
         moves = candidate_moves(cur, kinds)
         if not moves:
