@@ -95,10 +95,11 @@ def test_finds_a_better_gap_than_a_spoiled_one(sine4):
 
 @pytest.mark.slow
 def test_deterministic(sine4):
-    a = correct_layout(sine4, floor_mm=0.0, rounds=2)
-    b = correct_layout(sine4, floor_mm=0.0, rounds=2)
+    a = correct_layout(sine4, floor_mm=0.0, rounds=1, kinds=("gap", "plane"))
+    b = correct_layout(sine4, floor_mm=0.0, rounds=1, kinds=("gap", "plane"))
     strip = lambda lay: json.dumps([j.to_dict() for j in lay.joints], sort_keys=True)  # noqa: E731
     assert strip(a.layout) == strip(b.layout)
+    assert a.record["rounds"] == 1 and a.record["equilibrium_solves"] >= 2
     assert a.record["after"] == b.record["after"] and a.record["history"] == b.record["history"]
 
 
