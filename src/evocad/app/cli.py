@@ -169,7 +169,7 @@ def _cmd_build(args: argparse.Namespace) -> int:
             job.on_commit.append(lambda files: print(f"wrote layouts, reports and the comparison into {args.output}"))
             return 0
         res = build_design(design, args.output, method=args.method, strict=True if args.strict else None, quiet=args.quiet,
-                           formats=args.formats or tuple(BUILD_FORMATS))
+                           formats=args.formats or tuple(BUILD_FORMATS), correct=not args.no_correct)
         print(format_summary(res.report))
         if args.simulate:
             from .simulate_job import run_simulation_for
@@ -295,6 +295,8 @@ def build_parser() -> argparse.ArgumentParser:
     pb.add_argument("--formats", type=_formats, default=None, metavar="LIST",
                     help=f"comma-separated files to write, of {','.join(BUILD_FORMATS)} (default: all; "
                          "NAME.report.json, with each file's size, is always written)")
+    pb.add_argument("--no-correct", action="store_true",
+                    help="skip the correction of the quantized layout against the mechanics (plain quantized layout)")
     pb.set_defaults(func=_cmd_build)
 
     ps = sub.add_parser("simulate", help="simulate the activation: NAME.sim.npz, NAME.sim.json, NAME.png, NAME.gif")
