@@ -136,3 +136,22 @@ def test_incompatible_grid_report_and_simulation_agree():
 
     e = shape_error(tr.positions[-1], np.array(L.predicted["points_mm"]), register=True)
     assert e["max_mm"] < 5e-4 * L.predicted["diag_mm"]
+
+
+@pytest.mark.slow
+def test_the_prediction_reports_a_second_equilibrium_branch(monkeypatch):
+    """The surface-normal node frames of double curvature make a part with two stable states: the cold solve
+    lands with the bump inverted, the solve from the design configuration near the target.  The report
+    says so (the compatible frames, the default, have one)."""
+    import evocad.layout.grid as grid
+    plain = grid.solve_grid
+    monkeypatch.setattr(grid, "solve_grid", lambda *a, **k: plain(*a, **{**k, "compatibility": False}))
+    lay = solve_layout(load_design(MODELS / "double_curvature.toml"), correct=False)
+    br = lay.predicted["branch_check"]
+    assert br["multistable"] and br["converged"]
+    assert br["max_apart_mm"] > 10.0
+    assert br["lower_energy"] == "other" and br["energy_Nmm"] < br["prediction_energy_Nmm"]
+    assert br["rms_pct_diag"] < lay.predicted["rms_pct_diag"] / 3
+    monkeypatch.undo()
+    one = solve_layout(load_design(MODELS / "double_curvature.toml"), correct=False).predicted["branch_check"]
+    assert not one["multistable"] and one["max_apart_mm"] < 2 * 0.0423

@@ -94,6 +94,11 @@ def format_summary(rep: dict[str, Any]) -> str:
     if "stops_engaged" in p:
         lines.append(f"  mechanics    {p['stops_engaged']}/{p['stops_total']} fold stops engaged"
                      + ("" if p.get("converged", True) else "; EQUILIBRIUM NOT CONVERGED"))
+    br = p.get("branch_check", {})
+    if br.get("multistable"):
+        lines.append(f"  MULTISTABLE  a second equilibrium (from the design configuration) is {br['max_apart_mm']:.2f} mm "
+                     f"away: RMS {br['rms_pct_diag']:.2f} % of diagonal, energy {br['energy_Nmm']:.3g} vs "
+                     f"{br['prediction_energy_Nmm']:.3g} N mm; the part may snap to either (run evocad simulate)")
     if rep["infeasible"]:
         ids = ", ".join(i["element"] for i in rep["infeasible"][:8])
         more = f" (+{len(rep['infeasible']) - 8} more)" if len(rep["infeasible"]) > 8 else ""

@@ -47,11 +47,46 @@ def predict_equilibrium(layout: Layout, design: Any = None, eq: Any = None) -> d
         "tree_diagnostic": {k: tree[k] for k in _TREE_KEYS if k in tree},
         "points_mm": pts.round(6).tolist(),
     }
+    out["branch_check"] = branch_check(layout, eq, pts)
     if design is not None and getattr(design, "kind", None) == "surface" and len(target):
         r, t = rigid_register(pts, target)
         _, dist = design.target.closest(pts @ r.T + t)
         out["surface_distance_max_mm"] = float(np.max(dist))
     return out
+
+
+#: two equilibria whose registered shapes differ by more than this many voxels at some point are two branches
+BRANCH_VOXELS = 2.0
+
+
+def branch_check(layout: Layout, eq: Any, pts: "Any") -> dict[str, Any]:
+    """Look for a second equilibrium near the designed shape: solve again starting from the design
+    configuration (every body at its target pose, moved rigidly so the root keeps its printed pose) and
+    compare with the prediction ``eq`` (points ``pts``, mm).  A grid whose loops are curved can have more
+    than one stable state (it can snap through); if the two solves land on different shapes (more than
+    :data:`BRANCH_VOXELS` voxels apart somewhere after rigid registration) the part is ``multistable`` and the
+    report gives both: which one the activation path follows is for ``evocad simulate`` to show, and in
+    water it can depend on how the part is held.  Returns the second state's error, energy and distance."""
+    import numpy as np
+
+    from ..metrics import rigid_register, shape_error
+    from ..simulation.mechanics import equilibrium
+
+    P = np.array([b.target for b in layout.bodies], float)
+    root_id = layout.meta.get("root") or layout.bodies[0].id
+    root = next(i for i, b in enumerate(layout.bodies) if b.id == root_id)
+    P = (layout.bodies[root].flat @ np.linalg.inv(P[root])) @ P
+    other = equilibrium(layout, 1.0, initial=P)
+    q = layout.points({b.id: other.poses[i] for i, b in enumerate(layout.bodies)})
+    r, t = rigid_register(q, pts)
+    apart = float(np.linalg.norm(q @ r.T + t - pts, axis=1).max()) if len(pts) else 0.0
+    voxel = float(layout.profile.printer.xy_resolution)
+    e0, e1 = float(eq.energy_by_kind["total"]), float(other.energy_by_kind["total"])
+    err = shape_error(q, layout.target_points, register=True)
+    return {"multistable": bool(apart > BRANCH_VOXELS * voxel and other.converged),
+            "start": "design configuration", "max_apart_mm": apart, "converged": bool(other.converged),
+            "energy_Nmm": e1, "prediction_energy_Nmm": e0, "lower_energy": "other" if e1 < e0 - 1e-9 * max(1.0, abs(e0)) else "prediction",
+            "rms_mm": err["rms_mm"], "rms_pct_diag": err["rms_pct_diag"], "max_pct_diag": err["max_pct_diag"]}
 
 
 def solve_layout(design: Any, progress: Callable[[str], None] | None = None, *, correct: bool = True) -> Layout:
