@@ -25,7 +25,7 @@ import numpy as np
 from ..align.curve import CurveAlignment
 from ..profile import Profile
 from ..physics import fold_and_plane, fold_vertex_distance as vertex_distances, hinge_rotation, ideal_gap, ideal_offset
-from ..physics import tx4 as _tx
+from ..physics import effective_plane, tx4 as _tx
 from .model import Issue, Joint, Layout, LayoutBody
 from .quantize import Quantizer
 
@@ -160,7 +160,8 @@ def _curve_joints(p: Profile, q: Quantizer, req: np.ndarray, prt: np.ndarray, pl
     li = (K + 1) * d + K * gi
     t_act_i = vertex_distances(gi, oi, d, K, req) if m else np.zeros(0)
     t_prt_i = vertex_distances(gi, oi, d, K, prt) if m else np.zeros(0)
-    choices = [q.fold(float(req[k]), float(prt[k])) for k in range(m)]
+    planes = effective_plane(plane, direc) if m else np.zeros(0)
+    choices = [q.fold(float(req[k]), float(prt[k]), float(planes[k])) for k in range(m)]
     t_act_q, t_prt_q, l_q = np.zeros(m), np.zeros(m), np.zeros(m)
     for k, c in enumerate(choices):
         if c.primitive is not None:

@@ -198,8 +198,8 @@ def _ideal_bars(bars: _Bars, p: Profile, a: float, column: str) -> _IdealBars:
 def _quantized_bars(bars: _Bars, ideal: _IdealBars, q: Quantizer, p: Profile, a: float) -> _QuantBars:
     """Printable joints for the ideal folds, and the bar section and stretch they leave."""
     d, K = p.fold.stopper_thickness, p.fold.gaps
-    chA = [q.fold(x) for x in ideal.fa]
-    chB = [q.fold(x) for x in ideal.fb]
+    chA = [q.fold(x, plane=psi) for x, psi in zip(ideal.fa, ideal.pa)]  # direction +1: the plane is effective
+    chB = [q.fold(x, plane=psi) for x, psi in zip(ideal.fb, ideal.pb)]
     fa_q = np.array([c.fold for c in chA]); fb_q = np.array([c.fold for c in chB])
 
     def t_of(ch, fold):

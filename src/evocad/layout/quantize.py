@@ -1,4 +1,11 @@
-"""Quantization: from required folds and stretches to printable primitives (profile grid, caches)."""
+"""Quantization: from required folds and stretches to printable primitives (profile grid, caches).
+
+Folds: :meth:`Quantizer.fold` takes the plain stopper disks nearest the requested stop; given the joint's
+effective plane rotation (``plane``) a joint outside the calibrated range may instead take stopper levers
+(:mod:`evocad.primitives.lever`), whichever stops within tolerance with the most gap voxels, so gentle folds
+are not printed at the one-voxel floor.  The choice depends only on (fold, printed fold, plane), so it is
+deterministic and cached.
+"""
 
 from __future__ import annotations
 
@@ -11,6 +18,7 @@ from ..errors import EvocadError, ParameterError
 from ..physics import fold_length
 from ..primitives import FoldJoint, FoldParams, LinearStretch, RingStretch
 from ..primitives.fold import MAX_FOLD_DEG
+from ..primitives.lever import LEVER_ANGLE_TOLERANCE_DEG, MARGIN_VOXELS
 from ..profile import Profile
 
 __all__ = ["Quantizer", "StretchChoice", "FoldChoice"]
@@ -51,15 +59,18 @@ class Quantizer:
 
     # ---- folds ---------------------------------------------------------------------------------------
 
-    def fold(self, fold_deg: float, printed: float = 0.0) -> FoldChoice:
-        """Printable joint stopping nearest ``fold_deg``; ``printed`` is the signed fold as printed (deg)."""
-        key = (round(float(fold_deg), 7), round(float(printed), 7))
+    def fold(self, fold_deg: float, printed: float = 0.0, plane: float | None = None) -> FoldChoice:
+        """Printable joint stopping nearest ``fold_deg``; ``printed`` is the signed fold as printed (deg);
+        ``plane`` the joint's effective plane rotation (deg, :func:`evocad.physics.effective_plane`), which
+        lets an uncalibrated joint take stopper levers (None: plain disks only)."""
+        pl = None if plane is None else round(float(plane) % 360.0, 7)
+        key = (round(float(fold_deg), 7), round(float(printed), 7), pl)
         hit = self._fold_cache.get(key)  # type: ignore[arg-type]
         if hit is None:
             hit = self._fold_cache[key] = self._fold(*key)  # type: ignore[index]
         return hit
 
-    def _fold(self, phi: float, printed: float = 0.0) -> FoldChoice:
+    def _fold(self, phi: float, printed: float = 0.0, plane: float | None = None) -> FoldChoice:
         p = self.profile
         if printed == 0.0 and phi < self.min_fold / 2:
             return FoldChoice(None, 0.0, True)
@@ -74,17 +85,38 @@ class Quantizer:
         inside = amin - 1e-6 <= angle <= amax + 1e-6  # round-off from coordinates must not decalibrate
         try:
             gap, dia = FoldJoint.choose_geometry(angle, p, column=self.column, calibrated_only=inside, printed_fold=printed)
+            lever = lean = 0.0
+            if plane is not None and not inside and round(gap / p.printer.xy_resolution) < MARGIN_VOXELS:
+                # the lever variant may hit folds below the plain joints' one-voxel floor: ask for phi itself
+                want = 180.0 - phi if printed == 0.0 else angle
+                gap_l, dia_l, lever, lean = FoldJoint.choose_variant(want, p, plane=plane, column=self.column,
+                                                                     calibrated_only=False, printed_fold=printed)
+                if lever and self._better_than_plain(gap_l, dia_l, lever, gap, dia, 180.0 - want):
+                    gap, dia = gap_l, dia_l
+                else:
+                    lever = lean = 0.0
         except EvocadError as exc:
             return FoldChoice(None, printed, False, f"no printable joint printed at {printed:.2f} deg stops at "
                               f"{phi:.2f} deg ({exc})")
         off = p.fold_offset(gap, self.column)  # type: ignore[arg-type]
-        stop = math.degrees(p.fold.gaps * gap / (dia / 2 - off))
-        calibrated = p.is_calibrated_distance(gap)
+        stop = math.degrees(p.fold.gaps * gap / (max(dia / 2, lever) - off))
+        calibrated = p.is_calibrated_distance(gap) and not lever
         prim = FoldParams(gap_mm=gap, stopper_diameter_mm=dia, offset_mm=off, gaps=p.fold.gaps, stop_fold_deg=stop,
                           calibrated=calibrated, column=self.column,
                           length_mm=float(fold_length(gap, p.fold.stopper_thickness, p.fold.gaps)),
-                          printed_fold_deg=printed)
+                          printed_fold_deg=printed, lever_mm=lever, lever_offset_mm=lean)
         return FoldChoice(prim.to_dict(), stop, calibrated, problem)
+
+    def _better_than_plain(self, gap_l: float, dia_l: float, lever: float, gap: float, dia: float, phi: float) -> bool:
+        """A lever variant replaces the plain joint when its gap has more voxels and its stop is no more
+        than ``LEVER_ANGLE_TOLERANCE_DEG`` further from ``phi`` (deg) than the plain joint's."""
+        p, res = self.profile, self.profile.printer.xy_resolution
+
+        def stop(g: float, d: float, h: float) -> float:
+            return math.degrees(p.fold.gaps * g / (max(d / 2, h) - float(p.fold_offset(g, self.column))))  # type: ignore[arg-type]
+
+        more = round(gap_l / res) > round(gap / res)
+        return more and abs(stop(gap_l, dia_l, lever) - phi) <= abs(stop(gap, dia, 0.0) - phi) + LEVER_ANGLE_TOLERANCE_DEG + 1e-9
 
     # ---- stretch ---------------------------------------------------------------------------------------
 

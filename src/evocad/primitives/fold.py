@@ -16,6 +16,11 @@ centre of curvature, and the rims (at ``z = D/2``) touch when the bend radius eq
 
     fold per gap  theta = g / c        total fold  phi = K g / c        stop angle = 180 - phi (deg)
 
+**Stopper levers** (``lever`` > 0, :mod:`evocad.primitives.lever`): every disk carries a rib on its contact
+side whose tip face stands at ``H = lever`` above the bar axis (its centre leaned ``lever_offset`` across the
+hinge); the ribs meet first, so ``c = H - delta``: a gentle fold gets a gap of several voxels and one voxel
+of print error moves it by ``K v / c`` instead of ``K v / (D/2 - delta)``.  The kinematics are unchanged.
+
 :meth:`FoldJoint.posed` moves the rigid pieces exactly by this kinematics (the strips are shown bent, as
 solids of revolution): at ``stop_angle`` neighbouring stoppers touch and at any gentler fold they are
 apart.
@@ -38,17 +43,18 @@ from build123d import Location, Plane, Solid
 
 from .. import physics
 from ..errors import CalibrationRangeError, ParameterError
-from ..geometry import check_solid, revolve_face_y, x_box, x_cylinder
+from ..geometry import check_solid, fuse, revolve_face_y, x_box, x_cylinder
 from ..model import IDENTITY, Body, location_from_matrix
 from ..profile import Profile
 from ._base import Primitive, integer, positive, printable, resolve_profile
+from . import fold_choice
+from .fold_choice import MAX_FOLD_DEG
+from .lever import MAX_LEAN_DEG, LeverGeometry
 from .params import FoldParams
 
 __all__ = ["FoldJoint", "JointKinematics", "FoldParams"]
 
-MAX_FOLD_DEG = 170.0  # beyond this the bars of a stand-alone joint would meet
 FOR_ANGLE_TOLERANCE_DEG = 1.5  # for_angle refuses rather than silently build a joint further off than this
-DIAMETER_WEIGHT_DEG_PER_MM = 1.0  # for_angle: 1 mm of stopper diameter away from the calibrated one costs 1 deg
 
 
 @dataclass(frozen=True)
@@ -64,6 +70,7 @@ class JointKinematics:
     offset: float
     thickness: float
     gaps: int
+    lever: float = 0.0  # tip height of the stopper levers (mm from the axis); 0: plain disks
 
     @property
     def length(self) -> float:
@@ -71,7 +78,8 @@ class JointKinematics:
 
     @property
     def contact_radius(self) -> float:
-        return self.diameter / 2 - self.offset
+        """Bending line to the stoppers' contact point (mm): ``max(D/2, lever) - delta``."""
+        return max(self.diameter / 2, self.lever) - self.offset
 
     @property
     def stop_fold(self) -> float:
@@ -102,7 +110,8 @@ class FoldJoint(Primitive):
     Parameters (mm and degrees): ``gap`` between stopper disks, ``stopper_diameter``, ``gaps`` (K),
     ``plane_rotation`` (deg about the bar axis), ``direction`` (+1/-1: material order), ``printed_fold``
     (signed fold as printed, deg toward the stops; 0 = straight), ``bar_length`` (stand-alone bar stubs,
-    0 for none), ``column`` of Table 1 that calibrates it.
+    0 for none), ``column`` of Table 1 that calibrates it, ``lever`` (tip height of stopper levers above the
+    bar axis, mm; 0 = plain disks) and ``lever_offset`` (the levers' lean: tip centre across the hinge, mm).
     """
 
     kind = "fold"
@@ -123,6 +132,8 @@ class FoldJoint(Primitive):
         strip_rigid: float | None = None,
         strip_expanding: float | None = None,
         bar_diameter: float | None = None,
+        lever: float = 0.0,
+        lever_offset: float = 0.0,
         profile: "Profile | str | None" = None,
     ):
         self.profile = p = resolve_profile(profile)
@@ -160,6 +171,7 @@ class FoldJoint(Primitive):
                 f"the hinge strip ({self.strip_width:g} x {self.strip_rigid + self.strip_expanding:g} mm) must fit inside "
                 f"the stoppers: diameter > {2 * corner:.4g} mm",
             )
+        self.lever, self.lever_offset = _lever(lever, lever_offset, self.stopper_diameter, self.bar_diameter, p)
         self.offset = p.fold_offset(self.gap, column)
         if self.contact_radius <= p.resolution:
             raise ParameterError("stopper_diameter", self.stopper_diameter,
@@ -194,6 +206,7 @@ class FoldJoint(Primitive):
         extrapolate: bool = False,
         printed_fold: float = 0.0,
         bar_length: float | None = None,
+        margins: bool = False,
     ) -> "FoldJoint":
         """The printable joint whose bars end at ``deg`` degrees between them.
 
@@ -201,7 +214,8 @@ class FoldJoint(Primitive):
         stopper diameter are chosen on the printer's grid so that the closed-form stop angle is as close
         to ``deg`` as the grid allows (typically within 0.1 degree).  Outside the calibrated range this
         raises :class:`CalibrationRangeError` unless ``extrapolate=True``; such joints report
-        ``calibrated == False``.
+        ``calibrated == False``.  ``margins=True`` lets an uncalibrated joint take stopper levers for a
+        wider gap (:meth:`choose_variant`).
         """
         p = resolve_profile(profile)
         a = float(positive("angle", deg, "degrees"))
@@ -218,10 +232,12 @@ class FoldJoint(Primitive):
                 f"calibrated range of profile {p.name!r} ({column} column) is {amin:g}..{amax:g} degrees between the bars",
                 "pass extrapolate=True to build an uncalibrated joint from the geometric model",
             )
-        gap, diameter = cls.choose_geometry(a, p, column=column, calibrated_only=inside, printed_fold=printed_fold)
+        plane = float(physics.effective_plane(plane_rotation, direction)) if margins else None
+        gap, diameter, lever, lean = cls.choose_variant(a, p, plane=plane, column=column, calibrated_only=inside,
+                                                        printed_fold=printed_fold)
         joint = cls(
             gap, diameter, plane_rotation=plane_rotation, direction=direction, printed_fold=printed_fold,
-            bar_length=bar_length, column=column, profile=p,
+            bar_length=bar_length, column=column, lever=lever, lever_offset=lean, profile=p,
         )
         if abs(joint.stop_angle - a) > FOR_ANGLE_TOLERANCE_DEG:
             raise ParameterError(
@@ -230,59 +246,20 @@ class FoldJoint(Primitive):
         return joint
 
     @staticmethod
-    def choose_geometry(
-        angle: float,
-        profile: Profile,
-        *,
-        column: str = "real",
-        calibrated_only: bool = True,
-        printed_fold: float = 0.0,
-    ) -> tuple[float, float]:
-        """Grid-quantized (gap, stopper diameter) in mm whose stop angle is nearest ``angle``.
+    def choose_geometry(angle: float, profile: Profile, *, column: str = "real", calibrated_only: bool = True,
+                        printed_fold: float = 0.0) -> tuple[float, float]:
+        """Grid-quantized (gap, stopper diameter) in mm of plain disks whose stop is nearest ``angle``
+        (:func:`evocad.primitives.fold_choice.choose_geometry`)."""
+        return fold_choice.choose_geometry(angle, profile, column=column, calibrated_only=calibrated_only,
+                                           printed_fold=printed_fold)
 
-        Gaps and diameters are whole XY voxels, diameters within the profile's stopper range, gaps inside
-        Table 1 when ``calibrated_only``.  The choice minimises the angle error plus
-        ``DIAMETER_WEIGHT_DEG_PER_MM`` (1 degree per mm; a fifth of it beyond the table, where there is
-        no measured geometry to stay near) times the distance from the calibrated stopper diameter: the
-        joint stays near the measured geometry unless leaving it buys accuracy.
-        """
-        p = profile
-        f = p.fold
-        res = p.printer.xy_resolution
-        target = math.radians(180.0 - angle)
-        n_d = np.arange(math.ceil(f.min_stopper_diameter / res - 1e-9), math.floor(f.max_stopper_diameter / res + 1e-9) + 1)
-        diam = n_d * res
-        # gap candidates: every voxel count that can reach the target for some diameter
-        c_hi = diam.max() / 2 - min(p.fold_offset_limits(column)) + 1.0  # type: ignore[arg-type]
-        n_g_max = max(2, math.ceil(target * c_hi / f.gaps / res) + 2)
-        n_g = np.arange(1, n_g_max + 1)
-        gap = n_g * res
-        if calibrated_only:
-            lo, hi = p.fold_distance_range()
-            keep = (gap >= lo - 1e-9) & (gap <= hi + 1e-9)
-            if keep.any():
-                gap = gap[keep]
-        off = np.asarray(p.fold_offset(gap, column), float)  # type: ignore[arg-type]
-        c = diam[None, :] / 2 - off[:, None]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            phi = np.where(c > 0, f.gaps * gap[:, None] / c, np.inf)
-        ok = np.isfinite(phi) & (np.degrees(phi) < MAX_FOLD_DEG)
-        # the hinge strip must fit in the stoppers and the stoppers clear the bars
-        corner = math.hypot(f.strip_width / 2, f.strip_rigid / 2 + f.strip_expanding)
-        ok &= (diam[None, :] / 2 > corner) & (diam[None, :] / 2 > p.bar.diameter / 2 + res)
-        ok &= np.degrees(phi) > printed_fold + 1e-6
-        if printed_fold < 0:
-            back = f.gaps * gap[:, None] / (diam[None, :] / 2 + off[:, None])
-            ok &= np.degrees(back) > -printed_fold + 1e-6
-        if not ok.any():
-            raise ParameterError("angle", angle, f"no printable stopper geometry reaches it with profile {p.name!r}")
-        err = np.where(ok, np.abs(phi - target), np.inf)
-        # cost: angle error (deg) plus DIAMETER_WEIGHT deg per mm away from the calibrated stoppers, so
-        # the joint stays near the geometry Table 1 was measured on unless that costs real accuracy
-        weight = DIAMETER_WEIGHT_DEG_PER_MM if calibrated_only else DIAMETER_WEIGHT_DEG_PER_MM / 5
-        cost = np.degrees(err) + weight * np.abs(diam[None, :] - f.stopper_diameter)
-        i, j = np.unravel_index(int(np.argmin(cost)), cost.shape)
-        return float(gap[i]), float(diam[j])
+    @staticmethod
+    def choose_variant(angle: float, profile: Profile, *, plane: float | None = None, column: str = "real",
+                       calibrated_only: bool = True, printed_fold: float = 0.0) -> tuple[float, float, float, float]:
+        """(gap, stopper diameter, lever, lever offset) in mm for a stop at ``angle``: plain disks or
+        stopper levers, whichever gives the widest gap (:func:`evocad.primitives.fold_choice.choose_variant`)."""
+        return fold_choice.choose_variant(angle, profile, plane=plane, column=column, calibrated_only=calibrated_only,
+                                          printed_fold=printed_fold)
 
     # ---- predictions ---------------------------------------------------------------------------------
 
@@ -318,8 +295,9 @@ class FoldJoint(Primitive):
 
     @property
     def calibrated(self) -> bool:
-        """True when the stopper distance lies inside the profile's Table 1 and the gap count matches."""
-        return self.profile.is_calibrated_distance(self.gap) and self.gaps == self.profile.fold.gaps
+        """True when the stopper distance lies inside the profile's Table 1, the gap count matches and the
+        stoppers are plain disks (no joint with levers was measured)."""
+        return self.profile.is_calibrated_distance(self.gap) and self.gaps == self.profile.fold.gaps and not self.lever
 
     @property
     def length(self) -> float:
@@ -360,7 +338,8 @@ class FoldJoint(Primitive):
     @property
     def kinematics(self) -> "JointKinematics":
         """The joint's exact arc-hinge kinematics (shared with the layout's ideal joints)."""
-        return JointKinematics(self.gap, self.stopper_diameter, self.offset, self.stopper_thickness, self.gaps)
+        return JointKinematics(self.gap, self.stopper_diameter, self.offset, self.stopper_thickness, self.gaps,
+                               self.lever)
 
     def _gap_start(self, j: int) -> float:
         return self.kinematics.gap_start(j)
@@ -398,7 +377,8 @@ class FoldJoint(Primitive):
         """The joint's printable parameters (what a layout's JSON stores)."""
         return FoldParams(gap_mm=self.gap, stopper_diameter_mm=self.stopper_diameter, offset_mm=self.offset,
                           gaps=self.gaps, stop_fold_deg=self.stop_fold, calibrated=self.calibrated, column=self.column,
-                          length_mm=self.length, printed_fold_deg=self.printed_fold)
+                          length_mm=self.length, printed_fold_deg=self.printed_fold, lever_mm=self.lever,
+                          lever_offset_mm=self.lever_offset)
 
     @classmethod
     def from_params(cls, params: "FoldParams", *, plane_rotation: float = 0.0, direction: int = 1,
@@ -406,7 +386,7 @@ class FoldJoint(Primitive):
         """The joint those parameters describe (plane rotation and direction are the layout joint's)."""
         return cls(params.gap_mm, params.stopper_diameter_mm, gaps=params.gaps, plane_rotation=plane_rotation,
                    direction=direction, printed_fold=params.printed_fold_deg, bar_length=bar_length,
-                   column=params.column, profile=profile)
+                   column=params.column, lever=params.lever_mm, lever_offset=params.lever_offset_mm, profile=profile)
 
     @property
     def placement(self) -> Location:
@@ -423,19 +403,20 @@ class FoldJoint(Primitive):
             round(self.gap, 9), round(self.stopper_diameter, 9), self.gaps, round(self.stopper_thickness, 9),
             round(self.strip_width, 9), round(self.strip_rigid, 9), round(self.strip_expanding, 9),
             round(self.bar_diameter, 9), round(self.bar_length, 9), round(self.printed_fold, 9),
-            round(self.offset, 12), self.column,
+            round(self.offset, 12), self.column, round(self.lever, 9), round(self.lever_offset, 9),
         )
 
     @property
     def name(self) -> str:
-        return f"fold_g{self.gap:.4f}_D{self.stopper_diameter:.4f}"
+        lever = f"_L{self.lever:.4f}" + (f"o{self.lever_offset:+.4f}" if self.lever_offset else "") if self.lever else ""
+        return f"fold_g{self.gap:.4f}_D{self.stopper_diameter:.4f}{lever}"
 
     def _bodies_at(self, fold_deg: float) -> list[Body]:
         tr = self.segment_transforms(fold_deg)
         theta = math.radians(fold_deg) / self.gaps
         r = self.stopper_diameter / 2
         d = self.stopper_thickness
-        disk = _cached_solid(("disk", round(r, 9), round(d, 9)), lambda: check_solid(x_cylinder(r, 0.0, d), "stopper"))
+        disk = self._stopper_solid()
         bodies: list[Body] = []
         if self.bar_length > 0:
             bar = _cached_solid(("bar", round(self.bar_diameter, 9), round(self.bar_length, 9)),
@@ -460,6 +441,25 @@ class FoldJoint(Primitive):
             m[:3, 3] += m[:3, :3] @ np.array([self.length, 0.0, 0.0])
             bodies.append(Body("bar_b", "rigid", bar, location_from_matrix(m)))
         return bodies
+
+    def _stopper_solid(self) -> Solid:
+        """One stopper disk (x from 0 to its thickness), with its lever rib when the joint has levers."""
+        r, d = self.stopper_diameter / 2, self.stopper_thickness
+        key = ("disk", round(r, 9), round(d, 9), round(self.lever, 9), round(self.lever_offset, 9),
+               round(self.bar_diameter, 9))
+
+        def build() -> Solid:
+            disk = x_cylinder(r, 0.0, d)
+            if not self.lever:
+                return check_solid(disk, "stopper")
+            from build123d import Face, Vector, Wire
+
+            rib = LeverGeometry(self.lever, self.lever_offset, self.bar_diameter)
+            wire = Wire.make_polygon([Vector(0.0, y, z) for y, z in rib.outline()], close=True)
+            prism = Solid.extrude(Face(wire), Vector(d, 0.0, 0.0))
+            return check_solid(fuse([disk, prism]), "stopper with lever")
+
+        return _cached_solid(key, build)
 
     def _strip_solid(self, z0: float, z1: float, w: float, theta: float, nm: str) -> Solid:
         """The strip of one gap, its start face at x = 0 (bent by ``theta`` rad about the bending line)."""
@@ -517,6 +517,9 @@ class FoldJoint(Primitive):
             "calibration_offset_mm": self.offset,
             "length_mm": self.length,
             "drive_margin": self.drive_margin,
+            "lever_mm": self.lever,
+            "lever_offset_mm": self.lever_offset,
+            "contact_radius_mm": self.contact_radius,
         }
 
     def __repr__(self) -> str:
@@ -537,6 +540,27 @@ def _cached_solid(key: Any, build) -> Solid:
     if s is None:
         s = _SOLIDS.setdefault(key, build())
     return s
+
+
+def _lever(lever: Any, offset: Any, diameter: float, bar_diameter: float, p: Profile) -> tuple[float, float]:
+    """Validated (lever tip height, lean) in mm: (0, 0) for plain disks."""
+    for name, v in (("lever", lever), ("lever_offset", offset)):
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) or not math.isfinite(v):
+            raise ParameterError(name, v, "must be a finite length in mm")
+    h, y = float(lever), float(offset)
+    if h == 0.0:
+        if y != 0.0:
+            raise ParameterError("lever_offset", y, "must be 0 without a lever (lever = 0)")
+        return 0.0, 0.0
+    if h < diameter / 2 + p.resolution - 1e-9:
+        raise ParameterError("lever", h, f"must be 0 (no lever) or stand a voxel above the stopper rim: "
+                             f">= {diameter / 2 + p.resolution:.4g} mm from the bar axis")
+    if bar_diameter / 2 >= diameter / 2:
+        raise ParameterError("lever", h, "needs stoppers wider than the bar")
+    lean = math.tan(math.radians(MAX_LEAN_DEG)) * h
+    if abs(y) > lean + 1e-9:
+        raise ParameterError("lever_offset", y, f"leans the lever more than {MAX_LEAN_DEG:g} degrees: |offset| <= {lean:.4g} mm")
+    return h, y
 
 
 def _angle(name: str, value: Any, wrap: bool = True) -> float:

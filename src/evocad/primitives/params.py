@@ -31,7 +31,9 @@ def _check_kind(d: Mapping[str, Any], kind: str) -> None:
 @dataclass(frozen=True)
 class FoldParams:
     """A quantized fold joint: stopper ``gap_mm`` and ``stopper_diameter_mm``, calibrated ``offset_mm``,
-    ``gaps``, the stop (``stop_fold_deg``), Table 1 ``column``, ``length_mm`` and ``printed_fold_deg``."""
+    ``gaps``, the stop (``stop_fold_deg``), Table 1 ``column``, ``length_mm`` and ``printed_fold_deg``; the
+    stopper levers' tip height ``lever_mm`` above the bar axis (0: plain disks) and lean ``lever_offset_mm``
+    (:mod:`evocad.primitives.lever`)."""
 
     gap_mm: float
     stopper_diameter_mm: float
@@ -42,6 +44,8 @@ class FoldParams:
     column: str
     length_mm: float
     printed_fold_deg: float = 0.0
+    lever_mm: float = 0.0
+    lever_offset_mm: float = 0.0
 
     kind = "fold"
 
@@ -49,11 +53,17 @@ class FoldParams:
     def stop_angle_deg(self) -> float:
         return 180.0 - self.stop_fold_deg
 
+    @property
+    def contact_radius_mm(self) -> float:
+        """Bending line to the stoppers' contact point: ``max(D/2, lever) - offset`` (mm)."""
+        return max(self.stopper_diameter_mm / 2, self.lever_mm) - self.offset_mm
+
     def to_dict(self) -> dict[str, Any]:
         return {"kind": "fold", "gap_mm": self.gap_mm, "stopper_diameter_mm": self.stopper_diameter_mm,
                 "offset_mm": self.offset_mm, "gaps": self.gaps, "stop_fold_deg": self.stop_fold_deg,
                 "stop_angle_deg": self.stop_angle_deg, "calibrated": self.calibrated, "column": self.column,
-                "length_mm": self.length_mm, "printed_fold_deg": self.printed_fold_deg}
+                "length_mm": self.length_mm, "printed_fold_deg": self.printed_fold_deg, "lever_mm": self.lever_mm,
+                "lever_offset_mm": self.lever_offset_mm, "contact_radius_mm": self.contact_radius_mm}
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "FoldParams":
@@ -63,7 +73,8 @@ class FoldParams:
         g = lambda k: _req(d, "fold", k)  # noqa: E731
         return cls(float(g("gap_mm")), float(g("stopper_diameter_mm")), float(g("offset_mm")), int(g("gaps")),
                    float(g("stop_fold_deg")), bool(d.get("calibrated", True)), str(d.get("column", "real")),
-                   float(g("length_mm")), float(d.get("printed_fold_deg", 0.0)))
+                   float(g("length_mm")), float(d.get("printed_fold_deg", 0.0)), float(d.get("lever_mm", 0.0)),
+                   float(d.get("lever_offset_mm", 0.0)))
 
 
 @dataclass(frozen=True)

@@ -136,20 +136,22 @@ def perturbed_profile(profile: Any, p: Perturbation) -> Any:
     return replace(profile, materials=mats, linear=linear)
 
 
-def realized_stop(profile: Any, gap: float, diameter: float, gaps: int, column: str, printed_fold: float) -> dict[str, Any]:
+def realized_stop(profile: Any, gap: float, diameter: float, gaps: int, column: str, printed_fold: float,
+                  lever: float = 0.0, lever_offset: float = 0.0) -> dict[str, Any]:
     """Stop fold (deg) and calibration of a joint printed with stopper ``gap`` (mm): fused at zero gap,
-    at most ``MAX_FOLD_DEG``; otherwise ``FoldJoint(...).stop_fold``."""
+    at most ``MAX_FOLD_DEG``; otherwise ``FoldJoint(...).stop_fold`` (``lever``: its stopper levers)."""
     if gap <= 1e-9:
         return {"gap_mm": 0.0, "stop_fold_deg": printed_fold, "offset_mm": None, "calibrated": False, "state": "fused"}
     try:
-        j = FoldJoint(gap, diameter, gaps=gaps, column=column, printed_fold=printed_fold, bar_length=0, profile=profile)
+        j = FoldJoint(gap, diameter, gaps=gaps, column=column, printed_fold=printed_fold, bar_length=0,
+                      lever=lever, lever_offset=lever_offset, profile=profile)
         return {"gap_mm": j.gap, "stop_fold_deg": j.stop_fold, "offset_mm": j.offset, "calibrated": j.calibrated,
                 "state": "ok"}
     except ParameterError:
         # the stoppers would let it fold past what a joint can (or below its printed fold): the closed form,
         # stopped at the bars' contact / the printed fold
         off = float(profile.fold_offset(gap, column))
-        stop = math.degrees(gaps * gap / (diameter / 2 - off))
+        stop = math.degrees(gaps * gap / (max(diameter / 2, lever) - off))
         return {"gap_mm": gap, "stop_fold_deg": min(max(stop, printed_fold), MAX_FOLD_DEG), "offset_mm": off,
                 "calibrated": bool(profile.is_calibrated_distance(gap)), "state": "limited"}
 
@@ -157,11 +159,11 @@ def realized_stop(profile: Any, gap: float, diameter: float, gaps: int, column: 
 def _fold_joint(j: Any, k: int, profile: Any, voxel: float, cache: dict) -> Any:
     pr = j.primitive
     key = (round(max(pr["gap_mm"] + k * voxel, 0.0), 9), pr["stopper_diameter_mm"], pr.get("gaps", profile.fold.gaps),
-           pr.get("column", "real"), j.fold_printed)
+           pr.get("column", "real"), j.fold_printed, pr.get("lever_mm", 0.0), pr.get("lever_offset_mm", 0.0))
     hit = cache.get(key)
     if hit is None:
         hit = cache[key] = realized_stop(profile, max(pr["gap_mm"] + k * voxel, 0.0), pr["stopper_diameter_mm"],
-                                         key[2], key[3], j.fold_printed)
+                                         key[2], key[3], j.fold_printed, key[5], key[6])
     f = profile.fold
     off = pr["offset_mm"] if hit["offset_mm"] is None else hit["offset_mm"]  # fused: any offset, it never bends
     prim = {**pr, "gap_mm": hit["gap_mm"], "offset_mm": off, "stop_fold_deg": hit["stop_fold_deg"],
