@@ -129,7 +129,8 @@ def test_a_wider_gap_folds_further_through_the_calibration(dome):
     new = next(x for x in s.joints if x.id == j.id)
     pr = j.primitive
     direct = FoldJoint(pr["gap_mm"] + dome.profile.printer.xy_resolution, pr["stopper_diameter_mm"], gaps=pr["gaps"],
-                       column=pr["column"], profile=dome.profile)
+                       column=pr["column"], lever=pr.get("lever_mm", 0.0), lever_offset=pr.get("lever_offset_mm", 0.0),
+                       profile=dome.profile)
     assert new.fold_realized == pytest.approx(direct.stop_fold, abs=1e-12) and new.fold_realized > j.fold_realized
     assert new.primitive["gap_mm"] == pytest.approx(direct.gap) and new.primitive["offset_mm"] == pytest.approx(direct.offset)
     assert j.primitive["gap_mm"] == pr["gap_mm"]  # the nominal layout is not touched

@@ -118,6 +118,15 @@ class Quantizer:
         more = round(gap_l / res) > round(gap / res)
         return more and abs(stop(gap_l, dia_l, lever) - phi) <= abs(stop(gap, dia, 0.0) - phi) + LEVER_ANGLE_TOLERANCE_DEG + 1e-9
 
+    def _partial_ring(self, ext: float, available: float, limit: float, candidates: list[StretchChoice]) -> None:
+        """Add the partial ring (RingStretch.partial_for_extension) that fits, if any: it fills the stretch
+        between the largest linear stack of the section and the smallest full ring."""
+        try:
+            ring = RingStretch.partial_for_extension(ext, self.profile, max_length=available, max_outer_radius=limit)
+        except EvocadError:
+            return
+        candidates.append(StretchChoice(_partial_ring_dict(ring), ring.extension, ring.printed_length))
+
     # ---- stretch ---------------------------------------------------------------------------------------
 
     def stretch(self, ext: float, available: float, ring_radius_limit: float) -> StretchChoice:
@@ -167,6 +176,8 @@ class Quantizer:
                             pass
             except EvocadError as exc:
                 notes.append(str(exc).split(" (")[0])
+            if not any(abs(c.extension - ext) <= half + 1e-9 for c in candidates):
+                self._partial_ring(ext, available, ring_radius_limit, candidates)
         if not candidates:
             why = "; ".join(notes) or f"stretch mode {self.stretch_mode!r} allows no primitive"
             return StretchChoice(None, 0.0, 0.0, f"needs {ext:.3f} mm of stretch, which no primitive gives here ({why})")
@@ -177,6 +188,10 @@ class Quantizer:
                                  f"needs {ext:.3f} mm of stretch; the nearest printable primitive gives {best.extension:.3f} mm"
                                  + (f" ({why})" if why else ""))
         return StretchChoice(best.primitive, best.extension, best.printed_length)
+
+
+def _partial_ring_dict(r: RingStretch) -> dict[str, Any]:
+    return r.to_params().to_dict()
 
 
 def _linear_dict(s: LinearStretch) -> dict[str, Any]:

@@ -116,6 +116,7 @@ class RingParams:
     printed_length_mm: float
     extension_mm: float
     opening_ratio: float
+    partial: bool = False  # opens only partly (kappa R < 1, RingStretch.partial_for_extension)
 
     kind = "ring"
 
@@ -123,14 +124,15 @@ class RingParams:
         return {"kind": "ring", "radius_mm": self.radius_mm, "t_expanding_mm": self.t_expanding_mm,
                 "t_rigid_mm": self.t_rigid_mm, "height_mm": self.height_mm,
                 "printed_length_mm": self.printed_length_mm, "extension_mm": self.extension_mm,
-                "opening_ratio": self.opening_ratio}
+                "opening_ratio": self.opening_ratio, "partial": self.partial}
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "RingParams":
         _check_kind(d, "ring")
         g = lambda k: _req(d, "ring", k)  # noqa: E731
         return cls(float(g("radius_mm")), float(g("t_expanding_mm")), float(g("t_rigid_mm")), float(g("height_mm")),
-                   float(g("printed_length_mm")), float(g("extension_mm")), float(g("opening_ratio")))
+                   float(g("printed_length_mm")), float(g("extension_mm")), float(g("opening_ratio")),
+                   bool(d.get("partial", False)))
 
 
 PrimitiveParams = Union[FoldParams, LinearParams, RingParams]

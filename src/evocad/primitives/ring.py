@@ -14,6 +14,20 @@ Sizing (Timoshenko 1925): straightening a ring of radius ``R`` takes a swelling-
 profile's ``ring.min_layer_mm`` and ``ring.max_layer_mm``) for the bilayer whose free curvature ``k`` is
 at least ``1/R`` with the smallest overshoot (``k R`` just above 1), and refuses rings no printable
 bilayer can open (:class:`RingCannotOpenError`, which names the smallest ring that opens).
+
+Partial rings (``partial=True``, :meth:`RingStretch.partial_for_extension`): a ring smaller than the
+smallest one that opens fully, whose bilayer relieves only part of its curvature.  Each half ring
+(length ``S = pi R``) then settles at the uniform curvature ``k = 1/R - kappa`` (``kappa`` the bilayer's
+Timoshenko curvature, ``kappa R < 1``) and the primitive spans the arc's chord plus the wall::
+
+    extension e = 2 sin(k S / 2) / k - 2 R          (-> (pi - 2) R as kappa R -> 1)
+
+This fills the stretch range between the largest linear stack a short bar section holds and the
+smallest full ring (3.77 mm, 7.1 mm long with the bundled profile).  Only rings that relieve at least
+``MIN_PARTIAL_OPENING`` of their curvature (``kappa R >= 0.75``) are made: the necks' resistance, which the
+free-bilayer claim leaves out, then costs less than 5 % of the extension in the mechanics model
+(tests/test_mechanics.py), and the extension depends less on the swelling (the tolerance analysis varies
+it).
 """
 
 from __future__ import annotations
@@ -56,6 +70,7 @@ def bilayer_curvature(profile: Profile, t_expanding: "float | np.ndarray", t_rig
 
 NECK_LENGTH_VOXELS = 12  # ~1.0 mm: neck length between tab and half ring
 NECK_WIDTH_VOXELS = 3  # ~0.25 mm: neck width (in the ring plane)
+MIN_PARTIAL_OPENING = 0.75  # a partial ring relieves at least this fraction of its curvature (kappa R)
 
 
 class RingStretch(StretchPrimitive):
@@ -70,8 +85,12 @@ class RingStretch(StretchPrimitive):
         t_rigid: float | None = None,
         height: float | None = None,
         profile: "Profile | str | None" = None,
+        partial: bool = False,
     ):
         self.profile = p = resolve_profile(profile)
+        if not isinstance(partial, bool):
+            raise ParameterError("partial", partial, "must be True or False (a ring that opens only partly)")
+        self.partial = partial
         self.radius = printable("radius", radius, p)
         self.height = printable("height", p.bar.diameter if height is None else height, p)
         if self.height < p.bar.diameter - 1e-12:
@@ -89,7 +108,18 @@ class RingStretch(StretchPrimitive):
                 f"must leave an inner radius of at least half a bar diameter: radius >= {h / 2 + p.bar.diameter / 2:.4g} mm "
                 f"for these layers",
             )
-        if self.opening_ratio < 1.0 - 1e-12:
+        if partial:
+            length, _ = self.neck
+            if self.radius - h / 2 <= p.bar.diameter / 2 + length + p.resolution:
+                raise ParameterError("radius", self.radius, f"a partial ring's inner wall must clear its necks: radius > "
+                                     f"{h / 2 + p.bar.diameter / 2 + length + p.resolution:.4g} mm for these layers")
+            if self.opening_ratio >= 1.0:
+                raise ParameterError("partial", partial, f"this ring opens fully (kappa R = {self.opening_ratio:.3g}): "
+                                     "use partial=False")
+            if self.opening_ratio < MIN_PARTIAL_OPENING:
+                raise RingCannotOpenError("radius", self.radius, f"these layers relieve only {self.opening_ratio:.0%} of "
+                                          f"the ring's curvature; a partial ring needs >= {MIN_PARTIAL_OPENING:.0%}")
+        elif self.opening_ratio < 1.0 - 1e-12:
             raise RingCannotOpenError(
                 "radius", self.radius,
                 f"these layers (expanding {self.t_expanding:.4g} mm, rigid {self.t_rigid:.4g} mm) bend only to "
@@ -161,6 +191,28 @@ class RingStretch(StretchPrimitive):
             )
         return cls(r_q, profile=p)
 
+    @classmethod
+    def partial_for_extension(cls, mm: float, profile: "Profile | str | None" = None, *,
+                              max_length: float | None = None, max_outer_radius: float | None = None,
+                              tolerance: float | None = None) -> "RingStretch":
+        """The partial ring (see the module docs) that extends by ``mm`` within ``tolerance`` (default half
+        a linear layer step), no longer than ``max_length`` and no wider than ``max_outer_radius`` (mm).
+
+        Among the rings on the printer grid (diameter and layers in whole XY voxels, ``kappa R`` from
+        ``MIN_PARTIAL_OPENING`` to 1) within the tolerance: the nearest extension, then the one that opens
+        furthest (the least sensitive to the swelling).  Raises :class:`RingCannotOpenError` when none fits.
+        """
+        p = resolve_profile(profile)
+        e = positive("extension", mm)
+        tol = p.linear.step / 2 if tolerance is None else positive("tolerance", tolerance)
+        best = _partial_search(p, e, tol, math.inf if max_length is None else positive("max_length", max_length),
+                               math.inf if max_outer_radius is None else positive("max_outer_radius", max_outer_radius))
+        if best is None:
+            raise RingCannotOpenError("extension", e, f"no partial ring of profile {p.name!r} extends by it within "
+                                      f"{tol:.3g} mm in {max_length} mm of bar", "use LinearStretch or a full RingStretch")
+        r, te, tr = best
+        return cls(r, te, tr, profile=p, partial=True)
+
     # ---- predictions ---------------------------------------------------------------------------------
 
     @property
@@ -185,12 +237,15 @@ class RingStretch(StretchPrimitive):
 
     @property
     def activated_length(self) -> float:
-        """Span after activation (mm): half the centre-line circumference plus the wall, ``pi R + h``."""
+        """Span after activation (mm): half the centre-line circumference plus the wall, ``pi R + h``; for
+        a partial ring the chord of its relieved half ring plus the wall."""
+        if self.partial:
+            return float(partial_chord(self.radius, self.curvature)) + self.thickness
         return math.pi * self.radius + self.thickness
 
     @property
     def extension(self) -> float:
-        """Lengthening on activation (mm): ``(pi - 2) R``."""
+        """Lengthening on activation (mm): ``(pi - 2) R``; a partial ring's from its chord."""
         return self.activated_length - self.printed_length
 
     @property
@@ -200,7 +255,8 @@ class RingStretch(StretchPrimitive):
     # ---- geometry ------------------------------------------------------------------------------------
 
     def _key(self):
-        return (round(self.radius, 9), round(self.t_expanding, 9), round(self.t_rigid, 9), round(self.height, 9))
+        return (round(self.radius, 9), round(self.t_expanding, 9), round(self.t_rigid, 9), round(self.height, 9),
+                self.partial)
 
     @property
     def neck(self) -> tuple[float, float]:
@@ -253,11 +309,12 @@ class RingStretch(StretchPrimitive):
     def to_params(self) -> RingParams:
         """The ring's printable parameters (what a layout's JSON stores)."""
         return RingParams(self.radius, self.t_expanding, self.t_rigid, self.height, self.printed_length,
-                          self.extension, self.opening_ratio)
+                          self.extension, self.opening_ratio, self.partial)
 
     @classmethod
     def from_params(cls, params: RingParams, profile: "Profile | str | None" = None) -> "RingStretch":
-        return cls(params.radius_mm, params.t_expanding_mm, params.t_rigid_mm, params.height_mm, profile)
+        return cls(params.radius_mm, params.t_expanding_mm, params.t_rigid_mm, params.height_mm, profile,
+                   partial=params.partial)
 
     def describe(self) -> dict[str, Any]:
         return {
@@ -270,7 +327,74 @@ class RingStretch(StretchPrimitive):
             "activated_length_mm": self.activated_length,
             "extension_mm": self.extension,
             "opening_ratio": self.opening_ratio,
+            "partial": self.partial,
         }
 
     def __repr__(self) -> str:
-        return f"RingStretch(radius={self.radius:.4g}, extension={self.extension:.4g} mm)"
+        part = ", partial" if self.partial else ""
+        return f"RingStretch(radius={self.radius:.4g}, extension={self.extension:.4g} mm{part})"
+
+
+def partial_chord(radius: "float | np.ndarray", kappa: "float | np.ndarray") -> "float | np.ndarray":
+    """Chord (mm) of a half ring of centre-line radius ``radius`` whose curvature is relieved by ``kappa``
+    (1/mm): ``2 sin(k S/2) / k``, ``k = 1/R - kappa``, ``S = pi R`` (``S`` when ``k`` -> 0)."""
+    r = np.asarray(radius, float)
+    k = 1.0 / r - np.asarray(kappa, float)
+    S = np.pi * r
+    small = np.abs(k * S) < 1e-8
+    kk = np.where(small, 1.0, k)
+    out = np.where(small, S, 2.0 * np.sin(kk * S / 2.0) / kk)
+    return float(out) if out.ndim == 0 else out
+
+
+def neck_relief(radius: float, t_expanding: float, t_rigid: float, height: float, neck: tuple[float, float],
+                e_expanding: float, nu_expanding: float, e_rigid: float, nu_rigid: float) -> float:
+    """Fraction of the swelling's curvature change a half ring realizes against its necks' bending:
+    ``1 / (1 + k_n S / 2 EI)``, ``k_n = E H b^3 / 12 L`` (expanding necks, ``neck = (L, b)``), ``S = pi R``,
+    ``EI`` the bilayer wall's (moduli in MPa, lengths in mm).  The mechanics' ring element uses it."""
+    from ..physics.elements import LayeredStrip
+
+    wall = LayeredStrip(height, [(0.0, t_expanding, e_expanding, nu_expanding),
+                                 (t_expanding, t_expanding + t_rigid, e_rigid, nu_rigid)])
+    ln, bn = neck
+    k_n = e_expanding * height * bn**3 / 12 / ln
+    return 1.0 / (1.0 + k_n * math.pi * radius / (2 * float(wall.ei_y)))
+
+
+def _partial_search(p: Profile, e: float, tol: float, max_length: float, max_outer: float):
+    """(R, t_e, t_r) of the partial ring on the printer grid extending within ``tol`` of ``e`` (mm)."""
+    res = p.printer.xy_resolution
+    grid = _layer_grid(id(p), p.ring.min_layer, p.ring.max_layer, res)
+    te, tr = np.meshgrid(grid, grid, indexing="ij")
+    te, tr = te.ravel(), tr.ravel()
+    k = np.asarray(bilayer_curvature(p, te, tr))
+    neck = NECK_LENGTH_VOXELS * res
+    r_min = RingStretch.min_radius(p)
+    best, key = None, None
+    for n in range(1, int(2 * r_min / res) + 2):  # ring diameters in whole voxels, below the smallest full ring
+        r = n * res / 2
+        h = te + tr
+        ok = (k * r < 1.0) & (k * r >= MIN_PARTIAL_OPENING) & (r - h / 2 > p.bar.diameter / 2 + neck + res) & (2 * r + h <= max_length + 1e-9)
+        ok &= r + h / 2 <= max_outer + 1e-9
+        if not ok.any():
+            continue
+        ext = np.asarray(partial_chord(r, k)) - 2 * r
+        ok &= np.abs(ext - e) <= tol + 1e-12
+        if not ok.any():
+            continue
+        # the necks' share: keep rings whose relieved chord (the mechanics') is within 4 % of the claim
+        sw = swelling(p)
+        for c in np.flatnonzero(ok):
+            nk = (NECK_LENGTH_VOXELS * res, min(NECK_WIDTH_VOXELS * res, float(h[c])))
+            f = neck_relief(r, float(te[c]), float(tr[c]), p.bar.diameter, nk, sw.e_wet, sw.nu_expanding, sw.e_rigid,
+                            sw.nu_rigid)
+            real = float(partial_chord(r, f * sw.bilayer_curvature(float(te[c]), float(tr[c]), 1.0))) - 2 * r
+            ok[c] = abs(real - ext[c]) <= 0.04 * ext[c]
+        if not ok.any():
+            continue
+        cand = np.flatnonzero(ok)
+        i = max(cand, key=lambda c: (-round(abs(ext[c] - e), 9), k[c] * r))
+        kk = (-round(abs(float(ext[i]) - e), 9), float(k[i] * r))
+        if key is None or kk > key:
+            best, key = (r, float(te[i]), float(tr[i])), kk
+    return best

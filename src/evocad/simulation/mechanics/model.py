@@ -254,10 +254,11 @@ def ring_element(radius: float, t_e: float, t_r: float, height: float, f: float,
     dk = float(sw.bilayer_curvature(t_e, t_r, f))
     neck_c = 0.0
     if neck is not None:
+        from ...primitives.ring import neck_relief
+
         ln, bn = neck
         i_n = height * bn**3 / 12
-        k_n = e_f * i_n / ln
-        dk /= 1.0 + k_n * S / (2 * float(wall.ei_y))
+        dk *= neck_relief(radius, t_e, t_r, height, neck, e_f, sw.nu_expanding, sw.e_rigid, sw.nu_rigid)
         neck_c = ln**3 / (12 * e_f * i_n)  # two ends in series, two necks in parallel at each
     k = 1.0 / radius - dk
     chord = float(arc_chord(k, S))
