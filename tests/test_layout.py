@@ -2,6 +2,7 @@
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -260,3 +261,46 @@ def test_joint_params_are_typed():
         else:
             t = j.params
             assert isinstance(t, (FoldParams, LinearParams, RingParams)) and t.to_dict() == j.primitive
+
+
+def test_gentle_folds_get_printable_margins(profile):
+    from evocad.layout.quantize import Quantizer
+    from evocad.primitives.lever import LEVER_ANGLE_TOLERANCE_DEG, MARGIN_VOXELS
+
+    res = profile.printer.xy_resolution
+    q = Quantizer(profile)
+    for fold, want in ((2.5, 3), (4.0, MARGIN_VOXELS), (5.0, MARGIN_VOXELS), (8.0, MARGIN_VOXELS)):
+        plain, lever = q.fold(fold), q.fold(fold, plane=0.0)
+        assert plain.primitive["lever_mm"] == 0.0 and round(plain.primitive["gap_mm"] / res) < MARGIN_VOXELS
+        # >= 4 voxels where a 3-bar-diameter lever can give them (below ~3.4 deg it cannot: as many as it can)
+        assert lever.primitive["lever_mm"] > 0 and round(lever.primitive["gap_mm"] / res) >= want
+        assert abs(lever.fold - fold) <= abs(plain.fold - fold) + LEVER_ANGLE_TOLERANCE_DEG + 1e-9
+        assert not lever.calibrated
+        # one voxel of print error moves it much less
+        c = lever.primitive["contact_radius_mm"]
+        assert math.degrees(res / c) < 0.6 * math.degrees(res / plain.primitive["contact_radius_mm"])
+    # a fold already printable with a wide gap and calibrated folds keep plain disks
+    assert q.fold(25.0, plane=0.0).primitive["lever_mm"] == 0.0
+    assert q.fold(70.0, plane=0.0).primitive["lever_mm"] == 0.0
+    # deterministic: a fresh quantizer (no cache) gives the same parameters
+    assert Quantizer(profile).fold(5.0, plane=37.0) == q.fold(5.0, plane=37.0)
+
+
+def test_the_stretch_gap_between_linear_and_ring_is_closed(profile):
+    from evocad.layout.quantize import Quantizer
+
+    q = Quantizer(profile)
+    c = q.stretch(2.97, 6.9, 10.0)  # the double-curvature case that used to get no primitive
+    assert c.problem is None and c.primitive["kind"] == "ring" and c.primitive["partial"]
+    assert abs(c.extension - 2.97) <= profile.linear.step / 2 and c.printed_length <= 6.9
+
+
+def test_bundled_grids_keep_gaps_off_the_voxel_floor():
+    res = None
+    for name, floor in (("sine_grid", 4), ("hyperbolic_grid", 3), ("double_curvature", 2)):
+        L = solve_layout(load_design(Path(__file__).resolve().parents[1] / "models" / f"{name}.toml"))
+        res = L.profile.printer.xy_resolution
+        vox = [round(j.primitive["gap_mm"] / res) for j in L.joints if j.kind == "fold" and j.primitive]
+        assert min(vox) >= floor, (name, min(vox))
+        if name == "double_curvature":
+            assert not L.infeasible  # the four bars that needed 2.97 mm of stretch get partial rings

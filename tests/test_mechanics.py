@@ -335,3 +335,36 @@ def test_path_predictor_extrapolates_a_steady_rigid_motion(layouts):
     for f in (0.5, 0.8, 1.0):
         eq = p2.solve(f)
     assert eq.converged and np.abs(eq.poses[:, :3, 3] - fresh.poses[:, :3, 3]).max() < 1e-4
+
+
+def test_partial_ring_opens_to_its_claimed_extension():
+    p = load_profile()
+    sw = swelling(p)
+    for ext, room in ((2.6, 6.9), (2.97, 6.9), (3.3, 6.9), (3.6, 7.0), (2.9, 6.0)):
+        r = RingStretch.partial_for_extension(ext, p, max_length=room)
+        l0, _ = ring_element(r.radius, r.t_expanding, r.t_rigid, r.height, 0.0, sw, r.neck)
+        l1, _ = ring_element(r.radius, r.t_expanding, r.t_rigid, r.height, 1.0, sw, r.neck)
+        assert l0 == pytest.approx(r.printed_length, abs=1e-9)
+        assert abs((l1 - l0) - r.extension) <= 0.05 * r.extension, (ext, l1 - l0, r.extension)
+
+
+def test_lever_joints_stop_where_the_primitive_claims(layouts):
+    from evocad.primitives import FoldJoint, FoldParams
+
+    L = layouts("double_curvature")
+    m = MechanicsModel(L)
+    fold = [L.joints[k] for k in m.fold_ids]
+    lever = np.array([j.primitive.get("lever_mm", 0.0) > 0 for j in fold])
+    assert lever.sum() > 50
+    for k in np.flatnonzero(lever)[:20]:
+        j = fold[k]
+        prim = FoldJoint.from_params(FoldParams.from_dict(j.primitive), plane_rotation=j.plane_rotation,
+                                     direction=j.direction, profile=L.profile)
+        assert math.degrees(m.q_stop[k]) == pytest.approx(prim.stop_fold, abs=1e-9)
+        assert m.contact_radius[k] == pytest.approx(prim.contact_radius, abs=1e-12)
+    # at the equilibrium the engaged lever stops hold exactly the claimed fold
+    eq = equilibrium(L, 1.0)
+    assert eq.converged
+    engaged = np.flatnonzero(lever & (eq.lam > 0))
+    assert engaged.size > 10
+    assert np.allclose(eq.fold_deg[engaged], np.degrees(m.q_stop[engaged]), atol=1e-4)

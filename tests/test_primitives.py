@@ -19,6 +19,7 @@ from evocad import (
     StretchLimitError,
 )
 from evocad.geometry import min_distance
+from evocad.primitives import FoldParams, RingParams
 
 from _geomcheck import assert_bodies_ok
 
@@ -345,3 +346,70 @@ def test_ring_for_an_absurd_extension_is_refused():
 
     with pytest.raises(ParameterError, match="printer tray"):
         RingStretch.for_extension(1e9)  # used to give an 876 km ring that failed later
+
+
+# ---- printable margins: stopper levers and partial rings -------------------------------------------------
+
+
+@pytest.mark.parametrize("psi", [0.0, 72.0, 250.0])
+def test_lever_joint_is_valid_and_stops_where_it_claims(profile, psi):
+    from evocad.primitives.lever import lever_in_plane_extent, LeverGeometry
+
+    j = FoldJoint.for_angle(175.0, plane_rotation=psi, profile=profile, extrapolate=True, margins=True)
+    plain = FoldJoint.for_angle(175.0, plane_rotation=psi, profile=profile, extrapolate=True)
+    res = profile.printer.xy_resolution
+    assert j.lever > profile.fold.stopper_diameter / 2 and plain.lever == 0.0
+    assert round(j.gap / res) >= 3 * round(plain.gap / res)  # a wider gap for the same fold ...
+    assert abs(j.stop_angle - 175.0) <= abs(plain.stop_angle - 175.0) + 0.1  # ... at the same angle
+    assert j.contact_radius == pytest.approx(j.lever - j.offset)
+    assert j.stop_fold == pytest.approx(math.degrees(j.gap / j.contact_radius))
+    assert not j.calibrated
+    bodies = j.bodies()
+    assert_bodies_ok(bodies)
+    vol = {m: sum(b.volume for b in bodies if b.material == m) for m in ("rigid", "expanding")}
+    assert vol["rigid"] > 0 and vol["expanding"] > 0
+    # the levers stay within the print-plane room the layout leaves for the largest stopper disk
+    y, z = lever_in_plane_extent(LeverGeometry(j.lever, j.lever_offset, j.bar_diameter), j.effective_plane_rotation)
+    assert y <= profile.fold.max_stopper_diameter / 2 + 1e-9
+    # the posed B-rep: the lever tips touch exactly at the claimed stop and are apart before it
+    st = _stoppers(j.posed(j.stop_angle))
+    assert min_distance(st[0].shape, st[1].shape) <= 1e-6
+    st = _stoppers(j.posed(j.stop_angle + 0.2))
+    assert min_distance(st[0].shape, st[1].shape) > 1e-3
+    assert_bodies_ok(j.posed(j.stop_angle))
+    # the layout parameters round-trip
+    again = FoldJoint.from_params(FoldParams.from_dict(j.to_params().to_dict()), plane_rotation=psi, profile=profile)
+    assert again.lever == j.lever and again.lever_offset == j.lever_offset and again.stop_fold == j.stop_fold
+
+
+def test_lever_parameters_are_checked(profile):
+    with pytest.raises(ParameterError, match="lever"):
+        FoldJoint(0.3388, 3.0, lever=1.55, profile=profile)  # not a voxel above the 1.5 mm rim
+    with pytest.raises(ParameterError, match="lever_offset"):
+        FoldJoint(0.3388, 3.0, lever=0.0, lever_offset=0.5, profile=profile)
+    with pytest.raises(ParameterError, match="lever_offset.*60"):
+        FoldJoint(0.3388, 3.0, lever=4.0, lever_offset=7.5, profile=profile)
+    with pytest.raises(ParameterError, match="lever"):
+        FoldJoint(0.3388, 3.0, lever=float("nan"), profile=profile)
+
+
+def test_partial_ring_fills_the_stretch_gap(profile):
+    full_min = (math.pi - 2) * RingStretch.min_radius(profile)
+    # 2.97 mm in a 6.9 mm section: the full ring is 7.1 mm long, a linear stack holds 30 % = 2.07 mm
+    with pytest.raises(StretchLimitError):
+        LinearStretch.for_extension(2.97, profile, max_length=6.9)
+    assert RingStretch.for_extension(full_min, profile).printed_length > 6.9
+    r = RingStretch.partial_for_extension(2.97, profile, max_length=6.9)
+    assert r.partial and 0.75 <= r.opening_ratio < 1.0
+    assert r.printed_length <= 6.9 and abs(r.extension - 2.97) <= profile.linear.step / 2
+    assert r.extension < (math.pi - 2) * r.radius  # it does not open fully
+    bodies = r.bodies()
+    assert_bodies_ok(bodies)
+    assert all(sum(b.volume for b in bodies if b.material == m) > 0 for m in ("rigid", "expanding"))
+    again = RingStretch.from_params(RingParams.from_dict(r.to_params().to_dict()), profile)
+    assert again.partial and again.extension == r.extension
+    # the partial flag is explicit: a ring that cannot open fully is still refused without it
+    with pytest.raises(RingCannotOpenError):
+        RingStretch(r.radius, r.t_expanding, r.t_rigid, profile=profile)
+    with pytest.raises(RingCannotOpenError):
+        RingStretch.partial_for_extension(1.0, profile, max_length=6.9)

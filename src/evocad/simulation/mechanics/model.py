@@ -112,10 +112,6 @@ class MechanicsModel:
         self.q_stop = np.radians([J[k].fold_realized for k in fold])
         # stopper levers (primitives.lever) move the contact out to the lever tip: max(D/2, lever) - offset
         self.contact_radius = np.maximum(self.dia / 2, [x.get("lever_mm", 0.0) for x in pr]) - self.off
-        # the drive is the hinge's (gap and strip), not the stopper's: a joint is driven at least as hard as
-        # its hinge would be between the calibration disks (Table 1's joints); levers only move the stop
-        lever = np.array([x.get("lever_mm", 0.0) for x in pr], float)
-        self.q_hinge = np.where(lever > 0, self.gaps * self.gap / (f.stopper_diameter / 2 - self.off), 0.0)
         # the hinge strip's geometry: the profile's calibration joint's
         self.strip = (f.strip_width, f.strip_rigid, f.strip_expanding)
         self._other = [J[k] for k in other]
@@ -138,7 +134,7 @@ class MechanicsModel:
         """Natural (stop-free) fold (rad) at ``f`` and the free-bilayer (Timoshenko) part of it."""
         w, tr, te = self.strip
         timo = self.gaps * self.gap * self.swelling.bilayer_curvature(te, tr, f)
-        calibrated = f * (1.0 + self.overdrive) * np.maximum(self.q_stop, self.q_hinge) - f * (1.0 + self.overdrive) * self.q0
+        calibrated = f * (1.0 + self.overdrive) * (self.q_stop - self.q0)
         return self.q0 + np.maximum(timo, calibrated), timo
 
     def state(self, f: float) -> ElementState:
