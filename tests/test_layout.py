@@ -284,6 +284,8 @@ def test_gentle_folds_get_printable_margins(profile):
     assert q.fold(70.0, plane=0.0).primitive["lever_mm"] == 0.0
     # deterministic: a fresh quantizer (no cache) gives the same parameters
     assert Quantizer(profile).fold(5.0, plane=37.0) == q.fold(5.0, plane=37.0)
+    # and margins=False is the plain choice
+    assert Quantizer(profile, margins=False).fold(5.0, plane=0.0) == q.fold(5.0)
 
 
 def test_the_stretch_gap_between_linear_and_ring_is_closed(profile):
@@ -302,5 +304,10 @@ def test_bundled_grids_keep_gaps_off_the_voxel_floor():
         res = L.profile.printer.xy_resolution
         vox = [round(j.primitive["gap_mm"] / res) for j in L.joints if j.kind == "fold" and j.primitive]
         assert min(vox) >= floor, (name, min(vox))
+        if name == "hyperbolic_grid":  # one voxel of print error moved its median joint 3.7 deg before levers
+            from evocad.app.build import _sensitivity
+
+            sens = _sensitivity(L)
+            assert sens["median"] < 1.5 and len(sens["joints"]) == len(vox)
         if name == "double_curvature":
             assert not L.infeasible  # the four bars that needed 2.97 mm of stretch get partial rings

@@ -41,9 +41,15 @@ class StretchChoice:
 
 
 class Quantizer:
-    """Chooses printable fold joints and stretch primitives for a profile; results are cached."""
+    """Chooses printable fold joints and stretch primitives for a profile; results are cached.
 
-    def __init__(self, profile: Profile, column: str = "real", stretch: str = "auto"):
+    ``margins`` (default True) lets uncalibrated fold joints with a known plane take stopper levers; False
+    keeps plain disks everywhere (the choice before printable margins)."""
+
+    def __init__(self, profile: Profile, column: str = "real", stretch: str = "auto", margins: bool = True):
+        if not isinstance(margins, bool):
+            raise ParameterError("margins", margins, "must be True or False")
+        self.margins = margins
         self.profile = profile
         self.column = column
         if stretch not in ("auto", "linear", "ring", "none"):
@@ -63,7 +69,7 @@ class Quantizer:
         """Printable joint stopping nearest ``fold_deg``; ``printed`` is the signed fold as printed (deg);
         ``plane`` the joint's effective plane rotation (deg, :func:`evocad.physics.effective_plane`), which
         lets an uncalibrated joint take stopper levers (None: plain disks only)."""
-        pl = None if plane is None else round(float(plane) % 360.0, 7)
+        pl = None if plane is None or not self.margins else round(float(plane) % 360.0, 7)
         key = (round(float(fold_deg), 7), round(float(printed), 7), pl)
         hit = self._fold_cache.get(key)  # type: ignore[arg-type]
         if hit is None:
