@@ -212,7 +212,7 @@ def test_typed_params_round_trip_the_layout_dicts(profile):
         assert d["kind"] == prim.kind and cls.from_dict(d) == params
     assert set(j.to_params().to_dict()) == {"kind", "gap_mm", "stopper_diameter_mm", "offset_mm", "gaps",
                                             "stop_fold_deg", "stop_angle_deg", "calibrated", "column", "length_mm",
-                                            "printed_fold_deg"}
+                                            "printed_fold_deg", "lever_mm", "lever_offset_mm", "contact_radius_mm"}
     back = FoldJoint.from_params(j.to_params(), plane_rotation=33.0, direction=-1, profile=profile)
     assert back._key()[:-3] == FoldJoint(j.gap, j.stopper_diameter, printed_fold=4.0, profile=profile,
                                          bar_length=0.0)._key()[:-3]

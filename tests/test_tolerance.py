@@ -212,6 +212,7 @@ def test_fold_sensitivity_matches_a_direct_fold_joint_computation(dome):
             if g <= 1e-9:
                 return 0.0
             return FoldJoint(g, pr["stopper_diameter_mm"], gaps=pr["gaps"], column=pr["column"],
+                             lever=pr.get("lever_mm", 0.0), lever_offset=pr.get("lever_offset_mm", 0.0),
                              profile=dome.profile).stop_fold
 
         g = pr["gap_mm"]

@@ -402,8 +402,8 @@ class FoldJoint(Primitive):
         return (
             round(self.gap, 9), round(self.stopper_diameter, 9), self.gaps, round(self.stopper_thickness, 9),
             round(self.strip_width, 9), round(self.strip_rigid, 9), round(self.strip_expanding, 9),
-            round(self.bar_diameter, 9), round(self.bar_length, 9), round(self.printed_fold, 9),
-            round(self.offset, 12), self.column, round(self.lever, 9), round(self.lever_offset, 9),
+            round(self.bar_diameter, 9), round(self.bar_length, 9), round(self.lever, 9), round(self.lever_offset, 9),
+            round(self.printed_fold, 9), round(self.offset, 12), self.column,
         )
 
     @property
