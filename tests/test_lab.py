@@ -85,7 +85,9 @@ def test_the_whole_loop(parser, tmp_path, capsys):
     # the design built with --profile: calibrated exactly where the stopper distance is in the range
     lay = solve_layout(design_with_profile(design, str(out)))
     folds = [j for j in lay.joints if j.kind == "fold" and j.primitive is not None]
-    assert folds and all(j.calibrated == (lo - 1e-9 <= j.primitive["gap_mm"] <= hi + 1e-9) for j in folds)
+    # (a joint with stopper levers was never measured: it stays uncalibrated whatever its gap)
+    assert folds and all(j.calibrated == (lo - 1e-9 <= j.primitive["gap_mm"] <= hi + 1e-9 and not j.primitive["lever_mm"])
+                         for j in folds)
     print(f"loop round 1: calibrated {lo:.4f}..{hi:.4f} mm; {len(folds) - len(lay.uncalibrated)} of {len(folds)} "
           "joints calibrated")
     # the rest need angles beyond the measured ones (the report lists them): a second round of coupons,
