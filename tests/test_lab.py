@@ -103,13 +103,17 @@ def test_the_whole_loop(parser, tmp_path, capsys):
     lay2 = solve_layout(design_with_profile(design, str(out2)))
     lo2, hi2 = load_profile(out2).fold_distance_range()
     folds2 = [j for j in lay2.joints if j.kind == "fold" and j.primitive is not None]
-    assert all(j.calibrated == (lo2 - 1e-9 <= j.primitive["gap_mm"] <= hi2 + 1e-9) for j in folds2)
+    assert all(j.calibrated == (lo2 - 1e-9 <= j.primitive["gap_mm"] <= hi2 + 1e-9 and not j.primitive["lever_mm"])
+               for j in folds2)
     print(f"loop round 2: calibrated {lo2:.4f}..{hi2:.4f} mm; {len(folds2) - len(lay2.uncalibrated)} of {len(folds2)} "
           "joints calibrated")
-    assert lay2.uncalibrated == []
+    # every joint is calibrated but those with stopper levers (the coupons are plain-disk joints; a lever
+    # coupon is not made yet): printable margins trade calibration for gap width only outside the table
+    lever_ids = {j.id for j in folds2 if j.primitive["lever_mm"]}
+    assert set(lay2.uncalibrated) <= lever_ids, (lay2.uncalibrated, lever_ids)
     folds = folds2
-    # and those joints close where the hidden law says
-    for j in folds[:10]:
+    # and those joints close where the hidden law (of plain-disk joints) says
+    for j in [j for j in folds if not j.primitive["lever_mm"]][:10]:
         g, d = j.primitive["gap_mm"], j.primitive["stopper_diameter_mm"]
         assert abs((180 - j.fold_realized) - hidden_angle(g, d)) < 1.0
 

@@ -92,7 +92,9 @@ class Quantizer:
         try:
             gap, dia = FoldJoint.choose_geometry(angle, p, column=self.column, calibrated_only=inside, printed_fold=printed)
             lever = lean = 0.0
-            if plane is not None and not inside and round(gap / p.printer.xy_resolution) < MARGIN_VOXELS:
+            # a calibrated plain joint (its stopper distance measured) is never traded for an unmeasured lever
+            if (plane is not None and not inside and round(gap / p.printer.xy_resolution) < MARGIN_VOXELS
+                    and not p.is_calibrated_distance(gap)):
                 # the lever variant may hit folds below the plain joints' one-voxel floor: ask for phi itself
                 want = 180.0 - phi if printed == 0.0 else angle
                 gap_l, dia_l, lever, lean = FoldJoint.choose_variant(want, p, plane=plane, column=self.column,

@@ -98,7 +98,7 @@ def choose_variant(
     p = profile
     gap, dia = choose_geometry(angle, p, column=column, calibrated_only=calibrated_only, printed_fold=printed_fold)
     res = p.printer.xy_resolution
-    if calibrated_only or plane is None or round(gap / res) >= MARGIN_VOXELS:
+    if calibrated_only or plane is None or round(gap / res) >= MARGIN_VOXELS or p.is_calibrated_distance(gap):
         return gap, dia, 0.0, 0.0
     target = 180.0 - angle
     plain = math.degrees(p.fold.gaps * gap / (dia / 2 - float(p.fold_offset(gap, column))))  # type: ignore[arg-type]
