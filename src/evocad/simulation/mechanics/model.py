@@ -110,7 +110,8 @@ class MechanicsModel:
         self.psi = np.array([J[k].psi_eff for k in fold], float)
         self.q0 = np.radians([J[k].fold_printed for k in fold])
         self.q_stop = np.radians([J[k].fold_realized for k in fold])
-        self.contact_radius = self.dia / 2 - self.off
+        # stopper levers (primitives.lever) move the contact out to the lever tip: max(D/2, lever) - offset
+        self.contact_radius = np.maximum(self.dia / 2, [x.get("lever_mm", 0.0) for x in pr]) - self.off
         # the hinge strip's geometry: the profile's calibration joint's
         self.strip = (f.strip_width, f.strip_rigid, f.strip_expanding)
         self._other = [J[k] for k in other]
@@ -249,10 +250,11 @@ def ring_element(radius: float, t_e: float, t_r: float, height: float, f: float,
     dk = float(sw.bilayer_curvature(t_e, t_r, f))
     neck_c = 0.0
     if neck is not None:
+        from ...primitives.ring import neck_relief
+
         ln, bn = neck
         i_n = height * bn**3 / 12
-        k_n = e_f * i_n / ln
-        dk /= 1.0 + k_n * S / (2 * float(wall.ei_y))
+        dk *= neck_relief(radius, t_e, t_r, height, neck, e_f, sw.nu_expanding, sw.e_rigid, sw.nu_rigid)
         neck_c = ln**3 / (12 * e_f * i_n)  # two ends in series, two necks in parallel at each
     k = 1.0 / radius - dk
     chord = float(arc_chord(k, S))
