@@ -22,7 +22,9 @@ import numpy as np
 from ...physics import fold_length
 from ...physics.frames import tx4
 from ...primitives import FoldParams
+from ...physics.joints import effective_plane
 from ...primitives.fold import MAX_FOLD_DEG
+from ...primitives.lever import lever_tip_offset
 
 __all__ = ["Move", "MoveSet", "apply_moves", "fold_primitive", "candidate_moves"]
 
@@ -51,11 +53,12 @@ class MoveSet:
 
 
 def fold_primitive(profile: Any, gap: float, diameter: float, *, column: str, printed: float,
-                   calibrated_only: bool) -> dict[str, Any] | None:
+                   calibrated_only: bool, lever: float = 0.0, lever_offset: float = 0.0) -> dict[str, Any] | None:
     """The fold primitive of stopper ``gap`` and ``diameter`` (mm), or None where the profile cannot print
     it (the rules of :meth:`evocad.primitives.FoldJoint.choose_geometry`: whole voxels of at least one,
     diameter within the stopper range and clear of strip and bar, stop below the largest fold, inside
-    Table 1 when ``calibrated_only``)."""
+    Table 1 when ``calibrated_only``).  A lever joint (:mod:`evocad.primitives.lever`: rib tip ``lever``
+    mm above the bar axis, lean ``lever_offset``) keeps its ribs: its contact radius is the rib's."""
     p = profile
     f = p.fold
     res = p.printer.xy_resolution
@@ -67,15 +70,18 @@ def fold_primitive(profile: Any, gap: float, diameter: float, *, column: str, pr
     if diameter / 2 <= corner or diameter / 2 <= p.bar.diameter / 2 + res:
         return None
     off = float(p.fold_offset(gap, column))
-    c = diameter / 2 - off
+    if lever <= diameter / 2:  # a rib inside the disk's rim does nothing: a plain joint
+        lever = lever_offset = 0.0
+    c = max(diameter / 2, lever) - off
     if c <= res:
         return None
     stop = math.degrees(f.gaps * gap / c)
     if stop >= MAX_FOLD_DEG - 0.5 or stop <= printed + 0.2:
         return None
     prim = FoldParams(gap_mm=float(gap), stopper_diameter_mm=float(diameter), offset_mm=off, gaps=f.gaps,
-                      stop_fold_deg=stop, calibrated=p.is_calibrated_distance(gap), column=column,
-                      length_mm=float(fold_length(gap, f.stopper_thickness, f.gaps)), printed_fold_deg=printed)
+                      stop_fold_deg=stop, calibrated=p.is_calibrated_distance(gap) and not lever, column=column,
+                      length_mm=float(fold_length(gap, f.stopper_thickness, f.gaps)), printed_fold_deg=printed,
+                      lever_mm=float(lever), lever_offset_mm=float(lever_offset))
     return prim.to_dict()
 
 
@@ -137,10 +143,17 @@ class _Editor:
 
     # ---- moves -------------------------------------------------------------------------------------
 
-    def plane(self, k: int, step: float) -> set[int]:
+    def plane(self, k: int, step: float) -> set[int] | None:
         j = self.joint(k)
+        new = float((j.plane_rotation + step + 180.0) % 360.0 - 180.0)
+        lever = float((j.primitive or {}).get("lever_mm", 0.0))
+        if lever > 0.0:  # the ribs must stay inside their reach at the new plane (they lean to do so)
+            lean = lever_tip_offset(lever, float(effective_plane(new, j.direction)), self.src.profile)
+            if lean is None:
+                return None
+            j.primitive = {**j.primitive, "lever_offset_mm": float(lean)}
         j.ideal.setdefault("plane_rotation_deg", float(j.plane_rotation))
-        j.plane_rotation = float((j.plane_rotation + step + 180.0) % 360.0 - 180.0)
+        j.plane_rotation = new
         return {k}
 
     def fold_geometry(self, k: int, dgap: float, ddia: float) -> set[int] | None:
@@ -158,7 +171,8 @@ class _Editor:
             gap = round(pr["gap_mm"] / res + dgap) * res
             dia = round(pr["stopper_diameter_mm"] / res + ddia) * res
             new = fold_primitive(p, gap, dia, column=pr.get("column", "real"), printed=float(j.fold_printed),
-                                 calibrated_only=bool(pr.get("calibrated", True)))
+                                 calibrated_only=bool(pr.get("calibrated", True)),
+                                 lever=float(pr.get("lever_mm", 0.0)), lever_offset=float(pr.get("lever_offset_mm", 0.0)))
             old_length = float(pr["length_mm"])
         if new is None:
             return None
