@@ -158,7 +158,8 @@ def _style_blocks(text: str) -> "str | None":
         return text
     first = _MDGPR.search(text, m.end() - 1, end)
     if first is None:
-        return text  # no colours: nothing is numbered by address
+        # no colours: nothing is numbered by address; one entity per line (see below)
+        return text[:m.end()] + re.sub(r"\n[ \t]+", "", text[m.end():end]) + text[end:]
     cut = first.start() + 1
     try:
         ids, rhs = _statements(text[cut:end])
@@ -215,7 +216,10 @@ def _style_blocks(text: str) -> "str | None":
     sub = lambda t: f"#{new_id[int(t.group(1))]}" if t.group(1) and int(t.group(1)) in new_id else t.group(0)  # noqa: E731
     out = [f"#{new_id[lo + i]} = {_TOKEN.sub(sub, rhs[i])};\n" for i in order]
     tail = [f"#{ids[i]} = {rhs[i]};\n" for i in range(stop, len(ids))]
-    return text[:cut] + "".join(out) + "".join(tail) + text[end:]
+    # OCCT wraps long entities at a column that depends on the numbers it wrote before (not on this file):
+    # one entity per line, as the blocks are written, so the bytes do not depend on the process either
+    head = re.sub(r"\n[ \t]+", "", text[m.end():cut])
+    return text[:m.end()] + head + "".join(out) + "".join(tail) + text[end:]
 
 
 def canonical_step(text: str) -> str:
