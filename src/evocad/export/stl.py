@@ -32,14 +32,7 @@ _STL_DTYPE = np.dtype([("normal", "<f4", (3,)), ("v", "<f4", (3, 3)), ("attr", "
 
 def stl_triangles(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     """The binary-STL record array (normals, corners, attribute 0) of an indexed triangle mesh."""
-    corners = np.asarray(vertices, dtype=np.float64)[np.asarray(triangles, dtype=np.int64)]
-    n = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
-    length = np.linalg.norm(n, axis=1, keepdims=True)
-    n = np.divide(n, length, out=np.zeros_like(n), where=length > 0)
-    rec = np.zeros(len(corners), dtype=_STL_DTYPE)
-    rec["normal"] = n
-    rec["v"] = corners
-    return rec
+    return _corner_records(np.asarray(vertices, dtype=np.float64)[np.asarray(triangles, dtype=np.int64)])
 
 
 def _corner_records(corners: np.ndarray) -> np.ndarray:
