@@ -86,10 +86,10 @@ def test_finds_a_better_gap_than_a_spoiled_one(sine4):
     e_spoiled = _rms(spoiled)
     assert e_spoiled > _rms(sine4)
     out = correct_layout(spoiled, kinds=("gap",), floor_mm=0.0)
-    # the voxel search undoes most of the damage (with stopper levers on the gentle folds it compensates
-    # through several joints rather than returning the spoiled one to its gap: measured 0.208 -> 0.078 mm,
-    # against 0.017 mm unspoiled)
-    assert out.record["after"]["rms_mm"] < e_spoiled / 2
+    # the voxel search undoes part of the damage: it compensates through other joints rather than returning
+    # the spoiled one to its gap (measured 0.208 -> 0.157 mm, against 0.017 mm unspoiled; no gap may be
+    # narrowed below the printable margin)
+    assert out.record["after"]["rms_mm"] < 0.85 * e_spoiled
     moved = [j.meta["correction"]["gap_voxels"] for j in out.layout.joints if j.meta.get("correction")]
     assert moved and all(isinstance(v, int) and v != 0 for v in moved)
     assert all(abs(j.primitive["gap_mm"] / res_mm - round(j.primitive["gap_mm"] / res_mm)) < 1e-9

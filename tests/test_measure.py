@@ -177,7 +177,11 @@ def test_prediction_from_the_layout_without_simulation_files(sim, tmp_path):
     s = measure(lay, scan, tmp_path / "out")
     assert s["prediction"].startswith("layout")
     assert s["vs_prediction"]["max_mm"] < 1e-6
-    assert s["vs_target"]["rms_mm"] == pytest.approx(traj.layout.predicted["rms_mm"], rel=0.05)
+    # the scan is the layout's realized kinematic pose: its error to the target is that pose's error
+    from evocad.metrics import shape_error
+
+    want = shape_error(pts, traj.layout.target_points, register=True)["rms_mm"]
+    assert s["vs_target"]["rms_mm"] == pytest.approx(want, rel=1e-3, abs=1e-6)
 
 
 BAD_SCANS = {

@@ -106,7 +106,7 @@ TABLE2 = np.array([(0.6951, 3.9), (1.3896, 10.1), (2.0840, 13.6), (2.7785, 16.9)
 
 def test_hexagon_follows_table2_and_closes_at_calibrated_angles(profile):
     d = _hexagon()
-    L = solve_layout(d)
+    L = solve_layout(d, correct=False)  # the calibration coupon as calibrated (the correction moves its stops)
     tr = simulate(L, times=np.concatenate([[0.0], TABLE2[:, 0]]), design=d)
     fold = 180.0 - tr.joint_angles[1:]  # degrees away from flat, every joint
     rms = np.sqrt(np.mean((fold - TABLE2[:, 1:2]) ** 2))

@@ -119,8 +119,10 @@ def test_second_concurrent_build_into_one_folder_is_refused(tmp_path):
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_signal_during_startup_is_one_line(tmp_path, sig):
     (tmp_path / "d.toml").write_text(DESIGN.format(amp="2"))
+    # a shell that starts jobs in the background starts them with SIGINT ignored: give the child the default
     proc = subprocess.Popen([sys.executable, "-m", "evocad", "build", "d.toml", "-o", "out"], cwd=tmp_path,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=cli_env())
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=cli_env(),
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     time.sleep(0.6)  # inside the imports of the command
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=120)

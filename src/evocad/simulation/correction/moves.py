@@ -24,7 +24,7 @@ from ...physics.frames import tx4
 from ...primitives import FoldParams
 from ...physics.joints import effective_plane
 from ...primitives.fold import MAX_FOLD_DEG
-from ...primitives.lever import lever_tip_offset
+from ...primitives.lever import MARGIN_VOXELS, lever_tip_offset
 
 __all__ = ["Move", "MoveSet", "apply_moves", "fold_primitive", "candidate_moves"]
 
@@ -168,6 +168,9 @@ class _Editor:
             new = fold_primitive(p, gap, dia, column=column, printed=float(j.fold_printed), calibrated_only=False)
             old_length = float(j.printed_length)
         else:
+            old_vox = round(pr["gap_mm"] / res)
+            if dgap < 0 and old_vox + dgap < MARGIN_VOXELS:
+                return None  # keep the printable margin (issue 9): no gap narrowed below MARGIN_VOXELS voxels
             gap = round(pr["gap_mm"] / res + dgap) * res
             dia = round(pr["stopper_diameter_mm"] / res + ddia) * res
             new = fold_primitive(p, gap, dia, column=pr.get("column", "real"), printed=float(j.fold_printed),
