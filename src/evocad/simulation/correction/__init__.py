@@ -70,7 +70,8 @@ def warm_equilibrium(layout: Any, previous: Equilibrium, shifts: dict[int, float
     path = Path(layout)
     P = shifted_poses(previous.poses, shifts)
     lam = carried_multipliers(fold_ids, previous.lam, path.model.fold_ids)
-    path.R, path.t, path.lam, path.f = P[:, :3, :3].copy(), P[:, :3, 3].copy(), lam, 1.0
+    path.start_from(P, lam)
+    path.f = 1.0
     eq = path.solve(1.0)
     return eq if eq.converged else equilibrium(layout, 1.0)
 
