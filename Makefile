@@ -21,14 +21,17 @@ venv: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/python -m evocad demo -o $(OUT)
 
+# the suite runs on every core (pytest-xdist, a test file per worker so its module fixtures are built once);
+# TEST_ARGS="-n 0" runs it in one process
+TEST_ARGS ?= -n auto --dist loadfile
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q $(TEST_ARGS)
 
 fuzz: $(STAMP)
 	$(BIN)/python -m pytest -q tests/fuzz
 
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -q -m "not slow"
+	$(BIN)/python -m pytest -q $(TEST_ARGS) -m "not slow"
 
 # bench: every benchmark at 10x10, 20x20, 30x30 (build) and 10x10, 20x20, 40x40 (simulate), one table;
 # BENCH_ARGS="--compare 47c7922" also measures that revision in the same run and prints the ratios

@@ -77,16 +77,29 @@ def check_build123d(asm, path: Path) -> None:
     assert all(IDENT.fullmatch(g) for g in groups) and len(set(groups)) == len(groups)
 
 
+# gmsh's import of STEP names and colours (Geometry.OCCImportLabels) grows much faster than the file:
+# measured 145 s CPU for the 1593 bodies of double_curvature against 1.2 s without labels (gmsh 4.15.2), so
+# above this many bodies gmsh is checked for the solids only (names and colours: cadquery and build123d,
+# and gmsh itself on the smaller files)
+GMSH_LABELS_MAX = 600
+
+
 def check_gmsh(asm, path: Path) -> None:
     gmsh = pytest.importorskip("gmsh", reason="gmsh (pip) is in the 'test' extra")
-    gmsh.initialize(["gmsh", "-noenv"])
+    placements = list(asm.placements())
+    labels = len(placements) <= GMSH_LABELS_MAX
+    gmsh.initialize(["gmsh"])
     try:
         gmsh.option.setNumber("General.Terminal", 0)
-        gmsh.option.setNumber("Geometry.OCCImportLabels", 1)
+        gmsh.option.setNumber("Geometry.OCCImportLabels", 1 if labels else 0)
         gmsh.model.occ.importShapes(str(path))
         gmsh.model.occ.synchronize()
         vols = gmsh.model.getEntities(3)
-        assert len(vols) == len(list(asm.placements()))
+        assert len(vols) == len(placements)
+        total = sum(gmsh.model.occ.getMass(*v) for v in vols)
+        assert total == pytest.approx(sum(p.body.volume for p in placements), rel=1e-6)
+        if not labels:
+            return
         names = [gmsh.model.getEntityName(*v) for v in vols]
         assert all(n.startswith("Shapes/" + asm.name) for n in names), names[:3]
         assert len(set(names)) == len(names)
