@@ -105,3 +105,26 @@ def test_bad_profile_for_a_primitive_or_coupon_is_refused_before_the_kernel(tmp_
         assert s["code"] == 2 and "no-such" in s["stderr"], (label, s)
         assert s["loaded"] == [], (label, s["loaded"])
     assert not (tmp_path / "out").exists()
+
+
+def test_fold_angle_outside_the_table_or_impossible_is_refused_before_the_kernel(tmp_path):
+    runs = [("uncalibrated", ["primitive", "fold", "--angle", "150", "-o", "out"]),
+            ("straight", ["primitive", "fold", "--angle", "180", "-o", "out"]),
+            ("too far", ["primitive", "fold", "--angle", "5", "-o", "out", "--extrapolate"])]
+    steps = _probe(tmp_path, runs)
+    assert "calibrated range" in steps["uncalibrated"]["stderr"] and "extrapolate" in steps["uncalibrated"]["stderr"]
+    assert "180 is straight" in steps["straight"]["stderr"]
+    assert "folds less than 170" in steps["too far"]["stderr"]
+    for label, _ in runs:
+        s = steps[label]
+        assert s["code"] == 2 and s["stderr"].count("\n") <= 1, (label, s)
+        assert s["loaded"] == [], (label, s["loaded"])
+    assert not (tmp_path / "out").exists()
+
+
+def test_primitives_package_loads_its_modules_on_first_use():
+    code = ("import sys, evocad.primitives as P; from evocad.primitives.fold_choice import check_angle;"
+            "a = 'build123d' in sys.modules; P.FoldJoint; print(a, 'build123d' in sys.modules)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["False", "True"]

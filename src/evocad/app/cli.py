@@ -69,7 +69,11 @@ def _print_paths(paths: Sequence[Path]) -> None:
 def _cmd_primitive(args: argparse.Namespace) -> int:
     from ..profile import load_profile
 
-    prof = load_profile(args.profile)  # a bad profile is refused before the CAD kernel is imported
+    prof = load_profile(args.profile)  # a bad profile or fold angle is refused before the CAD kernel is imported
+    if args.kind == "fold":
+        from ..primitives.fold_choice import check_angle
+
+        check_angle(args.angle, prof, args.column, args.extrapolate)
     from ..primitives import FoldJoint, LinearStretch, RingStretch
 
     if args.kind == "linear":

@@ -42,11 +42,11 @@ import numpy as np
 from build123d import Location, Plane, Solid
 
 from .. import physics
-from ..errors import CalibrationRangeError, ParameterError
+from ..errors import ParameterError
 from ..geometry import check_solid, fuse, revolve_face_y, x_box, x_cylinder
 from ..model import IDENTITY, Body, location_from_matrix
 from ..profile import Profile
-from ._base import Primitive, integer, positive, printable, resolve_profile
+from ._base import Primitive, integer, printable, resolve_profile
 from . import fold_choice
 from .fold_choice import MAX_FOLD_DEG
 from .lever import MAX_LEAN_DEG, LeverGeometry
@@ -218,20 +218,7 @@ class FoldJoint(Primitive):
         wider gap (:meth:`choose_variant`).
         """
         p = resolve_profile(profile)
-        a = float(positive("angle", deg, "degrees"))
-        if not 0 < a < 180:
-            raise ParameterError("angle", a, "must be between 0 and 180 degrees between the bars (180 is straight: no fold)")
-        if 180.0 - a >= MAX_FOLD_DEG:
-            raise ParameterError("angle", a, f"needs a fold of {180 - a:.4g} degrees; a joint folds less than "
-                                 f"{MAX_FOLD_DEG:g} (angle between the bars > {180 - MAX_FOLD_DEG:g} degrees)")
-        amin, amax = p.fold_range(column)
-        inside = amin - 1e-6 <= a <= amax + 1e-6  # tolerate round-off at the table ends
-        if not inside and not extrapolate:
-            raise CalibrationRangeError(
-                "angle", a,
-                f"calibrated range of profile {p.name!r} ({column} column) is {amin:g}..{amax:g} degrees between the bars",
-                "pass extrapolate=True to build an uncalibrated joint from the geometric model",
-            )
+        a, inside = fold_choice.check_angle(deg, p, column, extrapolate)
         plane = float(physics.effective_plane(plane_rotation, direction)) if margins else None
         gap, diameter, lever, lean = cls.choose_variant(a, p, plane=plane, column=column, calibrated_only=inside,
                                                         printed_fold=printed_fold)

@@ -12,14 +12,43 @@ import math
 
 import numpy as np
 
-from ..errors import ParameterError
+from ..errors import CalibrationRangeError, ParameterError
 from ..profile import Profile
 from .lever import LEVER_ANGLE_TOLERANCE_DEG, MARGIN_VOXELS, choose_lever
 
-__all__ = ["choose_geometry", "choose_variant", "MAX_FOLD_DEG", "DIAMETER_WEIGHT_DEG_PER_MM"]
+__all__ = ["check_angle", "choose_geometry", "choose_variant", "MAX_FOLD_DEG", "DIAMETER_WEIGHT_DEG_PER_MM"]
 
 MAX_FOLD_DEG = 170.0  # beyond this the bars of a stand-alone joint would meet
 DIAMETER_WEIGHT_DEG_PER_MM = 1.0  # for_angle: 1 mm of stopper diameter away from the calibrated one costs 1 deg
+
+
+def check_angle(deg: object, profile: Profile, column: str = "real", extrapolate: bool = False) -> tuple[float, bool]:
+    """``(angle, inside)``: ``deg`` (degrees between the bars after activation) as a float, and whether it
+    lies in the profile's calibrated range (``column`` of Table 1).  Raises :class:`ParameterError` for an
+    angle no joint can make and :class:`CalibrationRangeError` outside the calibrated range unless
+    ``extrapolate``.  Needs no CAD kernel, so a command line checks an angle before loading it."""
+    try:
+        a = float(deg)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise ParameterError("angle", deg, "must be a number") from None
+    if not math.isfinite(a):
+        raise ParameterError("angle", a, "must be a finite number")
+    if a <= 0:
+        raise ParameterError("angle", a, "must be > 0 degrees")
+    if not a < 180:
+        raise ParameterError("angle", a, "must be between 0 and 180 degrees between the bars (180 is straight: no fold)")
+    if 180.0 - a >= MAX_FOLD_DEG:
+        raise ParameterError("angle", a, f"needs a fold of {180 - a:.4g} degrees; a joint folds less than "
+                             f"{MAX_FOLD_DEG:g} (angle between the bars > {180 - MAX_FOLD_DEG:g} degrees)")
+    amin, amax = profile.fold_range(column)
+    inside = amin - 1e-6 <= a <= amax + 1e-6  # tolerate round-off at the table ends
+    if not inside and not extrapolate:
+        raise CalibrationRangeError(
+            "angle", a,
+            f"calibrated range of profile {profile.name!r} ({column} column) is {amin:g}..{amax:g} degrees between the bars",
+            "pass extrapolate=True to build an uncalibrated joint from the geometric model",
+        )
+    return a, inside
 
 
 def choose_geometry(
