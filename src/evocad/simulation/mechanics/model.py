@@ -31,7 +31,7 @@ from ...physics.frames import rx4, tx4
 from ...physics.joints import fold_end_transform, fold_transform
 from ...physics.swelling import mechanics_settings, swelling
 
-__all__ = ["MechanicsModel", "fold_family"]
+__all__ = ["MechanicsModel", "fold_family", "FoldFrames"]
 
 
 def fold_family(gap, diameter, offset, thickness, gaps, psi_deg, q_rad) -> tuple[np.ndarray, np.ndarray]:
@@ -48,6 +48,112 @@ def fold_family(gap, diameter, offset, thickness, gaps, psi_deg, q_rad) -> tuple
         mid = pre @ mid
     M = rx4(-np.asarray(psi_deg, float)) @ mid
     return X, M
+
+
+class _Planar:
+    """Planar rigid transforms in the prototype's XZ plane (rotation ``a`` rad about -Y: +X toward +Z, then
+    translation ``(x, 0, z)`` mm), vectorized, with their derivatives ``da``, ``dx``, ``dz`` along one
+    parameter (forward-mode: every operation carries the derivative)."""
+
+    __slots__ = ("a", "x", "z", "da", "dx", "dz")
+
+    def __init__(self, a, x, z, da, dx, dz):
+        self.a, self.x, self.z, self.da, self.dx, self.dz = a, x, z, da, dx, dz
+
+    def then(self, o: "_Planar") -> "_Planar":
+        """``self @ o``."""
+        c, s = np.cos(self.a), np.sin(self.a)
+        rx_, rz_ = c * o.x - s * o.z, s * o.x + c * o.z  # R(a) p_o
+        drx = -rz_ * self.da + c * o.dx - s * o.dz
+        drz = rx_ * self.da + s * o.dx + c * o.dz
+        return _Planar(self.a + o.a, self.x + rx_, self.z + rz_, self.da + o.da, self.dx + drx, self.dz + drz)
+
+    def then_x(self, length) -> "_Planar":
+        """``self @ Trans(length, 0, 0)`` (``length`` independent of the parameter)."""
+        c, s = np.cos(self.a), np.sin(self.a)
+        return _Planar(self.a, self.x + c * length, self.z + s * length, self.da,
+                       self.dx - s * length * self.da, self.dz + c * length * self.da)
+
+    def inverse(self) -> "_Planar":
+        c, s = np.cos(self.a), np.sin(self.a)
+        # R(-a) p = (c x + s z, -s x + c z)
+        ix, iz = -(c * self.x + s * self.z), -(-s * self.x + c * self.z)
+        dix = -(c * self.dx + s * self.dz) + iz * self.da
+        diz = -(-s * self.dx + c * self.dz) - ix * self.da
+        return _Planar(-self.a, ix, iz, -self.da, dix, diz)
+
+    def matrices(self) -> np.ndarray:
+        """(..., 4, 4)."""
+        c, s = np.cos(self.a), np.sin(self.a)
+        out = np.zeros(np.shape(self.a) + (4, 4))
+        out[..., 0, 0], out[..., 0, 2], out[..., 2, 0], out[..., 2, 2] = c, -s, s, c
+        out[..., 1, 1] = out[..., 3, 3] = 1.0
+        out[..., 0, 3], out[..., 2, 3] = self.x, self.z
+        return out
+
+    def twist(self) -> tuple[np.ndarray, np.ndarray]:
+        """Body-frame twist ``T^-1 dT`` per unit parameter: (omega (..., 3), v (..., 3))."""
+        c, s = np.cos(self.a), np.sin(self.a)
+        zero = np.zeros_like(self.a)
+        w = np.stack([zero, -self.da, zero], -1)
+        v = np.stack([c * self.dx + s * self.dz, zero, -s * self.dx + c * self.dz], -1)
+        return w, v
+
+
+def _gap_planar(start, width, offset, theta, dtheta) -> _Planar:
+    """One bending gap of the arc hinge (:func:`evocad.physics.joints.fold_segment_transforms`):
+    ``Trans(s, 0, delta) . Arc(width, theta) . Trans(-(s + width), 0, -delta)``, ``d theta / d q = dtheta``."""
+    c, s = np.cos(theta), np.sin(theta)
+    small = np.abs(theta) < 1e-3
+    th = np.where(small, 1.0, theta)
+    t2 = theta * theta
+    ax = np.where(small, width * (1 - t2 / 6 + t2 * t2 / 120), width * s / th)
+    az = np.where(small, width * theta * (0.5 - t2 / 24), width * (1 - c) / th)
+    dax = np.where(small, width * theta * (-1 / 3 + t2 / 30), width * (th * c - s) / th**2)
+    daz = np.where(small, width * (0.5 - t2 / 8), width * (th * s - (1 - c)) / th**2)
+    px, pz = -(start + width), -offset
+    x = start + c * px - s * pz + ax
+    z = offset + s * px + c * pz + az
+    dx = (-s * px - c * pz + dax) * dtheta
+    dz = (c * px - s * pz + daz) * dtheta
+    return _Planar(theta, x, z, np.broadcast_to(dtheta, np.shape(theta)), dx, dz)
+
+
+def _gaps_planar(gap, offset, thickness: float, count: int, theta, dtheta) -> _Planar:
+    """The first ``count`` gaps of a fold joint, each bent by ``theta``."""
+    out = None
+    for j in range(count):
+        t = _gap_planar(thickness + j * (gap + thickness), gap, offset, theta, dtheta)
+        out = t if out is None else out.then(t)
+    return out
+
+
+class FoldFrames:
+    """The fold elements' mid frames along their family, in closed form (the planar arc-hinge chain,
+    no 4x4 products): for hinge coordinates ``q`` (rad) the element frames ``Ca = anchor_a @ M(q)`` and
+    ``Cb = anchor_b @ X(q)^-1 @ M(q)`` (:func:`fold_family`) and their body twists ``C^-1 dC/dq``."""
+
+    def __init__(self, model: "MechanicsModel"):
+        m = model
+        self.gap, self.off, self.thick, self.gaps = m.gap, m.off, m.thick, m.gaps
+        length = (m.gaps + 1) * m.thick + m.gaps * m.gap
+        turn = rx4(-np.asarray(m.psi, float))
+        self.Ga = m.Aa_f @ turn
+        self.Gb = m.Ab_f @ tx4(-length) @ turn
+
+    def at(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, ...]]:
+        """``(Ca, Cb, (omega_a, v_a, omega_b, v_b))`` at hinge coordinates ``q`` (rad)."""
+        K, g, off, d = self.gaps, self.gap, self.off, self.thick
+        q = np.asarray(q, float)
+        end = _gaps_planar(g, off, d, K, q / K, 1.0 / K)
+        mid = _gap_planar(d, g / 2, off, q / (2 * K), 0.5 / K).then_x(d + g / 2)
+        j = K // 2
+        if j:
+            mid = _gaps_planar(g, off, d, j, q / K, 1.0 / K).then_x(j * (g + d)).then(mid)
+        nb = end.inverse().then(mid)
+        wa, va = mid.twist()
+        wb, vb = nb.twist()
+        return self.Ga @ mid.matrices(), self.Gb @ nb.matrices(), (wa, va, wb, vb)
 
 
 @dataclass
@@ -115,6 +221,9 @@ class MechanicsModel:
         # the hinge strip's geometry: the profile's calibration joint's
         self.strip = (f.strip_width, f.strip_rigid, f.strip_expanding)
         self._other = [J[k] for k in other]
+        self.fold_frames = FoldFrames(self)
+        self._states: dict[float, ElementState] = {}
+        self._tree: dict[tuple[float, bytes], np.ndarray] = {}
 
     @staticmethod
     def _other_kind(j: Any) -> str:
@@ -138,7 +247,19 @@ class MechanicsModel:
         return self.q0 + np.maximum(timo, calibrated), timo
 
     def state(self, f: float) -> ElementState:
-        """Element data at activation fraction ``f`` (0 printed .. 1 fully activated)."""
+        """Element data at activation fraction ``f`` (0 printed .. 1 fully activated); the last few are
+        cached (an activation path asks for each state several times)."""
+        key = float(f)
+        hit = self._states.get(key)
+        if hit is None:
+            hit = self._state(key)
+            if len(self._states) >= 4:
+                self._states.pop(next(iter(self._states)))
+            self._states[key] = hit
+        return ElementState(hit.fraction, *(a.copy() for a in (hit.q_nat, hit.k_hinge, hit.k_fold, hit.Ca, hit.Cb,
+                                                               hit.k_other, hit.X_other)))
+
+    def _state(self, f: float) -> ElementState:
         sec = self._fold_section(f)
         L = self.gaps * self.gap
         c = segment_compliance(L, sec.ea, sec.ei_y, sec.ei_z, sec.gj, sec.ga, sec.ga)
@@ -186,7 +307,18 @@ class MechanicsModel:
     def tree_poses(self, f: float, root_pose: np.ndarray | None = None) -> np.ndarray:
         """Poses (n, 4, 4) by forward kinematics over a spanning tree with every fold at
         ``min(natural, stop)`` and every other element at its natural length (a chain's exact answer; for
-        grids only a starting guess)."""
+        grids only a starting guess).  The last few are cached (a copy is returned)."""
+        root = self.layout.bodies[self.root].flat if root_pose is None else root_pose
+        key = (float(f), np.asarray(root, float).tobytes())
+        hit = self._tree.get(key)
+        if hit is None:
+            hit = self._tree_poses(float(f), np.asarray(root, float))
+            if len(self._tree) >= 4:
+                self._tree.pop(next(iter(self._tree)))
+            self._tree[key] = hit
+        return hit.copy()
+
+    def _tree_poses(self, f: float, root_pose: np.ndarray) -> np.ndarray:
         st = self.state(f)
         X = np.broadcast_to(np.eye(4), (len(self.layout.joints), 4, 4)).copy()
         if self.fold_ids.size:
@@ -196,7 +328,7 @@ class MechanicsModel:
         if self.other_ids.size:
             X[self.other_ids] = st.X_other
         poses = np.full((self.n, 4, 4), np.nan)
-        poses[self.root] = self.layout.bodies[self.root].flat if root_pose is None else root_pose
+        poses[self.root] = root_pose
         J = self.layout.joints
         ia = np.array([self.index[j.a] for j in J], int)
         ib = np.array([self.index[j.b] for j in J], int)

@@ -18,17 +18,15 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+import scipy.linalg
 import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
 from ...physics.frames import rotation_vector as rotvec
-from .model import ElementState, MechanicsModel, fold_family
+from .model import ElementState, MechanicsModel
 from .newton import secant_direction
 
 __all__ = ["Evaluation", "evaluate", "solve", "SolveResult"]
-
-_FD_Q = 1e-6  # rad, central difference of the strain along the fold family
-
 
 def _skew(v: np.ndarray) -> np.ndarray:
     k = np.zeros(v.shape[:-1] + (3, 3))
@@ -79,6 +77,20 @@ def _strain(Ra, ta, Rb, tb, Ca, Cb):
     phi = rotvec(QaT @ Qb)
     u = np.einsum("mij,mj->mi", QaT, d)
     return np.concatenate([phi, u], 1), (Qa, Qb, ra, rb, d, phi)
+
+
+def _strain_rate(parts, e: np.ndarray, twists) -> np.ndarray:
+    """d e / d q (m, 6) at fixed poses when the element frames move along their family by the body twists
+    ``(omega_a, v_a, omega_b, v_b)`` per unit ``q``: the relative transform ``T = Ca^-1 Z Cb`` changes by
+    ``T eta``, ``eta = xi_b - Ad(T^-1) xi_a``; ``d phi = Jr^-1(phi) eta_w``, ``d u = R_T eta_v``."""
+    Qa, Qb, _, _, _, phi = parts
+    wa, va, wb, vb = twists
+    Rt = np.swapaxes(Qa, 1, 2) @ Qb
+    u = e[:, 3:]
+    RtT = np.swapaxes(Rt, 1, 2)
+    eta_w = wb - np.einsum("mij,mj->mi", RtT, wa)
+    eta_v = vb - np.einsum("mij,mj->mi", RtT, np.cross(wa, u) + va)
+    return np.concatenate([np.einsum("mij,mj->mi", jr_inv(phi), eta_w), np.einsum("mij,mj->mi", Rt, eta_v)], 1)
 
 
 def _jacobian(parts) -> np.ndarray:
@@ -168,11 +180,8 @@ def _fold_terms(mo: MechanicsModel, st: ElementState, el, lam, rho, derivatives:
     Sx = _rx3(mo.psi)
     q = -np.einsum("mj,mj->m", Sx[:, 1, :], rel)
 
-    def strain_at(qq):
-        X, M = fold_family(mo.gap, mo.dia, mo.off, mo.thick, mo.gaps, mo.psi, qq)
-        return _strain(Ra, ta, Rb, tb, mo.Aa_f @ M, mo.Ab_f @ rigid_inverse(X) @ M)
-
-    e, parts_f = strain_at(q)
+    Ca, Cb, twists = mo.fold_frames.at(q)
+    e, parts_f = _strain(Ra, ta, Rb, tb, Ca, Cb)
     q_eff = q - e[:, 1]
     kf = st.k_fold.copy()
     kf[:, 1] = 0.0
@@ -183,9 +192,7 @@ def _fold_terms(mo: MechanicsModel, st: ElementState, el, lam, rho, derivatives:
     if not derivatives:
         return out
     Jf = _jacobian(parts_f)
-    ep, _ = strain_at(q + _FD_Q)
-    em, _ = strain_at(q - _FD_Q)
-    de_dq = (ep - em) / (2 * _FD_Q)  # (nf, 6)
+    de_dq = _strain_rate(parts_f, e, twists)  # (nf, 6)
     # d q* / d x: q* = -(Rx(psi) log(Fa^T Fb))_y, d log = Jr^-1 Fb^T (w_b - w_a)
     row = -np.einsum("mj,mjk->mk", Sx[:, 1, :], jr_inv(rel) @ np.swapaxes(Fb, 1, 2))
     a_q = np.zeros((len(q), 12))
@@ -201,7 +208,7 @@ def _fold_terms(mo: MechanicsModel, st: ElementState, el, lam, rho, derivatives:
     if hessian:
         active = (lam - rho * g) >= 0
         kh = st.k_hinge + np.where(active, rho, 0.0)
-        out["hess"] = (np.einsum("mik,mi,mil->mkl", Jt, kf, Jt)
+        out["hess"] = ((np.swapaxes(Jt, 1, 2) * kf[:, None, :]) @ Jt
                        + kh[:, None, None] * a_eff[:, :, None] * a_eff[:, None, :])
     return out
 
@@ -215,7 +222,7 @@ def _other_terms(st: ElementState, el, derivatives: bool, hessian: bool = True) 
         Jo = _jacobian(parts_o)
         out["grad"] = np.einsum("mij,mi->mj", Jo, st.k_other * eo)
         if hessian:
-            out["hess"] = np.einsum("mik,mi,mil->mkl", Jo, st.k_other, Jo)
+            out["hess"] = (np.swapaxes(Jo, 1, 2) * st.k_other[:, None, :]) @ Jo
     return out
 
 
@@ -314,11 +321,12 @@ def _direction(H: sp.csc_matrix, diag_pos: np.ndarray, g: np.ndarray, mu_damp: f
 
 
 def _contact_direction(asm: _Assembler, ev: Evaluation, lam, rho, g, dx, lu, rounds: int = 4, max_rank: int = 64):
-    """The step with the stops' active set predicted along it (primal-dual active set on the quadratic
-    model): a stop whose linearised gap ``g - dq.dx`` would close (``lam - rho g_lin >= 0``) gets its
-    penalty term in the model, one predicted to open loses it; the changed terms are a low-rank update of
-    the factorized Hessian (Woodbury: one triangular solve per changed stop, no refactorization).  None when
-    the prediction keeps the current active set or changes more than ``max_rank`` stops."""
+    """The quadratic model with the stops' active set predicted along the step (primal-dual active set): a
+    stop whose linearised gap ``g - dq.dx`` would close (``lam - rho g_lin >= 0``) gets its penalty term in
+    the model, one predicted to open loses it; the changed terms are a low-rank update of the factorized
+    Hessian (Woodbury: one triangular solve per changed stop, no refactorization).  Returns the model's
+    gradient and its inverse Hessian as a function ``(g_model, solve)`` (the step is ``-solve(g_model)``),
+    or None when the prediction keeps the current active set or changes more than ``max_rank`` stops."""
     nf = asm.nfold
     if nf == 0:
         return None
@@ -342,22 +350,30 @@ def _contact_direction(asm: _Assembler, ev: Evaluation, lam, rho, g, dx, lu, rou
         U = np.zeros((len(g), len(ch)))
         for j, k in enumerate(ch):
             np.add.at(U[:, j], cols[k][keep[k]], ev.dq_blocks[k][keep[k]])
-        c = sign * (lam - rho * ev.gap)[ch]
-        b = -(g + U @ c)
-        Hb, HU = lu.solve(b), lu.solve(U)
+        HU = lu.solve(U)
         S = np.diag(1.0 / (sign * rho[ch])) + U.T @ HU
         try:
-            dx = Hb - HU @ np.linalg.solve(S, U.T @ Hb)
-        except np.linalg.LinAlgError:
+            S_lu = scipy.linalg.lu_factor(S, check_finite=True)
+        except (np.linalg.LinAlgError, ValueError):
             return out
-        out = dx
+        if not np.all(np.isfinite(S_lu[0])) or np.any(np.diag(S_lu[0]) == 0):
+            return out
+
+        def model_solve(r, HU=HU, U=U, S_lu=S_lu):
+            Hr = lu.solve(r)
+            return Hr - HU @ scipy.linalg.lu_solve(S_lu, U.T @ Hr)
+
+        g_model = g + U @ (sign * (lam - rho * ev.gap)[ch])
+        dx = -model_solve(g_model)
+        out = (g_model, model_solve)
     return out
 
 
 def _step(model, st, R, t, lam, rho, ev, g, asm, mu_damp: float, pairs: list, contacts: bool):
     """One damped (Gauss-)Newton step with Armijo backtracking on the merit.  Returns
-    ``(accepted, R, t, step, mu_damp, dx)``; with secant ``pairs`` the Gauss-Newton direction is corrected
-    by them (:func:`~evocad.simulation.mechanics.newton.secant_direction`)."""
+    ``(accepted, R, t, step, mu_damp, dx)``; with secant ``pairs`` the Gauss-Newton direction (on the
+    contact-predicted model, when the prediction changes the stops' active set) is corrected by them
+    (:func:`~evocad.simulation.mechanics.newton.secant_direction`)."""
     H = asm.hessian(ev.hess_blocks)
     for _ in range(12):
         dx, lu = _direction(H, asm.diag_pos, g, mu_damp)
@@ -365,16 +381,18 @@ def _step(model, st, R, t, lam, rho, ev, g, asm, mu_damp: float, pairs: list, co
         if not np.all(np.isfinite(dx)) or slope >= 0:
             mu_damp = max(mu_damp * 100, 1e-8)
             continue
-        dc = _contact_direction(asm, ev, lam, rho, g, dx, lu) if contacts else None
-        if dc is not None:
-            sn = float(dc @ g)
-            if np.all(np.isfinite(dc)) and sn < 0:
-                dx, slope = dc, sn
-        elif pairs:
-            dn = secant_direction(g, lu.solve, pairs)
+        model_ = _contact_direction(asm, ev, lam, rho, g, dx, lu) if contacts else None
+        g_model, solve_ = model_ if model_ is not None else (g, lu.solve)
+        cands = []
+        if pairs:
+            cands.append(secant_direction(g_model, solve_, pairs))
+        if model_ is not None:
+            cands.append(-solve_(g_model))
+        for dn in cands:
             sn = float(dn @ g)
             if np.all(np.isfinite(dn)) and sn < 0:
                 dx, slope = dn, sn
+                break
         step = 1.0
         for _ls in range(40):
             Rn, tn = _apply(R, t, dx, asm.fi, model.n, step)
@@ -388,12 +406,14 @@ def _step(model, st, R, t, lam, rho, ev, g, asm, mu_damp: float, pairs: list, co
 
 def solve(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarray, lam: np.ndarray, *,
           tol_grad: float = 1e-12, tol_rel: float = 1e-6, tol_contact: float = 1e-10, rho_factor: float = 1e4, max_iter: int = 500,
-          assembler: _Assembler | None = None, newton: bool = True, memory: int = 8) -> tuple[np.ndarray, np.ndarray, np.ndarray, SolveResult]:
+          assembler: _Assembler | None = None, newton: bool = True, memory: int = 8,
+          secant_keep: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray, SolveResult]:
     """Minimise from the poses ``R``, ``t`` (warm start) with multipliers ``lam``; returns the new poses,
     multipliers and a :class:`SolveResult`.  The gradient (N, N mm) is converged at ``tol_grad`` or at
     ``tol_rel`` times the largest element force or moment (the internal load scale); ``tol_contact``: rad.
     ``newton``: once full Gauss-Newton steps are accepted, refine them toward full-Hessian Newton steps
-    (False: Gauss-Newton only, the previous algorithm)."""
+    (False: Gauss-Newton only, the previous algorithm).  ``secant_keep``: the secant pairs survive a step
+    that changes the active set of at most this many stops (0: any change restarts them).""" 
     t0 = time.perf_counter()
     asm = assembler or _Assembler(model)
     rho = rho_factor * st.k_hinge
@@ -421,7 +441,7 @@ def solve(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarray,
                 break
             ev = evaluate(model, st, R, t, lam, rho, derivatives=True)
             act = (lam - rho * ev.gap) >= 0
-            if newton and step == 1.0 and active is not None and np.array_equal(act, active):
+            if newton and step == 1.0 and active is not None and int((act != active).sum()) <= secant_keep:
                 pairs = (pairs + [(s_k, asm.gradient(ev.grad_blocks) - g)])[-memory:]
             else:
                 pairs = []
