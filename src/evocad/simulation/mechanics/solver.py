@@ -23,6 +23,11 @@ import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
 from ...physics.frames import rotation_vector as rotvec
+
+try:  # sparse LDL^T with a reusable symbolic analysis (optional: SuperLU otherwise)
+    import qdldl as _qdldl
+except ImportError:  # pragma: no cover - depends on the environment
+    _qdldl = None
 from .model import ElementState, MechanicsModel
 from .newton import secant_direction
 
@@ -267,6 +272,13 @@ class _Assembler:
         self.diag_pos = np.flatnonzero(self.hrow[self.csc_order] == self.hcol[self.csc_order])
         if len(self.diag_pos) != self.nf:
             raise ValueError("mechanics model has a free coordinate on no element")
+        # the upper triangle (with the diagonal) of that layout, for the LDL^T factorization
+        rows = self.indices
+        cols = np.repeat(np.arange(self.nf), np.diff(self.indptr))
+        self.upper = np.flatnonzero(rows <= cols)
+        self.upper_indices = rows[self.upper]
+        self.upper_indptr = np.concatenate([[0], np.cumsum(np.bincount(cols[self.upper], minlength=self.nf))]).astype(np.int32)
+        self.ldl: Any = None  # the QDLDL solver (symbolic analysis kept between factorizations)
 
     def gradient(self, blocks: np.ndarray) -> np.ndarray:
         return np.bincount(self.gcols[self.gkeep], weights=blocks.ravel()[self.gkeep], minlength=self.nf)
@@ -289,12 +301,13 @@ class SolveResult:
     seconds: float
     phi_history: list[list[float]] = field(default_factory=list)  # merit at every accepted step, per inner solve
     secant_steps: int = 0  # steps whose direction the secant pairs corrected
+    factorizations: int = 0  # Hessian factorizations (fewer than iterations when one serves several)
 
     def to_dict(self) -> dict[str, Any]:
         return {"converged": bool(self.converged), "iterations": int(self.iterations), "outer": int(self.outer),
                 "gradient_max": float(self.gradient_max), "penetration_max_deg": math.degrees(self.penetration_max),
                 "complementarity_max": float(self.complementarity_max), "seconds": float(self.seconds),
-                "secant_steps": int(self.secant_steps)}
+                "secant_steps": int(self.secant_steps), "factorizations": int(self.factorizations)}
 
 
 def _tolerance(ev: Evaluation, tol_grad: float, tol_rel: float) -> float:
@@ -308,15 +321,50 @@ def _apply(R, t, dx_free, fi, n, scale):
     return expmap(d[:, 3:]) @ R, t + d[:, :3]
 
 
-def _direction(H: sp.csc_matrix, diag_pos: np.ndarray, g: np.ndarray, mu_damp: float):
+class _Factorization:
+    """``A^-1`` of one damped Hessian: QDLDL's sparse LDL^T (the AMD ordering and elimination tree analysed
+    once per assembler and reused, only the numeric factorization redone: ~3x faster than SuperLU here)
+    with one step of iterative refinement (the unpivoted LDL^T loses digits on these ill-conditioned
+    systems), or, without the ``qdldl`` package, SuperLU with a symmetric ordering.  ``solve`` takes (n,)
+    or (n, k)."""
+
+    def __init__(self, ldl: Any = None, A: sp.csc_matrix | None = None, lu: Any = None):
+        self.ldl, self.A, self.lu = ldl, A, lu
+
+    def _ldl_solve(self, b: np.ndarray) -> np.ndarray:
+        if b.ndim == 1:
+            return self.ldl.solve(b)
+        return np.stack([self.ldl.solve(np.ascontiguousarray(c)) for c in b.T], 1) if b.shape[1] else b.copy()
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        if self.lu is not None:
+            return self.lu.solve(b)
+        x = self._ldl_solve(b)
+        return x + self._ldl_solve(b - self.A @ x)
+
+
+def _factorize(asm: "_Assembler", A: sp.csc_matrix) -> _Factorization:
+    """Factorize ``A`` (SPD, ``asm``'s pattern); raises RuntimeError when it is singular."""
+    if _qdldl is None:
+        return _Factorization(lu=splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                                      options=dict(SymmetricMode=True)))
+    U = sp.csc_matrix((A.data[asm.upper], asm.upper_indices, asm.upper_indptr), shape=A.shape)
+    if asm.ldl is None:
+        asm.ldl = _qdldl.Solver(U, upper=True)
+    else:
+        asm.ldl.update(U, upper=True)
+    return _Factorization(ldl=asm.ldl, A=A)
+
+
+def _direction(asm: "_Assembler", H: sp.csc_matrix, g: np.ndarray, mu_damp: float):
     """Levenberg-Marquardt direction ``-(H + mu diag(H))^-1 g`` and the factorization (None if singular)."""
     A = H.copy()
-    diag = H.data[diag_pos]
-    A.data[diag_pos] = diag + mu_damp * np.maximum(diag, 1e-12)
+    diag = H.data[asm.diag_pos]
+    A.data[asm.diag_pos] = diag + mu_damp * np.maximum(diag, 1e-12)
     try:
-        lu = splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options=dict(SymmetricMode=True))
+        lu = _factorize(asm, A)
         return -lu.solve(g), lu
-    except RuntimeError:
+    except (RuntimeError, ValueError):
         return np.full_like(g, np.nan), None
 
 
@@ -369,17 +417,25 @@ def _contact_direction(asm: _Assembler, ev: Evaluation, lam, rho, g, dx, lu, rou
     return out
 
 
-def _step(model, st, R, t, lam, rho, ev, g, asm, mu_damp: float, pairs: list, contacts: bool):
+def _step(model, st, R, t, lam, rho, ev, g, asm, mu_damp: float, pairs: list, contacts: bool, reuse=None):
     """One damped (Gauss-)Newton step with Armijo backtracking on the merit.  Returns
-    ``(accepted, R, t, step, mu_damp, dx)``; with secant ``pairs`` the Gauss-Newton direction (on the
-    contact-predicted model, when the prediction changes the stops' active set) is corrected by them
-    (:func:`~evocad.simulation.mechanics.newton.secant_direction`)."""
-    H = asm.hessian(ev.hess_blocks)
+    ``(accepted, R, t, step, mu_damp, dx, lu, fresh)``; with secant ``pairs`` the Gauss-Newton direction (on
+    the contact-predicted model, when the prediction changes the stops' active set) is corrected by them
+    (:func:`~evocad.simulation.mechanics.newton.secant_direction`).  ``reuse``: a factorization of an
+    earlier iterate's damped Hessian to try first (the secant pairs then also carry the Hessian's change
+    since); a full step must pass with it, else the current Hessian is factorized (``fresh``)."""
+    H = None
     for _ in range(12):
-        dx, lu = _direction(H, asm.diag_pos, g, mu_damp)
+        fresh = reuse is None
+        if fresh:
+            H = asm.hessian(ev.hess_blocks) if H is None else H
+            dx, lu = _direction(asm, H, g, mu_damp)
+        else:
+            lu, reuse = reuse, None
+            dx = -lu.solve(g)
         slope = float(dx @ g)
         if not np.all(np.isfinite(dx)) or slope >= 0:
-            mu_damp = max(mu_damp * 100, 1e-8)
+            mu_damp = max(mu_damp * 100, 1e-8) if fresh else mu_damp
             continue
         model_ = _contact_direction(asm, ev, lam, rho, g, dx, lu) if contacts else None
         g_model, solve_ = model_ if model_ is not None else (g, lu.solve)
@@ -394,31 +450,33 @@ def _step(model, st, R, t, lam, rho, ev, g, asm, mu_damp: float, pairs: list, co
                 dx, slope = dn, sn
                 break
         step = 1.0
-        for _ls in range(40):
+        for _ls in range(40 if fresh else 1):
             Rn, tn = _apply(R, t, dx, asm.fi, model.n, step)
             trial = evaluate(model, st, Rn, tn, lam, rho)
             if np.isfinite(trial.phi) and trial.phi <= ev.phi + 1e-4 * step * slope:
-                return True, Rn, tn, step, mu_damp, step * dx
+                return True, Rn, tn, step, mu_damp, step * dx, lu, fresh
             step *= 0.5
-        mu_damp = max(mu_damp * 100, 1e-8)
-    return False, R, t, 0.0, mu_damp, None
+        mu_damp = max(mu_damp * 100, 1e-8) if fresh else mu_damp
+    return False, R, t, 0.0, mu_damp, None, None, True
 
 
 def solve(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarray, lam: np.ndarray, *,
           tol_grad: float = 1e-12, tol_rel: float = 1e-6, tol_contact: float = 1e-10, rho_factor: float = 1e4, max_iter: int = 500,
           assembler: _Assembler | None = None, newton: bool = True, memory: int = 8,
-          secant_keep: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray, SolveResult]:
+          secant_keep: int = 2, refactor_every: int = 3) -> tuple[np.ndarray, np.ndarray, np.ndarray, SolveResult]:
     """Minimise from the poses ``R``, ``t`` (warm start) with multipliers ``lam``; returns the new poses,
     multipliers and a :class:`SolveResult`.  The gradient (N, N mm) is converged at ``tol_grad`` or at
     ``tol_rel`` times the largest element force or moment (the internal load scale); ``tol_contact``: rad.
     ``newton``: once full Gauss-Newton steps are accepted, refine them toward full-Hessian Newton steps
     (False: Gauss-Newton only, the previous algorithm).  ``secant_keep``: the secant pairs survive a step
-    that changes the active set of at most this many stops (0: any change restarts them).""" 
+    that changes the active set of at most this many stops (0: any change restarts them).
+    ``refactor_every``: while full steps pass and the active set holds, one Hessian factorization serves
+    up to this many iterations (the secant pairs carry the change; 1: factorize every iteration)."""
     t0 = time.perf_counter()
     asm = assembler or _Assembler(model)
     rho = rho_factor * st.k_hinge
     lam = lam.copy()
-    it = outer = products = 0
+    it = outer = products = factorizations = 0
     history: list[list[float]] = []
     gmax = math.inf
     converged = False
@@ -428,14 +486,18 @@ def solve(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarray,
         history.append([ev.phi])
         mu_damp = 1e-10
         pairs: list[tuple[np.ndarray, np.ndarray]] = []
-        active = None
+        active = keep = None
+        age = 0
         while it < max_iter:
             g = asm.gradient(ev.grad_blocks)
             gmax = float(np.abs(g).max()) if g.size else 0.0
             if gmax <= _tolerance(ev, tol_grad, tol_rel):
                 break
-            accepted, R, t, step, mu_damp, s_k = _step(model, st, R, t, lam, rho, ev, g, asm, mu_damp, pairs, newton)
+            reuse = keep if keep is not None and age < refactor_every else None
+            accepted, R, t, step, mu_damp, s_k, lu, fresh = _step(model, st, R, t, lam, rho, ev, g, asm, mu_damp,
+                                                                  pairs, newton, reuse)
             products += bool(pairs)
+            factorizations += fresh
             it += 1
             if not accepted:
                 break
@@ -443,8 +505,10 @@ def solve(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarray,
             act = (lam - rho * ev.gap) >= 0
             if newton and step == 1.0 and active is not None and int((act != active).sum()) <= secant_keep:
                 pairs = (pairs + [(s_k, asm.gradient(ev.grad_blocks) - g)])[-memory:]
+                keep, age = lu, (1 if fresh else age + 1)
             else:
                 pairs = []
+                keep = None
             active = act
             history[-1].append(ev.phi)
             mu_damp = max(mu_damp / 10, 1e-12) if step == 1.0 else mu_damp
@@ -466,4 +530,5 @@ def solve(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarray,
     # keep rotations orthonormal to round-off
     u_, _, vt_ = np.linalg.svd(R)
     R = u_ @ vt_
-    return R, t, lam, SolveResult(converged, it, outer, gmax, pen, comp, time.perf_counter() - t0, history, products)
+    return R, t, lam, SolveResult(converged, it, outer, gmax, pen, comp, time.perf_counter() - t0, history, products,
+                                  factorizations)
