@@ -1,0 +1,122 @@
+"""The mechanics solver's fast paths give the results of the plain ones: the fold frames in closed form,
+the analytic strain rate along the fold family, the cached states and kinematics, the LDL^T
+factorization with reuse, and the default activation path against the plain-Newton reference path."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from evocad import solve_layout
+from evocad.design import load_design
+from evocad.simulation.mechanics import equilibrium, simulate_mechanics
+from evocad.simulation.mechanics import solver as S
+from evocad.simulation.mechanics.model import FoldFrames, MechanicsModel, fold_family
+
+MODELS = Path(__file__).resolve().parents[1] / "models"
+
+
+@pytest.fixture(scope="module")
+def saddle():
+    return solve_layout(load_design(MODELS / "hyperbolic_grid.toml"))
+
+
+def _family_frames(m, q):
+    X, M = fold_family(m.gap, m.dia, m.off, m.thick, m.gaps, m.psi, q)
+    return m.Aa_f @ M, m.Ab_f @ S.rigid_inverse(X) @ M
+
+
+@pytest.mark.parametrize("gaps", [1, 2, 3])
+def test_fold_frames_in_closed_form_are_the_family_and_its_derivative(gaps):
+    rng = np.random.default_rng(gaps)
+    n = 7
+    rand_pose = lambda: np.stack([_pose(rng) for _ in range(n)])
+    m = SimpleNamespace(gap=rng.uniform(0.5, 2.0, n), dia=rng.uniform(3, 6, n), off=rng.uniform(-0.3, 0.3, n),
+                        thick=0.8, gaps=gaps, psi=rng.uniform(0, 360, n), Aa_f=rand_pose(), Ab_f=rand_pose())
+    ff = FoldFrames(m)
+    for q in (rng.normal(0, 1.0, n), np.zeros(n), np.full(n, 3e-4), np.full(n, -2.5)):
+        Ca, Cb, (wa, va, wb, vb) = ff.at(q)
+        Ca0, Cb0 = _family_frames(m, q)
+        assert np.abs(Ca - Ca0).max() < 1e-12 and np.abs(Cb - Cb0).max() < 1e-12
+        h = 1e-6
+        for C, w, v, k in ((Ca, wa, va, 0), (Cb, wb, vb, 1)):
+            dC = (ff.at(q + h)[k] - ff.at(q - h)[k]) / (2 * h)
+            body = np.linalg.inv(C) @ dC  # the body twist C^-1 dC/dq
+            assert np.abs(body[:, :3, 3] - v).max() < 1e-7
+            assert np.abs(body[:, 0, 2] - w[:, 1]).max() < 1e-7  # rotation about y only (a planar hinge)
+            assert np.abs(body[:, 1, :3]).max() < 1e-7 and np.abs(w[:, [0, 2]]).max() == 0.0
+
+
+def _pose(rng):
+    w = rng.normal(0, 1, 3)
+    P = np.eye(4)
+    P[:3, :3] = S.expmap(w)
+    P[:3, 3] = rng.normal(0, 5, 3)
+    return P
+
+
+def test_strain_rate_along_the_family_matches_finite_differences(saddle):
+    m = MechanicsModel(saddle)
+    P = m.tree_poses(0.7)
+    el = S._element_poses(m, P[:, :3, :3], P[:, :3, 3])[:4]
+    q = m.q_stop * 0.6
+    Ca, Cb, tw = m.fold_frames.at(q)
+    e, parts = S._strain(*el, Ca, Cb)
+    rate = S._strain_rate(parts, e, tw)
+    h = 1e-6
+    ep = S._strain(*el, *m.fold_frames.at(q + h)[:2])[0]
+    em = S._strain(*el, *m.fold_frames.at(q - h)[:2])[0]
+    assert np.abs(rate - (ep - em) / (2 * h)).max() < 1e-7 * max(1.0, np.abs(rate).max())
+
+
+def test_cached_states_and_kinematics_are_the_computed_ones_and_independent(saddle):
+    m = MechanicsModel(saddle)
+    for f in (0.3, 0.8, 0.3, 1.0, 0.3):
+        a, b = m.state(f), m._state(f)
+        for x, y in zip((a.q_nat, a.k_hinge, a.k_fold, a.Ca, a.Cb, a.k_other, a.X_other),
+                        (b.q_nat, b.k_hinge, b.k_fold, b.Ca, b.Cb, b.k_other, b.X_other)):
+            assert np.array_equal(x, y)
+        root = saddle.bodies[m.root].flat
+        assert np.array_equal(m.tree_poses(f), m._tree_poses(f, root))
+    # callers get copies: changing one does not change the cache
+    st = m.state(0.8)
+    st.k_other *= 0.0
+    assert m.state(0.8).k_other.max() > 0
+    P = m.tree_poses(0.8)
+    P[:] = 0.0
+    assert np.isfinite(m.tree_poses(0.8)).all() and np.abs(m.tree_poses(0.8)).max() > 0
+
+
+def test_superlu_and_ldl_factorizations_reach_the_same_equilibrium(saddle, monkeypatch):
+    ldl = equilibrium(saddle, 1.0)
+    monkeypatch.setattr(S, "_qdldl", None)
+    lu = equilibrium(saddle, 1.0)
+    assert ldl.converged and lu.converged
+    assert np.abs(ldl.poses[:, :3, 3] - lu.poses[:, :3, 3]).max() < 1e-6
+
+
+def test_factorization_reuse_counts_and_matches_one_factorization_per_iteration(saddle):
+    plain = equilibrium(saddle, 1.0, refactor_every=1, secant_keep=0)
+    fast = equilibrium(saddle, 1.0)
+    assert plain.converged and fast.converged
+    assert plain.info.factorizations == plain.info.iterations
+    assert fast.info.factorizations <= fast.info.iterations
+    assert np.abs(plain.poses[:, :3, 3] - fast.poses[:, :3, 3]).max() < 1e-6
+    for hist in fast.info.phi_history:  # still a descent method
+        h = np.array(hist)
+        assert np.all(np.diff(h) <= 1e-14 * np.abs(h).max())
+
+
+def test_default_path_final_state_matches_the_plain_reference_path(saddle):
+    """The 25-frame path with the fast solver options lands within 1e-6 mm of the path solved with one
+    factorization per iteration and secant restarts at every contact change (the previous algorithm)."""
+    ref = simulate_mechanics(saddle, frames=25, refactor_every=1, secant_keep=0)
+    new = simulate_mechanics(saddle, frames=25)
+    assert ref.metrics["converged"] and new.metrics["converged"]
+    assert np.abs(ref.positions[-1] - new.positions[-1]).max() < 1e-6
+    assert new.metrics["final"]["stops_engaged"] == ref.metrics["final"]["stops_engaged"]
+    again = simulate_mechanics(saddle, frames=25)
+    assert np.array_equal(again.poses, new.poses)  # bit-identical repeat
