@@ -2,7 +2,8 @@
 
 The grids are the same double-curvature shape at a fixed cell size (15 mm), so the number of elements
 grows with the square of the cell count.  Prints one row per grid (wall and CPU seconds,
-``time.process_time``) and the exponent of CPU time ~ elements^p fitted by least squares in log-log.
+``time.process_time``; Gauss-Newton iterations and Hessian factorizations over the 25 frames) and the exponent of CPU
+time ~ elements^p fitted by least squares in log-log.
 Run: ``make bench`` or ``.venv/bin/python benchmarks/bench_simulate.py [--json PATH] [sizes...]``.
 """
 
@@ -56,7 +57,7 @@ def main(sizes=(10, 20, 40), frames: int = 25, json_path: str | None = None) -> 
     from evocad.simulation import simulate
 
     print(f"{'grid':>7s} {'bodies':>7s} {'joints':>7s} {'elements':>8s} {'layout s':>9s} {'simulate s':>11s} "
-          f"{'cpu s':>8s} {'steps':>6s} {'iters':>6s} {'conv':>5s} {'RMS %diag':>10s}")
+          f"{'cpu s':>8s} {'steps':>6s} {'iters':>6s} {'factor':>6s} {'conv':>5s} {'RMS %diag':>10s}")
     rows = []
     for n in sizes:
         d = design(n)
@@ -64,19 +65,21 @@ def main(sizes=(10, 20, 40), frames: int = 25, json_path: str | None = None) -> 
         tr, sw, sc = timed(lambda: simulate(L, frames=frames, design=d))
         m = tr.metrics
         el = len(L.bodies) + len(L.joints)
+        fact = int(sum(e.get("factorizations", 0) for e in m["log"]))
         rows.append({"stage": "layout", "size": f"{n}x{n}", "wall_s": lw, "cpu_s": lc, "elements": el})
         rows.append({"stage": "simulate", "size": f"{n}x{n}", "wall_s": sw, "cpu_s": sc, "elements": el,
-                     "iterations": int(m["solver"]["iterations"]), "converged": bool(m["converged"]),
+                     "iterations": int(m["solver"]["iterations"]), "factorizations": fact,
+                     "converged": bool(m["converged"]),
                      "rms_pct_diag": float(m["final"]["rms_pct_diag"])})
         print(f"{n:>3d}x{n:<3d} {len(L.bodies):7d} {len(L.joints):7d} {el:8d} {lw:9.2f} {sw:11.2f} {sc:8.2f} "
-              f"{m['steps']:6d} {m['solver']['iterations']:6d} {str(m['converged']):>5s} {m['final']['rms_pct_diag']:10.3f}")
+              f"{m['steps']:6d} {m['solver']['iterations']:6d} {fact:6d} {str(m['converged']):>5s} {m['final']['rms_pct_diag']:10.3f}")
         sys.stdout.flush()
     sims = [(r["elements"], r["cpu_s"]) for r in rows if r["stage"] == "simulate"]
     exps = {}
     if len(sims) >= 2:
         exps["simulate"] = exponent(sims)
         print(f"growth exponent (cpu ~ elements^p): p = {exps['simulate']:.2f}  (goal <= 1.15)")
-        print("  targets: 10x10 < 5 s, 40x40 < 60 s")
+        print("  targets (CPU): 10x10 < 5 s; 40x40 < 48 s (2.6x faster than 47c7922's 126 s on the reference machine)")
     if json_path:
         write_json(json_path, {"bench": "simulate", "rows": rows, "exponents": exps, "floors": {}})
 
