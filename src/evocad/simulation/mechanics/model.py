@@ -105,12 +105,17 @@ def _gap_planar(start, width, offset, theta, dtheta) -> _Planar:
     ``Trans(s, 0, delta) . Arc(width, theta) . Trans(-(s + width), 0, -delta)``, ``d theta / d q = dtheta``."""
     c, s = np.cos(theta), np.sin(theta)
     small = np.abs(theta) < 1e-3
-    th = np.where(small, 1.0, theta)
-    t2 = theta * theta
-    ax = np.where(small, width * (1 - t2 / 6 + t2 * t2 / 120), width * s / th)
-    az = np.where(small, width * theta * (0.5 - t2 / 24), width * (1 - c) / th)
-    dax = np.where(small, width * theta * (-1 / 3 + t2 / 30), width * (th * c - s) / th**2)
-    daz = np.where(small, width * (0.5 - t2 / 8), width * (th * s - (1 - c)) / th**2)
+    if small.any():  # series below 1e-3 rad (the closed forms cancel)
+        th = np.where(small, 1.0, theta)
+        t2 = theta * theta
+        ax = np.where(small, width * (1 - t2 / 6 + t2 * t2 / 120), width * s / th)
+        az = np.where(small, width * theta * (0.5 - t2 / 24), width * (1 - c) / th)
+        dax = np.where(small, width * theta * (-1 / 3 + t2 / 30), width * (th * c - s) / th**2)
+        daz = np.where(small, width * (0.5 - t2 / 8), width * (th * s - (1 - c)) / th**2)
+    else:
+        w_th = width / theta
+        ax, az = w_th * s, w_th * (1 - c)
+        dax, daz = w_th * (c - s / theta), w_th * (s - (1 - c) / theta)
     px, pz = -(start + width), -offset
     x = start + c * px - s * pz + ax
     z = offset + s * px + c * pz + az

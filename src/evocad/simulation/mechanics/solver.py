@@ -337,10 +337,12 @@ class _Factorization:
         return np.stack([self.ldl.solve(np.ascontiguousarray(c)) for c in b.T], 1) if b.shape[1] else b.copy()
 
     def solve(self, b: np.ndarray) -> np.ndarray:
+        """``A^-1 b``; a vector gets the refinement step, the columns of a block (the contact model's
+        low-rank update, which only shapes the step) do not."""
         if self.lu is not None:
             return self.lu.solve(b)
         x = self._ldl_solve(b)
-        return x + self._ldl_solve(b - self.A @ x)
+        return x + self._ldl_solve(b - self.A @ x) if b.ndim == 1 else x
 
 
 def _factorize(asm: "_Assembler", A: sp.csc_matrix) -> _Factorization:
