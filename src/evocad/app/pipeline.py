@@ -57,35 +57,64 @@ def predict_equilibrium(layout: Layout, design: Any = None, eq: Any = None) -> d
 
 #: two equilibria whose registered shapes differ by more than this many voxels at some point are two branches
 BRANCH_VOXELS = 2.0
+#: the second solve runs at the activation preview's tolerances (gradient 1e-4 of the largest element load,
+#: contacts 1e-4 rad: what ``simulate`` uses for its frames); a state more than BRANCH_REFINE voxels from
+#: the prediction is refined to the solver's defaults before it is reported
+BRANCH_PREVIEW = {"tol_rel": 1e-4, "tol_contact": 1e-4}
+BRANCH_REFINE = 0.5
+
+
+def _apart(layout: Layout, other: Any, pts: "Any") -> float:
+    """Largest distance (mm) between the points of equilibrium ``other`` and ``pts`` after rigid registration."""
+    import numpy as np
+
+    from ..metrics import rigid_register
+
+    q = layout.points({b.id: other.poses[i] for i, b in enumerate(layout.bodies)})
+    if not len(pts):
+        return 0.0
+    r, t = rigid_register(q, pts)
+    return float(np.linalg.norm(q @ r.T + t - pts, axis=1).max())
 
 
 def branch_check(layout: Layout, eq: Any, pts: "Any") -> dict[str, Any]:
     """Look for a second equilibrium near the designed shape: solve again starting from the design
     configuration (every body at its target pose, moved rigidly so the root keeps its printed pose) and
-    compare with the prediction ``eq`` (points ``pts``, mm).  A grid whose loops are curved can have more
+    compare with the prediction ``eq`` (points ``pts``, mm), at the preview tolerances of
+    :data:`BRANCH_PREVIEW`, refined to full tolerance (``tolerance``: ``full``) where it lands more than
+    :data:`BRANCH_REFINE` voxels away or does not converge.  A grid whose loops are curved can have more
     than one stable state (it can snap through); if the two solves land on different shapes (more than
     :data:`BRANCH_VOXELS` voxels apart somewhere after rigid registration) the part is ``multistable`` and the
     report gives both: which one the activation path follows is for ``evocad simulate`` to show, and in
     water it can depend on how the part is held.  Returns the second state's error, energy and distance."""
     import numpy as np
 
-    from ..metrics import rigid_register, shape_error
+    from ..metrics import shape_error
     from ..simulation.mechanics import equilibrium
 
     P = np.array([b.target for b in layout.bodies], float)
     root_id = layout.meta.get("root") or layout.bodies[0].id
     root = next(i for i, b in enumerate(layout.bodies) if b.id == root_id)
     P = (layout.bodies[root].flat @ np.linalg.inv(P[root])) @ P
-    other = equilibrium(layout, 1.0, initial=P)
-    q = layout.points({b.id: other.poses[i] for i, b in enumerate(layout.bodies)})
-    r, t = rigid_register(q, pts)
-    apart = float(np.linalg.norm(q @ r.T + t - pts, axis=1).max()) if len(pts) else 0.0
     voxel = float(layout.profile.printer.xy_resolution)
+    # the question is "same state or not" at BRANCH_VOXELS voxels: a preview-tolerance solve answers it;
+    # only a distinct state (or one near the threshold) is refined to the solver's defaults
+    other = equilibrium(layout, 1.0, initial=P, **BRANCH_PREVIEW)
+    apart = _apart(layout, other, pts)
+    tolerance = "preview"
+    if apart > BRANCH_REFINE * voxel or not other.converged:
+        other = equilibrium(layout, 1.0, initial=other if other.converged else P)
+        apart, tolerance = _apart(layout, other, pts), "full"
+    q = layout.points({b.id: other.poses[i] for i, b in enumerate(layout.bodies)})
     e0, e1 = float(eq.energy_by_kind["total"]), float(other.energy_by_kind["total"])
     err = shape_error(q, layout.target_points, register=True)
+    if tolerance == "preview":  # the same state, solved less tightly: its energy is the prediction's to the tolerance
+        lower = "same state"
+    else:
+        lower = "other" if e1 < e0 - 1e-9 * max(1.0, abs(e0)) else "prediction"
     return {"multistable": bool(apart > BRANCH_VOXELS * voxel and other.converged),
             "start": "design configuration", "max_apart_mm": apart, "converged": bool(other.converged),
-            "energy_Nmm": e1, "prediction_energy_Nmm": e0, "lower_energy": "other" if e1 < e0 - 1e-9 * max(1.0, abs(e0)) else "prediction",
+            "tolerance": tolerance, "energy_Nmm": e1, "prediction_energy_Nmm": e0, "lower_energy": lower,
             "rms_mm": err["rms_mm"], "rms_pct_diag": err["rms_pct_diag"], "max_pct_diag": err["max_pct_diag"]}
 
 

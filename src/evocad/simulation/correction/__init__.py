@@ -33,7 +33,7 @@ from typing import Any, Callable
 import numpy as np
 
 from ...metrics import shape_error
-from ..mechanics.equilibrium import Equilibrium, Path, equilibrium
+from ..mechanics.equilibrium import Equilibrium, Path, _one_blas_thread, equilibrium
 from .moves import Move, apply_moves, candidate_moves, shifted_poses
 from .sensitivity import Linearization, carried_multipliers, linearize
 
@@ -176,8 +176,17 @@ def correct_layout(layout: Any, *, rounds: int = 8, tol_rel: float = 2e-3, backt
     (the budget that matters on big grids); ``tol_rel``: stop when a round gains less than this fraction of the
     input's RMS.  ``kinds``: which moves to use (``gap``, ``diameter``: +-1 XY voxel of a fold joint's stoppers;
     ``plane``: its fold-plane rotation, continuous).  ``initial``: the layout's equilibrium if already
-    solved.  Returns a :class:`Correction`; ``layout`` itself is not changed."""
-    say = progress or (lambda _m: None)
+    solved.  Returns a :class:`Correction`; ``layout`` itself is not changed.  Its dense linear algebra
+    (sketch, least squares, greedy) runs on one BLAS thread, as the mechanics solves do: more threads
+    burned CPU spinning on a shared machine and bought no wall time (issue 13)."""
+    with _one_blas_thread():
+        return _correct(layout, rounds, tol_rel, backtracks, floor_mm, max_solves, kinds, initial,
+                        progress or (lambda _m: None))
+
+
+def _correct(layout: Any, rounds: int, tol_rel: float, backtracks: int, floor_mm: float | None, max_solves: int,
+             kinds: tuple[str, ...], initial: Equilibrium | None, say: Callable[[str], None]) -> Correction:
+    """:func:`correct_layout`'s search (see there)."""
     t0, c0 = time.perf_counter(), time.process_time()
     eq = eq0 = initial if initial is not None else equilibrium(layout, 1.0)
     cur, err = layout, _error(layout, eq)

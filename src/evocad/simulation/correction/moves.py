@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import copy
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -47,9 +47,11 @@ class MoveSet:
     """The layout after some moves: which bodies' frames moved along their axes (body index -> mm) and,
     per move, which joints' elements changed (the move's own joint and the joints on moved frames)."""
 
-    layout: Any
+    layout: Any  # None when applied with ``materialize=False`` (then only ``bodies`` / ``joints`` are set)
     shifts: dict[int, float]
     touched: list[set[int]]
+    bodies: list = field(default_factory=list)  # the edited layout's bodies and joints (same order)
+    joints: list = field(default_factory=list)
 
 
 def fold_primitive(profile: Any, gap: float, diameter: float, *, column: str, printed: float,
@@ -240,10 +242,11 @@ class _Editor:
         return {moved}
 
 
-def apply_moves(layout: Any, moves: list[Move], skip_invalid: bool = False) -> MoveSet | None:
+def apply_moves(layout: Any, moves: list[Move], skip_invalid: bool = False, materialize: bool = True) -> MoveSet | None:
     """The layout after ``moves`` (a new object; ``layout`` is not changed), or None if any move leaves
     something unprintable; with ``skip_invalid`` such moves are left out instead (their ``touched`` entry
-    is None)."""
+    is None).  ``materialize=False``: no new Layout (``MoveSet.layout`` is None), only the edited bodies and
+    joints (what evaluating the touched elements needs; the layout's meta is not copied)."""
     ed = _Editor(layout)
     touched: list = []
     for m in moves:
@@ -258,7 +261,7 @@ def apply_moves(layout: Any, moves: list[Move], skip_invalid: bool = False) -> M
         if t is None and not skip_invalid:
             return None
         touched.append(t)
-    return MoveSet(ed.result(), ed.shifts, touched)
+    return MoveSet(ed.result() if materialize else None, ed.shifts, touched, ed.bodies, ed.joints)
 
 
 def shifted_poses(poses: np.ndarray, shifts: dict[int, float]) -> np.ndarray:

@@ -169,6 +169,15 @@ def carried_multipliers(old_ids: np.ndarray, lam: np.ndarray, new_ids: np.ndarra
     return np.array([by_joint.get(int(k), 0.0) for k in new_ids], float)
 
 
+class _Elements:
+    """A layout's bodies with only some of its joints: what :class:`MechanicsModel` reads of a layout
+    (bodies, joints, profile, the root), so the model of a few changed elements costs what they cost."""
+
+    def __init__(self, layout: Any, bodies: list, joints: list):
+        self.bodies, self.joints, self.profile = bodies, joints, layout.profile
+        self.meta = {"root": layout.meta.get("root") or layout.bodies[0].id}
+
+
 def _rows(model: MechanicsModel) -> dict[int, int]:
     """Joint index -> row of its element in the model's gradient blocks (fold elements first)."""
     out = {int(k): i for i, k in enumerate(model.fold_ids)}
@@ -183,13 +192,17 @@ def _move_columns(layout: Any, eq: Any, moves: list[Move], model: MechanicsModel
     rows, cols, vals = [], [], []
     valid = np.zeros(len(moves), bool)
     for group in _batches(layout, moves):
-        ms = apply_moves(layout, [moves[i] for i in group], skip_invalid=True)
-        lay = ms.layout
-        m2 = MechanicsModel(lay)
-        row2 = _rows(m2)  # an enabled rigid connection becomes a fold element: rows differ
+        ms = apply_moves(layout, [moves[i] for i in group], skip_invalid=True, materialize=False)
+        sub = sorted(set().union(*[t for t in ms.touched if t is not None]))
+        if not sub:
+            continue
+        # a model of the touched elements only (every body kept, same order): the others are unchanged
+        m2 = MechanicsModel(_Elements(layout, ms.bodies, [ms.joints[k] for k in sub]))
+        orig = np.array(sub, int)
+        row2 = {int(orig[k]): r for k, r in _rows(m2).items()}  # an enabled rigid connection becomes a fold element
         st2 = m2.state(1.0)
         P = shifted_poses(eq.poses, ms.shifts)
-        lam2 = carried_multipliers(model.fold_ids, eq.lam, m2.fold_ids)
+        lam2 = carried_multipliers(model.fold_ids, eq.lam, orig[m2.fold_ids])
         ev2 = evaluate(m2, st2, P[:, :3, :3], P[:, :3, 3], lam2, 1e4 * st2.k_hinge, derivatives=True)
         for mi, touched in zip(group, ms.touched):
             if touched is None:
