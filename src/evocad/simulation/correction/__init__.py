@@ -211,17 +211,19 @@ def _correct(layout: Any, rounds: int, tol_rel: float, backtracks: int, floor_mm
         lin = linearize(cur, eq, moves, seed=rnd)
         sens_solves += lin.solves
         n_rounds = rnd
-        accepted, predicted, tried = None, 0.0, 0
+        accepted, predicted, tried, proposed = None, 0.0, 0, 0
         # the full proposal, then one without the largest moves (new joints, diameters): each halved on failure
         for allowed in (set(kinds), set(kinds) & {"gap", "plane"}):
             batch, predicted = _propose(lin, cap, allowed)
+            proposed += len(batch)
             accepted, n = _verify(cur, eq, err, batch, lin, backtracks)
             solves += n
             tried += n
             if accepted is not None or allowed == set(kinds) & {"gap", "plane"}:
                 break
         if accepted is None:
-            stop = "no improving batch"
+            # no batch at all: the linearized model found no move that gains (nothing was solved)
+            stop = "no improving batch" if proposed else "linearized model: no move gains"
             break
         gain = err["rms_mm"] - accepted[2]["rms_mm"]
         cur, eq, err = accepted[0], accepted[1], accepted[2]

@@ -1,0 +1,112 @@
+"""The build pipeline's shortcuts (issue 13) give what the full computation gives: the sensitivity columns
+from a model of the touched elements only equal those of the whole edited layout; moves applied without
+building a new Layout edit the same bodies and joints; the branch check's preview-tolerance solve reports
+the single state of a part as such, and refines a distinct one to the solver's full tolerance."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from evocad import solve_layout
+from evocad.app import pipeline
+from evocad.simulation.correction import Move, apply_moves
+from evocad.simulation.correction.moves import candidate_moves
+from evocad.simulation.correction.sensitivity import _move_columns, _rows
+from evocad.simulation.mechanics import equilibrium
+from evocad.simulation.mechanics.model import MechanicsModel
+from evocad.simulation.mechanics.solver import _Assembler, evaluate
+
+SINE4 = {"name": "sine4", "target": {"surface": "4*sin(2*pi*x/40)"}, "grid": {"size": [40.0, 40.0], "cells": [4, 4]},
+         "alignment": {"method": "length"}, "layout": {"stretch": "none"}}
+
+
+@pytest.fixture(scope="module")
+def sine4():
+    return solve_layout(SINE4, correct=False)
+
+
+@pytest.fixture(scope="module")
+def sine4_eq(sine4):
+    return equilibrium(sine4, 1.0)
+
+
+def _full_column(layout, eq, move, model, asm, base_blocks):
+    """``dg`` of one move from a model of the whole edited layout (what the columns were before)."""
+    ms = apply_moves(layout, [move], skip_invalid=True)
+    if ms.touched[0] is None:
+        return None
+    m2 = MechanicsModel(ms.layout)
+    st2 = m2.state(1.0)
+    from evocad.simulation.correction.moves import shifted_poses
+    from evocad.simulation.correction.sensitivity import carried_multipliers
+
+    P = shifted_poses(eq.poses, ms.shifts)
+    lam2 = carried_multipliers(model.fold_ids, eq.lam, m2.fold_ids)
+    ev2 = evaluate(m2, st2, P[:, :3, :3], P[:, :3, 3], lam2, 1e4 * st2.k_hinge, derivatives=True)
+    row_of, row2 = _rows(model), _rows(m2)
+    col = np.zeros(asm.nf)
+    for jk in ms.touched[0]:
+        e = row_of[jk]
+        c = asm.gcols[12 * e: 12 * e + 12]
+        ok = c >= 0
+        np.add.at(col, c[ok], (ev2.grad_blocks[row2[jk]] - base_blocks[e])[ok])
+    return col
+
+
+def test_sensitivity_columns_of_the_touched_elements_equal_the_whole_models(sine4, sine4_eq):
+    moves = candidate_moves(sine4, ("gap", "diameter", "plane", "enable"))
+    assert {m.kind for m in moves} >= {"gap", "plane"}
+    model = MechanicsModel(sine4)
+    asm = _Assembler(model)
+    st = model.state(1.0)
+    ev = evaluate(model, st, sine4_eq.poses[:, :3, :3], sine4_eq.poses[:, :3, 3], sine4_eq.lam,
+                  1e4 * st.k_hinge, derivatives=True)
+    B, valid = _move_columns(sine4, sine4_eq, moves, model, asm, ev.grad_blocks)
+    B = B.toarray()
+    checked = nonzero = 0
+    for i, m in enumerate(moves):
+        col = _full_column(sine4, sine4_eq, m, model, asm, ev.grad_blocks)
+        assert (col is not None) == bool(valid[i]), m
+        if col is None:
+            continue
+        nonzero += bool(np.abs(col).max() > 0.0)  # (a stop that is not engaged: a diameter changes nothing)
+        np.testing.assert_allclose(B[:, i], col, rtol=0, atol=1e-12 * max(1.0, np.abs(col).max()))
+        checked += 1
+    assert checked >= 10 and nonzero >= checked // 2  # columns that are all zero would make this vacuous
+
+
+def test_moves_without_a_new_layout_edit_the_same_bodies_and_joints(sine4):
+    folds = [i for i, j in enumerate(sine4.joints) if j.kind == "fold" and j.primitive is not None]
+    moves = [Move(folds[3], "gap", 1.0), Move(folds[5], "plane", 2.0), Move(folds[7], "diameter", -1.0)]
+    full = apply_moves(sine4, moves)
+    light = apply_moves(sine4, moves, materialize=False)
+    assert light.layout is None and full.layout is not None
+    assert light.shifts == full.shifts and light.touched == full.touched
+    assert [j.to_dict() for j in light.joints] == [j.to_dict() for j in full.layout.joints]
+    for b0, b1 in zip(light.bodies, full.layout.bodies):
+        assert b0.id == b1.id and np.array_equal(b0.flat, b1.flat) and b0.length == b1.length
+
+
+def test_branch_check_preview_reports_a_single_state(sine4, sine4_eq):
+    pts = sine4.points({b.id: sine4_eq.poses[i] for i, b in enumerate(sine4.bodies)})
+    br = pipeline.branch_check(sine4, sine4_eq, pts)
+    voxel = sine4.profile.printer.xy_resolution
+    assert br["tolerance"] == "preview" and br["converged"]
+    assert not br["multistable"] and br["lower_energy"] == "same state"
+    assert br["max_apart_mm"] < pipeline.BRANCH_REFINE * voxel
+
+
+def test_branch_check_refines_a_distinct_state_to_full_tolerance(sine4, sine4_eq, monkeypatch):
+    """With the refinement threshold at zero every second state is refined: it must then be the state a
+    full-tolerance solve from the design configuration reaches (what the check solved before)."""
+    pts = sine4.points({b.id: sine4_eq.poses[i] for i, b in enumerate(sine4.bodies)})
+    monkeypatch.setattr(pipeline, "BRANCH_REFINE", 0.0)
+    br = pipeline.branch_check(sine4, sine4_eq, pts)
+    assert br["tolerance"] == "full" and br["lower_energy"] in ("prediction", "other")
+    P = np.array([b.target for b in sine4.bodies], float)
+    root = next(i for i, b in enumerate(sine4.bodies) if b.id == (sine4.meta.get("root") or sine4.bodies[0].id))
+    P = (sine4.bodies[root].flat @ np.linalg.inv(P[root])) @ P
+    full = equilibrium(sine4, 1.0, initial=P)
+    assert br["max_apart_mm"] == pytest.approx(pipeline._apart(sine4, full, pts), abs=1e-6)
+    assert br["energy_Nmm"] == pytest.approx(float(full.energy_by_kind["total"]), rel=1e-6)
