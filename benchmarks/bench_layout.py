@@ -2,7 +2,7 @@
 
 Each size is built in a fresh interpreter (``build_design``, all files), so each row's peak memory is its
 own (``ru_maxrss`` of the child) and the prototype caches start cold.  Printed per size: the time of each
-stage (alignment, layout solve, equilibrium prediction, B-rep assembly, STEP, 3MF, per-material STL,
+stage (alignment, layout solve, quantization-aware correction, equilibrium prediction with the branch check, B-rep assembly, STEP, 3MF, per-material STL,
 layout JSON, the rest: report and HTML page), wall and CPU of the whole build (after the imports, which
 are timed apart: start-up is bench_startup.py's), file sizes, placements and
 distinct solids, and the growth exponent of time ~ bodies^p.  ``--warm`` builds each size a second
@@ -28,7 +28,7 @@ from pathlib import Path
 CELL = 20.0
 SURFACE = "0.25*W*exp(-(u*u+v*v)*7) - 0.07*W*exp(-((u-0.33)**2+(v+0.3)**2)*30)"
 #: stage -> where its time is in the build report (``timing_s``) or the layout's meta (``meta``)
-STAGES = ("align", "solve", "predict", "assembly", "step", "3mf", "stl", "json", "other")
+STAGES = ("align", "solve", "correct", "predict", "assembly", "step", "3mf", "stl", "json", "other")
 
 
 def design(n: int) -> dict:
@@ -56,7 +56,9 @@ def build_one(n: int) -> dict:
     st: dict[str, float] = {}
     total_layout = tm.get("layout", 0.0)
     if {"align", "predict"} <= set(lay):  # the layout stage split into its parts (solve: the rest of it)
-        st.update(align=lay["align"], solve=max(0.0, total_layout - lay["align"] - lay["predict"]), predict=lay["predict"])
+        corr = lay.get("correct", 0.0)  # the quantization-aware correction, where the tree has one
+        st.update(align=lay["align"], solve=max(0.0, total_layout - lay["align"] - lay["predict"] - corr),
+                  predict=lay["predict"], **({"correct": corr} if "correct" in lay else {}))
     else:
         st["solve"] = total_layout
     for k in ("assembly", "step", "3mf", "stl", "json"):
@@ -138,8 +140,8 @@ def rows_of(results: list[dict], variant: str | None) -> list[dict]:
                 rows.append({"stage": k, **base, "wall_s": t, "cpu_s": cpu.get(k), "share": t / r["wall_s"],
                              **({"bytes": r["bytes"][k]} if k in r["bytes"] else {})})
         if "layout" in cpu:
-            lay = sum(r["stages"].get(k, 0.0) for k in ("align", "solve", "predict"))
-            rows.append({"stage": "layout (align+solve+predict)", **base, "wall_s": lay, "cpu_s": cpu["layout"],
+            lay = sum(r["stages"].get(k, 0.0) for k in ("align", "solve", "correct", "predict"))
+            rows.append({"stage": "layout (align+solve+correct+predict)", **base, "wall_s": lay, "cpu_s": cpu["layout"],
                          "share": lay / r["wall_s"]})
         rows.append({"stage": "imports (not in total)", **base, "wall_s": r["import_s"], "cpu_s": None})
         rows.append({"stage": "total", **base, "wall_s": r["wall_s"], "cpu_s": r["cpu_s"], "share": 1.0,
