@@ -210,15 +210,14 @@ def _fix_materials(model: Any, designations: "dict[str, str]") -> tuple[int, int
 
     fixed = 0
     found = []
-    value = model.Value
-    for i in range(1, model.NbEntities() + 1):
-        ent = value(i)
-        if isinstance(ent, StepBasic_ProductDefinition):
-            name = ent.Formation().OfProduct().Name().ToCString()
-            if name in designations:
-                found.append((name, ent))
-        elif isinstance(ent, StepBasic_DerivedUnit):
-            fixed += _fix_density_unit(ent, StepBasic_SiUnitAndMassUnit, StepBasic_SiUnitAndLengthUnit)
+    # OCCT selects the two entity types (in model order) itself: a Python walk over every entity of a
+    # large grid's model (hundreds of thousands) cost seconds (issue 13)
+    for ent in _entities_of(model, StepBasic_ProductDefinition):
+        name = ent.Formation().OfProduct().Name().ToCString()
+        if name in designations:
+            found.append((name, ent))
+    for ent in _entities_of(model, StepBasic_DerivedUnit):
+        fixed += _fix_density_unit(ent, StepBasic_SiUnitAndMassUnit, StepBasic_SiUnitAndLengthUnit)
     for name, pd in found:
         of = StepRepr_CharacterizedDefinition()
         of.SetValue(pd)
@@ -226,6 +225,18 @@ def _fix_materials(model: Any, designations: "dict[str, str]") -> tuple[int, int
         md.Init(TCollection_HAsciiString(designations[name]), of)
         model.AddWithRefs(md)
     return fixed, len(found)
+
+
+def _entities_of(model: Any, cls: type) -> list[Any]:
+    """The entities of ``model`` of type ``cls`` or a subtype, in model order."""
+    it = model.Entities()
+    it.SelectType(cls.get_type_descriptor_s(), True)
+    out = []
+    it.Start()
+    while it.More():
+        out.append(it.Value())
+        it.Next()
+    return out
 
 
 def _fix_density_unit(ent: Any, mass_type: type, length_type: type) -> int:
