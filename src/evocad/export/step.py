@@ -227,16 +227,14 @@ def _fix_materials(model: Any, designations: "dict[str, str]") -> tuple[int, int
     return fixed, len(found)
 
 
-def _entities_of(model: Any, cls: type) -> list[Any]:
+def _entities_of(model: Any, cls: type) -> Iterator[Any]:
     """The entities of ``model`` of type ``cls`` or a subtype, in model order."""
     it = model.Entities()
     it.SelectType(cls.get_type_descriptor_s(), True)
-    out = []
     it.Start()
     while it.More():
-        out.append(it.Value())
+        yield it.Value()
         it.Next()
-    return out
 
 
 def _fix_density_unit(ent: Any, mass_type: type, length_type: type) -> int:
