@@ -110,3 +110,28 @@ def test_branch_check_refines_a_distinct_state_to_full_tolerance(sine4, sine4_eq
     full = equilibrium(sine4, 1.0, initial=P)
     assert br["max_apart_mm"] == pytest.approx(pipeline._apart(sine4, full, pts), abs=1e-6)
     assert br["energy_Nmm"] == pytest.approx(float(full.energy_by_kind["total"]), rel=1e-6)
+
+
+def test_release_memory_hands_freed_heap_back():
+    """After freeing many small allocations (what OCCT's STEP model is), trimming returns memory: the
+    resident size does not grow, and on glibc it shrinks."""
+    import sys
+
+    from evocad.export._common import release_memory
+
+    def rss_mb() -> float:
+        with open("/proc/self/status") as f:
+            return next(int(ln.split()[1]) / 1024 for ln in f if ln.startswith("VmRSS"))
+
+    if not sys.platform.startswith("linux"):
+        assert release_memory() in (True, False)
+        return
+    junk = [bytes(200) for _ in range(1_000_000)]  # ~250 MB of small heap blocks
+    before = rss_mb()
+    del junk
+    trimmed = release_memory()
+    after = rss_mb()
+    assert isinstance(trimmed, bool)
+    assert after <= before
+    if trimmed:
+        assert after < before - 50

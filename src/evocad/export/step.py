@@ -41,7 +41,7 @@ from ..errors import EvocadError, ExportError, ParameterError
 from ..model import Assembly, trsf_matrix
 from ._atomic import atomic_output, check_destination
 from .step_canon import canonical_step
-from ._common import UniqueNames, collect, materials_of, resolve, solid_key
+from ._common import UniqueNames, collect, materials_of, release_memory, resolve, solid_key
 
 __all__ = ["export_step", "read_step", "SCHEMAS", "step_schema"]
 
@@ -358,6 +358,7 @@ def export_step(obj: Any, path: "str | os.PathLike[str]", schema: Schema = "AP21
             _set_header(model, dest.name, asm.name, stamp)
             _write_file(writer, tmp)
             del model, writer, doc  # free OCCT's model (hundreds of MB on a large grid) before the text pass
+            release_memory()
             _canonicalize(tmp)
     return dest
 
