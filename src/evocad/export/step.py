@@ -41,7 +41,7 @@ from ..errors import EvocadError, ExportError, ParameterError
 from ..model import Assembly, trsf_matrix
 from ._atomic import atomic_output, check_destination
 from .step_canon import canonical_step
-from ._common import UniqueNames, collect, materials_of, resolve, solid_key
+from ._common import UniqueNames, collect, materials_of, release_memory, resolve, solid_key
 
 __all__ = ["export_step", "read_step", "SCHEMAS", "step_schema"]
 
@@ -210,15 +210,14 @@ def _fix_materials(model: Any, designations: "dict[str, str]") -> tuple[int, int
 
     fixed = 0
     found = []
-    value = model.Value
-    for i in range(1, model.NbEntities() + 1):
-        ent = value(i)
-        if isinstance(ent, StepBasic_ProductDefinition):
-            name = ent.Formation().OfProduct().Name().ToCString()
-            if name in designations:
-                found.append((name, ent))
-        elif isinstance(ent, StepBasic_DerivedUnit):
-            fixed += _fix_density_unit(ent, StepBasic_SiUnitAndMassUnit, StepBasic_SiUnitAndLengthUnit)
+    # OCCT selects the two entity types (in model order) itself: a Python walk over every entity of a
+    # large grid's model (hundreds of thousands) cost seconds (issue 13)
+    for ent in _entities_of(model, StepBasic_ProductDefinition):
+        name = ent.Formation().OfProduct().Name().ToCString()
+        if name in designations:
+            found.append((name, ent))
+    for ent in _entities_of(model, StepBasic_DerivedUnit):
+        fixed += _fix_density_unit(ent, StepBasic_SiUnitAndMassUnit, StepBasic_SiUnitAndLengthUnit)
     for name, pd in found:
         of = StepRepr_CharacterizedDefinition()
         of.SetValue(pd)
@@ -226,6 +225,16 @@ def _fix_materials(model: Any, designations: "dict[str, str]") -> tuple[int, int
         md.Init(TCollection_HAsciiString(designations[name]), of)
         model.AddWithRefs(md)
     return fixed, len(found)
+
+
+def _entities_of(model: Any, cls: type) -> Iterator[Any]:
+    """The entities of ``model`` of type ``cls`` or a subtype, in model order."""
+    it = model.Entities()
+    it.SelectType(cls.get_type_descriptor_s(), True)
+    it.Start()
+    while it.More():
+        yield it.Value()
+        it.Next()
 
 
 def _fix_density_unit(ent: Any, mass_type: type, length_type: type) -> int:
@@ -349,6 +358,7 @@ def export_step(obj: Any, path: "str | os.PathLike[str]", schema: Schema = "AP21
             _set_header(model, dest.name, asm.name, stamp)
             _write_file(writer, tmp)
             del model, writer, doc  # free OCCT's model (hundreds of MB on a large grid) before the text pass
+            release_memory()
             _canonicalize(tmp)
     return dest
 
