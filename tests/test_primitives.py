@@ -382,6 +382,36 @@ def test_lever_joint_is_valid_and_stops_where_it_claims(profile, psi):
     assert again.lever == j.lever and again.lever_offset == j.lever_offset and again.stop_fold == j.stop_fold
 
 
+def test_lever_leans_lie_on_the_printer_grid_inside_the_reach(profile):
+    """The lean is whole XY voxels (the printer cannot place a rib finer, and nearby planes share one
+    prototype), nearest zero, and the leaned rib stays inside the room the layout leaves."""
+    from evocad.primitives.lever import LeverGeometry, lever_in_plane_extent, lever_reach, lever_tip_offset, max_lever_height
+
+    res = profile.printer.xy_resolution
+    a_lim, z_lim, _ = lever_reach(profile)
+    leans = set()
+    for psi in np.linspace(-89.0, 89.0, 179):
+        h = max_lever_height(float(psi), profile)
+        if h <= profile.fold.stopper_diameter / 2:
+            continue
+        y = lever_tip_offset(h, float(psi), profile)
+        assert y is not None
+        assert abs(y / res - round(y / res)) < 1e-9, (psi, y)
+        leans.add(round(y / res))
+        ext_y, ext_z = lever_in_plane_extent(LeverGeometry(h, y, profile.bar.diameter), float(psi))
+        assert ext_y <= a_lim + 1e-9 and ext_z <= z_lim + 1e-9, (psi, h, y, ext_y, ext_z)
+        # one voxel nearer zero leaves the reach (the lean is the smallest that fits), unless it is zero
+        if y != 0.0:
+            inner = y - math.copysign(res, y)
+            ey, ez = lever_in_plane_extent(LeverGeometry(h, inner, profile.bar.diameter), float(psi))
+            assert ey > a_lim + 1e-9 or ez > z_lim + 1e-9, (psi, h, y)
+    assert len(leans) > 10  # the planes do need different leans ...
+    # ... but joints whose planes differ by less than a voxel's worth share one rib (one prototype)
+    h = max_lever_height(30.0, profile)
+    near = {lever_tip_offset(h, float(psi), profile) for psi in np.linspace(30.0, 30.5, 51)}
+    assert None not in near and len(near) <= 2, near
+
+
 def test_lever_parameters_are_checked(profile):
     with pytest.raises(ParameterError, match="lever"):
         FoldJoint(0.3388, 3.0, lever=1.55, profile=profile)  # not a voxel above the 1.5 mm rim

@@ -24,7 +24,7 @@ layout already leaves room for (``fold.max_stopper_diameter_mm / 2``); out of th
 printed, and the rib may reach ``MAX_LEVER_REACH_BAR_DIAMETERS`` bar diameters.  The joint is turned by
 ``psi`` about its axis (prototype +Z -> ``n = (0, sin psi, cos psi)``), so a rib along ``n`` would reach into
 the plane by ``H |sin psi|``; the rib therefore *leans*: its tip centre sits at ``y_t`` across the hinge
-(prototype frame), a parallelogram whose tip edge stays normal to ``n``.  The largest tip height is
+(prototype frame, whole XY voxels), a parallelogram whose tip edge stays normal to ``n``.  The largest tip height is
 
     H_max(psi) = (A - w/2 |cos psi|) |sin psi| + (Z - w/2 |sin psi|) |cos psi|
 
@@ -105,8 +105,10 @@ def lever_in_plane_extent(lever: LeverGeometry, psi_deg: float) -> tuple[float, 
 
 
 def lever_tip_offset(height: float, psi_deg: float, profile: Profile) -> float | None:
-    """The lean ``y_t`` (mm, nearest 0) that keeps a rib of tip ``height`` inside the reach limits at plane
-    ``psi``; None when none does."""
+    """The lean ``y_t`` (mm, a whole number of XY voxels, nearest 0) that keeps a rib of tip ``height``
+    inside the reach limits at plane ``psi``; None when none does.  On the printer's grid because the
+    printer cannot place the rib finer, and so that joints at nearby planes share one prototype (a
+    continuous lean made every lever joint of a 30x30 grid its own solid)."""
     a_lim, z_lim, w = lever_reach(profile)
     e, n = _basis(psi_deg)
     lo, hi = -height * math.tan(math.radians(MAX_LEAN_DEG)), height * math.tan(math.radians(MAX_LEAN_DEG))
@@ -121,7 +123,16 @@ def lever_tip_offset(height: float, psi_deg: float, profile: Profile) -> float |
             lo, hi = max(lo, min(a, b)), min(hi, max(a, b))
     if lo > hi + 1e-12:
         return None
-    return float(min(max(0.0, lo), hi))
+    res = profile.printer.xy_resolution
+    if lo > 0:
+        y = math.ceil(lo / res - 1e-9) * res
+    elif hi < 0:
+        y = math.floor(hi / res + 1e-9) * res
+    else:
+        y = 0.0
+    if not lo - 1e-9 <= y <= hi + 1e-9:  # no grid point in the allowed interval
+        return None
+    return float(y)
 
 
 def max_lever_height(psi_deg: float, profile: Profile) -> float:
