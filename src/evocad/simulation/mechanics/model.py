@@ -203,9 +203,10 @@ class MechanicsModel:
         # a fold joint printed with no gap between its stoppers (a print error fused it) is rigid
         fold = [k for k, j in enumerate(J) if j.kind == "fold" and j.primitive is not None
                 and j.primitive.get("gap_mm", 1.0) > 0.0]
-        other = [k for k, j in enumerate(J) if k not in set(fold)]
+        is_fold = set(fold)
+        other = [k for k in range(len(J)) if k not in is_fold]
         self.fold_ids, self.other_ids = np.array(fold, int), np.array(other, int)
-        self.kind = np.array(["fold" if k in set(fold) else self._other_kind(J[k]) for k in range(len(J))])
+        self.kind = np.array(["fold" if k in is_fold else self._other_kind(J[k]) for k in range(len(J))])
         ia = np.array([self.index[j.a] for j in J], int)
         ib = np.array([self.index[j.b] for j in J], int)
         Aa = np.array([j.anchor_a for j in J]).reshape(-1, 4, 4)
