@@ -120,3 +120,30 @@ def test_default_path_final_state_matches_the_plain_reference_path(saddle):
     assert new.metrics["final"]["stops_engaged"] == ref.metrics["final"]["stops_engaged"]
     again = simulate_mechanics(saddle, frames=25)
     assert np.array_equal(again.poses, new.poses)  # bit-identical repeat
+
+
+def test_step_rule_predicts_the_remaining_displacement_from_two_full_steps():
+    assert not S._step_small(0.01, None, 0.1)  # one step shows no rate
+    assert S._step_small(0.01, 0.1, 0.1)  # rate 0.1: ~0.001 mm still to come
+    assert not S._step_small(0.09, 0.1, 0.1)  # rate 0.9: ~0.81 mm still to come
+    assert not S._step_small(0.2, 0.1, 0.1)  # growing steps
+    assert not S._step_small(0.2, 2.0, 0.1)  # the step itself is over the tolerance
+
+
+def test_preview_frames_stop_at_the_voxel_rule_and_the_last_frame_at_the_full_one(saddle):
+    """Frames before the last end when the displacement still to come is within half the printer's XY
+    voxel (or on their relative gradient); the last frame is solved to the solver's defaults: it lands
+    within 1e-6 mm of the path with the voxel rule off, and its log says the gradient ended it."""
+    voxel = saddle.profile.printer.xy_resolution
+    new = simulate_mechanics(saddle, frames=12)
+    off = simulate_mechanics(saddle, frames=12, frame_tol_voxels=0.0)
+    assert new.metrics["converged"] and off.metrics["converged"]
+    log = new.metrics["log"]
+    by_step = [e for e in log[:-1] if e["criterion"] == "step"]
+    assert by_step, "no preview frame ended on the voxel rule"
+    assert all(e["step_mm"] <= 0.5 * voxel for e in by_step)
+    assert log[-1]["criterion"] == "gradient" and log[-1]["converged"]
+    assert all(e["criterion"] == "gradient" for e in off.metrics["log"])
+    assert sum(e["iterations"] for e in log) < sum(e["iterations"] for e in off.metrics["log"])
+    assert np.abs(new.positions[-1] - off.positions[-1]).max() < 1e-6
+    assert new.metrics["energy_by_kind"]["total"] <= off.metrics["energy_by_kind"]["total"] * (1 + 1e-12)

@@ -215,27 +215,31 @@ def _joint_angles(layout: Any, model: MechanicsModel, poses: np.ndarray) -> np.n
 def simulate_mechanics(layout: Any, times: Sequence[float] | None = None, frames: int = 25, *,
                        final_fraction: float = 0.999, design: Any = None, profile: Any = None,
                        progress: Callable[[int, int], None] | None = None, frame_tol_rel: float = 1e-4,
-                       **solver_options: Any):
+                       frame_tol_voxels: float = 0.5, **solver_options: Any):
     """Follow the activation of ``layout`` over ``times`` (minutes; default ``frames`` times up to
     ``final_fraction`` activation, the last frame fully activated): one equilibrium per frame, warm-started
     from the previous one.  Returns a :class:`~evocad.simulate.trajectory.Trajectory` whose metrics have
     the simulator's JSON shape plus ``energy_by_kind``, ``stops_engaged`` and the contact forces.  Frames
     before the last are solved to ``frame_tol_rel`` (gradient relative to the largest element load; a
-    preview; contacts to ``100 frame_tol_rel^1.5`` rad), the last one to the solver's defaults, so its final
-    state is the equilibrium's."""
+    preview; contacts to ``100 frame_tol_rel^1.5`` rad) or until the displacement still to come is within
+    ``frame_tol_voxels`` of the printer's XY voxel (the solver's ``tol_step``; 0: off), the last one to the
+    solver's defaults, so its final state is the equilibrium's; each frame's log says which rule ended it
+    (``criterion``)."""
     from ..trajectory import Trajectory
 
     p = profile if profile is not None else layout.profile
     ts, fr = activation_schedule(p, times, frames, final_fraction)
     t_start = time.perf_counter()
     path = Path(layout, profile, **solver_options)
+    tol_step = frame_tol_voxels * float(p.printer.xy_resolution)
     ids = [b.id for b in layout.bodies]
     P_all, pos, ang, log, states = [], [], [], [], []
     with _one_blas_thread():
         for k, (tk, fk) in enumerate(zip(ts, fr)):
             last = k == len(ts) - 1
             preview = {"tol_rel": max(frame_tol_rel, solver_options.get("tol_rel", 0.0)),
-                       "tol_contact": max(100 * frame_tol_rel ** 1.5, solver_options.get("tol_contact", 0.0))}
+                       "tol_contact": max(100 * frame_tol_rel ** 1.5, solver_options.get("tol_contact", 0.0)),
+                       "tol_step": max(tol_step, solver_options.get("tol_step", 0.0))}
             eq = path.solve(float(fk)) if last else path.solve(float(fk), **preview)
             states.append(eq)
             log.append({"fraction": float(fk), "time_min": float(tk), **eq.summary()})

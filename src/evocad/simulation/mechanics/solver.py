@@ -279,6 +279,8 @@ class _Assembler:
         self.upper_indices = rows[self.upper]
         self.upper_indptr = np.concatenate([[0], np.cumsum(np.bincount(cols[self.upper], minlength=self.nf))]).astype(np.int32)
         self.ldl: Any = None  # the QDLDL solver (symbolic analysis kept between factorizations)
+        anchors = [A[:, :3, 3] for A in (model.Aa_f, model.Ab_f, model.Aa_o, model.Ab_o) if len(A)]
+        self.lever = float(np.linalg.norm(np.concatenate(anchors), axis=1).max()) if anchors else 0.0
 
     def gradient(self, blocks: np.ndarray) -> np.ndarray:
         return np.bincount(self.gcols[self.gkeep], weights=blocks.ravel()[self.gkeep], minlength=self.nf)
@@ -302,9 +304,12 @@ class SolveResult:
     phi_history: list[list[float]] = field(default_factory=list)  # merit at every accepted step, per inner solve
     secant_steps: int = 0  # steps whose direction the secant pairs corrected
     factorizations: int = 0  # Hessian factorizations (fewer than iterations when one serves several)
+    criterion: str = "gradient"  # what ended the last inner solve: "gradient" or "step" (``tol_step``)
+    step_mm: float = math.inf  # the last accepted step's largest body-point displacement (mm)
 
     def to_dict(self) -> dict[str, Any]:
         return {"converged": bool(self.converged), "iterations": int(self.iterations), "outer": int(self.outer),
+                "criterion": self.criterion, "step_mm": float(self.step_mm),
                 "gradient_max": float(self.gradient_max), "penetration_max_deg": math.degrees(self.penetration_max),
                 "complementarity_max": float(self.complementarity_max), "seconds": float(self.seconds),
                 "secant_steps": int(self.secant_steps), "factorizations": int(self.factorizations)}
@@ -312,6 +317,25 @@ class SolveResult:
 
 def _tolerance(ev: Evaluation, tol_grad: float, tol_rel: float) -> float:
     return max(tol_grad, tol_rel * ev.load_scale, ev.roundoff)
+
+
+def _displacement(asm: "_Assembler", model: MechanicsModel, s: np.ndarray) -> float:
+    """Largest displacement (mm) of a body's attachment points under the step ``s`` (free coordinates):
+    ``|dt| + lever |dw|`` per body, ``lever`` the longest anchor offset from a body origin (mm)."""
+    d = np.zeros(6 * model.n)
+    d[asm.fi] = s
+    d = d.reshape(model.n, 6)
+    return float((np.linalg.norm(d[:, :3], axis=1) + asm.lever * np.linalg.norm(d[:, 3:], axis=1)).max(initial=0.0))
+
+
+def _step_small(d: float, d_prev: float | None, tol_step: float) -> bool:
+    """The remaining displacement predicted after a full step of size ``d`` (mm), the previous full
+    step ``d_prev``, is within ``tol_step``: the step itself and, at the linear rate ``r = d / d_prev``
+    the two steps show, the sum of the steps still to come ``d r / (1 - r)``."""
+    if d_prev is None or d > tol_step or d_prev <= 0.0:
+        return False
+    r = d / d_prev
+    return r < 1.0 and d * r / (1.0 - r) <= tol_step
 
 
 def _apply(R, t, dx_free, fi, n, scale):
@@ -465,7 +489,7 @@ def _step(model, st, R, t, lam, rho, ev, g, asm, mu_damp: float, pairs: list, co
 def solve(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarray, lam: np.ndarray, *,
           tol_grad: float = 1e-12, tol_rel: float = 1e-6, tol_contact: float = 1e-10, rho_factor: float = 1e4, max_iter: int = 500,
           assembler: _Assembler | None = None, newton: bool = True, memory: int = 8,
-          secant_keep: int = 2, refactor_every: int = 3) -> tuple[np.ndarray, np.ndarray, np.ndarray, SolveResult]:
+          secant_keep: int = 2, refactor_every: int = 3, tol_step: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, SolveResult]:
     """Minimise from the poses ``R``, ``t`` (warm start) with multipliers ``lam``; returns the new poses,
     multipliers and a :class:`SolveResult`.  The gradient (N, N mm) is converged at ``tol_grad`` or at
     ``tol_rel`` times the largest element force or moment (the internal load scale); ``tol_contact``: rad.
@@ -473,7 +497,10 @@ def solve(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarray,
     (False: Gauss-Newton only, the previous algorithm).  ``secant_keep``: the secant pairs survive a step
     that changes the active set of at most this many stops (0: any change restarts them).
     ``refactor_every``: while full steps pass and the active set holds, one Hessian factorization serves
-    up to this many iterations (the secant pairs carry the change; 1: factorize every iteration)."""
+    up to this many iterations (the secant pairs carry the change; 1: factorize every iteration).
+    ``tol_step`` (mm, 0: off): an inner solve also ends when the displacement still to come, predicted
+    from the last two full steps (:func:`_step_small`), is within it (a preview's accuracy: a fraction of
+    the printer's voxel); ``SolveResult.criterion`` says which rule ended the last inner solve."""
     t0 = time.perf_counter()
     asm = assembler or _Assembler(model)
     rho = rho_factor * st.k_hinge
@@ -482,8 +509,10 @@ def solve(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarray,
     history: list[list[float]] = []
     gmax = math.inf
     converged = False
+    criterion, d_last = "gradient", math.inf
     while it < max_iter:
         outer += 1
+        small, d_prev = False, None
         ev = evaluate(model, st, R, t, lam, rho, derivatives=True)
         history.append([ev.phi])
         mu_damp = 1e-10
@@ -495,6 +524,8 @@ def solve(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarray,
             gmax = float(np.abs(g).max()) if g.size else 0.0
             if gmax <= _tolerance(ev, tol_grad, tol_rel):
                 break
+            if small:
+                break
             reuse = keep if keep is not None and age < refactor_every else None
             accepted, R, t, step, mu_damp, s_k, lu, fresh = _step(model, st, R, t, lam, rho, ev, g, asm, mu_damp,
                                                                   pairs, newton, reuse)
@@ -503,6 +534,10 @@ def solve(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarray,
             it += 1
             if not accepted:
                 break
+            if tol_step > 0.0:
+                d_last = _displacement(asm, model, s_k)
+                small = step == 1.0 and _step_small(d_last, d_prev, tol_step)
+                d_prev = d_last if step == 1.0 else None
             ev = evaluate(model, st, R, t, lam, rho, derivatives=True)
             act = (lam - rho * ev.gap) >= 0
             if newton and step == 1.0 and active is not None and int((act != active).sum()) <= secant_keep:
@@ -516,7 +551,8 @@ def solve(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarray,
             mu_damp = max(mu_damp / 10, 1e-12) if step == 1.0 else mu_damp
         g = asm.gradient(ev.grad_blocks)
         gmax = float(np.abs(g).max()) if g.size else 0.0
-        if gmax > _tolerance(ev, tol_grad, tol_rel):
+        criterion = "step" if small and gmax > _tolerance(ev, tol_grad, tol_rel) else "gradient"
+        if gmax > _tolerance(ev, tol_grad, tol_rel) and not small:
             # no descent direction left: converged only at the round-off floor of this model's size
             if gmax > 1e-6 * max(ev.load_scale, 1e-12) * max(1.0, float(np.abs(t).max())):
                 break
@@ -533,4 +569,4 @@ def solve(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarray,
     u_, _, vt_ = np.linalg.svd(R)
     R = u_ @ vt_
     return R, t, lam, SolveResult(converged, it, outer, gmax, pen, comp, time.perf_counter() - t0, history, products,
-                                  factorizations)
+                                  factorizations, criterion, d_last)
