@@ -305,11 +305,12 @@ class SolveResult:
     secant_steps: int = 0  # steps whose direction the secant pairs corrected
     factorizations: int = 0  # Hessian factorizations (fewer than iterations when one serves several)
     criterion: str = "gradient"  # what ended the last inner solve: "gradient" or "step" (``tol_step``)
-    step_mm: float = math.inf  # the last accepted step's largest body-point displacement (mm)
+    step_mm: float = math.inf  # the last accepted step's largest body-point displacement (mm; inf: not measured)
 
     def to_dict(self) -> dict[str, Any]:
         return {"converged": bool(self.converged), "iterations": int(self.iterations), "outer": int(self.outer),
-                "criterion": self.criterion, "step_mm": float(self.step_mm),
+                "criterion": self.criterion,
+                "step_mm": float(self.step_mm) if math.isfinite(self.step_mm) else None,
                 "gradient_max": float(self.gradient_max), "penetration_max_deg": math.degrees(self.penetration_max),
                 "complementarity_max": float(self.complementarity_max), "seconds": float(self.seconds),
                 "secant_steps": int(self.secant_steps), "factorizations": int(self.factorizations)}
