@@ -69,6 +69,7 @@ def main(sizes=(10, 20, 40), frames: int = 25, json_path: str | None = None) -> 
         rows.append({"stage": "layout", "size": f"{n}x{n}", "wall_s": lw, "cpu_s": lc, "elements": el})
         rows.append({"stage": "simulate", "size": f"{n}x{n}", "wall_s": sw, "cpu_s": sc, "elements": el,
                      "iterations": int(m["solver"]["iterations"]), "factorizations": fact,
+                     "preview_frames_by_step_rule": int(sum(e.get("criterion") == "step" for e in m["log"])),
                      "converged": bool(m["converged"]),
                      "rms_pct_diag": float(m["final"]["rms_pct_diag"])})
         print(f"{n:>3d}x{n:<3d} {len(L.bodies):7d} {len(L.joints):7d} {el:8d} {lw:9.2f} {sw:11.2f} {sc:8.2f} "
@@ -78,8 +79,8 @@ def main(sizes=(10, 20, 40), frames: int = 25, json_path: str | None = None) -> 
     exps = {}
     if len(sims) >= 2:
         exps["simulate"] = exponent(sims)
-        print(f"growth exponent (cpu ~ elements^p): p = {exps['simulate']:.2f}  (goal <= 1.15)")
-        print("  targets (CPU): 10x10 < 5 s; 40x40 < 48 s (2.6x faster than 47c7922's 126 s on the reference machine)")
+        print(f"growth exponent (cpu ~ elements^p): p = {exps['simulate']:.2f}  (goal <= 1.27, issue 8)")
+        print("  targets (CPU, issue 8): 10x10 < 5 s; 40x40 < 60 s")
     if json_path:
         write_json(json_path, {"bench": "simulate", "rows": rows, "exponents": exps, "floors": {}})
 
