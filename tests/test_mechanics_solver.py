@@ -100,7 +100,7 @@ def test_superlu_and_ldl_factorizations_reach_the_same_equilibrium(saddle, monke
 
 def test_factorization_reuse_counts_and_matches_one_factorization_per_iteration(saddle):
     plain = equilibrium(saddle, 1.0, refactor_every=1, secant_keep=0)
-    fast = equilibrium(saddle, 1.0)
+    fast = equilibrium(saddle, 1.0, refactor_every=3)  # the reuse option (off by default)
     assert plain.converged and fast.converged
     assert plain.info.factorizations == plain.info.iterations
     assert fast.info.factorizations <= fast.info.iterations

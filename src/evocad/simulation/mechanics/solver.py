@@ -490,7 +490,7 @@ def _step(model, st, R, t, lam, rho, ev, g, asm, mu_damp: float, pairs: list, co
 def solve(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarray, lam: np.ndarray, *,
           tol_grad: float = 1e-12, tol_rel: float = 1e-6, tol_contact: float = 1e-10, rho_factor: float = 1e4, max_iter: int = 500,
           assembler: _Assembler | None = None, newton: bool = True, memory: int = 8,
-          secant_keep: int = 2, refactor_every: int = 3, tol_step: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, SolveResult]:
+          secant_keep: int = 2, refactor_every: int = 1, tol_step: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, SolveResult]:
     """Minimise from the poses ``R``, ``t`` (warm start) with multipliers ``lam``; returns the new poses,
     multipliers and a :class:`SolveResult`.  The gradient (N, N mm) is converged at ``tol_grad`` or at
     ``tol_rel`` times the largest element force or moment (the internal load scale); ``tol_contact``: rad.
@@ -498,7 +498,11 @@ def solve(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarray,
     (False: Gauss-Newton only, the previous algorithm).  ``secant_keep``: the secant pairs survive a step
     that changes the active set of at most this many stops (0: any change restarts them).
     ``refactor_every``: while full steps pass and the active set holds, one Hessian factorization serves
-    up to this many iterations (the secant pairs carry the change; 1: factorize every iteration).
+    up to this many iterations (the secant pairs carry the change; 1, the default: factorize every
+    iteration).  Measured: reuse (3) saved ~30 % of the factorizations on the simulation benchmarks but
+    stalled the 30x30 build grid of benchmarks/bench_layout.py at the 500-iteration cap (its fallback path
+    then cost 225 s CPU, and it ended in another state), where one factorization per iteration converges
+    in 108 iterations, 12.3 s.
     ``tol_step`` (mm, 0: off): an inner solve also ends when the displacement still to come, predicted
     from the last two full steps (:func:`_step_small`), is within it (a preview's accuracy: a fraction of
     the printer's voxel); ``SolveResult.criterion`` says which rule ended the last inner solve."""
