@@ -93,8 +93,7 @@ def branch_check(layout: Layout, eq: Any, pts: "Any") -> dict[str, Any]:
     from ..simulation.mechanics import equilibrium
 
     P = np.array([b.target for b in layout.bodies], float)
-    root_id = layout.meta.get("root") or layout.bodies[0].id
-    root = next(i for i, b in enumerate(layout.bodies) if b.id == root_id)
+    root = layout.body_index(layout.meta.get("root") or layout.bodies[0].id)
     P = (layout.bodies[root].flat @ np.linalg.inv(P[root])) @ P
     voxel = float(layout.profile.printer.xy_resolution)
     # the question is "same state or not" at BRANCH_VOXELS voxels: a preview-tolerance solve answers it;

@@ -33,7 +33,7 @@ from typing import Any, Callable
 import numpy as np
 
 from ...metrics import shape_error
-from ..mechanics.equilibrium import Equilibrium, Path, _one_blas_thread, equilibrium
+from ..mechanics.equilibrium import Equilibrium, Path, one_blas_thread, equilibrium
 from .moves import Move, apply_moves, candidate_moves, shifted_poses
 from .sensitivity import Linearization, carried_multipliers, linearize
 
@@ -179,7 +179,7 @@ def correct_layout(layout: Any, *, rounds: int = 8, tol_rel: float = 2e-3, backt
     solved.  Returns a :class:`Correction`; ``layout`` itself is not changed.  Its dense linear algebra
     (sketch, least squares, greedy) runs on one BLAS thread, as the mechanics solves do: more threads
     burned CPU spinning on a shared machine and bought no wall time (issue 13)."""
-    with _one_blas_thread():
+    with one_blas_thread():
         return _correct(layout, rounds, tol_rel, backtracks, floor_mm, max_solves, kinds, initial,
                         progress or (lambda _m: None))
 

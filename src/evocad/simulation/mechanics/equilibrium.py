@@ -16,7 +16,7 @@ from ..schedule import activation_schedule
 from .model import MechanicsModel
 from .solver import SolveResult, _Assembler, evaluate, expmap, rotvec, solve
 
-__all__ = ["Equilibrium", "equilibrium", "simulate_mechanics", "Path"]
+__all__ = ["Equilibrium", "equilibrium", "simulate_mechanics", "Path", "one_blas_thread"]
 
 KINDS = ("fold", "linear", "ring", "rigid")
 
@@ -131,7 +131,7 @@ class Path:
                            np.degrees(ev.q_eff), info, self.lam.copy())
 
 
-def _one_blas_thread() -> Any:
+def one_blas_thread() -> Any:
     """Single-threaded BLAS for the solve (threadpoolctl, when installed): the sparse factorizations'
     dense kernels are small, and more threads burned 1.36x the CPU for no wall time (issue 13)."""
     try:
@@ -161,7 +161,7 @@ def equilibrium(layout: Any, fraction: float = 1.0, *, profile: Any = None, step
         raise ParameterError("fraction", fraction, "must be an activation fraction in 0..1")
     if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
         raise ParameterError("steps", steps, "must be an integer >= 1")
-    with _one_blas_thread():
+    with one_blas_thread():
         return _equilibrium(layout, fraction, profile, steps, stiffness_scale, initial, solver_options)
 
 
@@ -234,7 +234,7 @@ def simulate_mechanics(layout: Any, times: Sequence[float] | None = None, frames
     tol_step = frame_tol_voxels * float(p.printer.xy_resolution)
     ids = [b.id for b in layout.bodies]
     P_all, pos, ang, log, states = [], [], [], [], []
-    with _one_blas_thread():
+    with one_blas_thread():
         for k, (tk, fk) in enumerate(zip(ts, fr)):
             last = k == len(ts) - 1
             preview = {"tol_rel": max(frame_tol_rel, solver_options.get("tol_rel", 0.0)),

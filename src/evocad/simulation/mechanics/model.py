@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -161,6 +161,17 @@ class FoldFrames:
         return self.Ga @ mid.matrices(), self.Gb @ nb.matrices(), (wa, va, wb, vb)
 
 
+def _remember(store: dict, key: Any, compute: Callable[[], Any], size: int = 4) -> Any:
+    """``store[key]``, computed by ``compute()`` on a miss; the oldest entry goes beyond ``size``."""
+    hit = store.get(key)
+    if hit is None:
+        hit = compute()
+        if len(store) >= size:
+            store.pop(next(iter(store)))
+        store[key] = hit
+    return hit
+
+
 @dataclass
 class ElementState:
     """Per-element data at one activation fraction."""
@@ -255,13 +266,7 @@ class MechanicsModel:
     def state(self, f: float) -> ElementState:
         """Element data at activation fraction ``f`` (0 printed .. 1 fully activated); the last few are
         cached (an activation path asks for each state several times)."""
-        key = float(f)
-        hit = self._states.get(key)
-        if hit is None:
-            hit = self._state(key)
-            if len(self._states) >= 4:
-                self._states.pop(next(iter(self._states)))
-            self._states[key] = hit
+        hit = _remember(self._states, float(f), lambda: self._state(float(f)))
         return ElementState(hit.fraction, *(a.copy() for a in (hit.q_nat, hit.k_hinge, hit.k_fold, hit.Ca, hit.Cb,
                                                                hit.k_other, hit.X_other)))
 
@@ -316,13 +321,7 @@ class MechanicsModel:
         grids only a starting guess).  The last few are cached (a copy is returned)."""
         root = self.layout.bodies[self.root].flat if root_pose is None else root_pose
         key = (float(f), np.asarray(root, float).tobytes())
-        hit = self._tree.get(key)
-        if hit is None:
-            hit = self._tree_poses(float(f), np.asarray(root, float))
-            if len(self._tree) >= 4:
-                self._tree.pop(next(iter(self._tree)))
-            self._tree[key] = hit
-        return hit.copy()
+        return _remember(self._tree, key, lambda: self._tree_poses(float(f), np.asarray(root, float))).copy()
 
     def _tree_poses(self, f: float, root_pose: np.ndarray) -> np.ndarray:
         st = self.state(f)
