@@ -14,19 +14,18 @@ from __future__ import annotations
 
 import copy
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from ...physics import fold_length
-from ...physics.frames import tx4
 from ...primitives import FoldParams
 from ...physics.joints import effective_plane
 from ...primitives.fold import MAX_FOLD_DEG
 from ...primitives.lever import MARGIN_VOXELS, lever_tip_offset
 
-__all__ = ["Move", "MoveSet", "apply_moves", "fold_primitive", "candidate_moves"]
+__all__ = ["Move", "MoveSet", "apply_moves", "fold_primitive", "candidate_moves", "joints_by_body"]
 
 KINDS = ("gap", "diameter", "plane", "enable")
 
@@ -61,7 +60,41 @@ def fold_primitive(profile: Any, gap: float, diameter: float, *, column: str, pr
     diameter within the stopper range and clear of strip and bar, stop below the largest fold, inside
     Table 1 when ``calibrated_only``).  A lever joint (:mod:`evocad.primitives.lever`: rib tip ``lever``
     mm above the bar axis, lean ``lever_offset``) keeps its ribs: its contact radius is the rib's."""
-    p = profile
+    shape = _fold_shape(profile, float(gap), float(diameter), column, bool(calibrated_only), float(lever),
+                        float(lever_offset))
+    if shape is None:
+        return None
+    off, stop, calibrated, length, lever, lever_offset = shape
+    if stop <= printed + 0.2:
+        return None
+    prim = FoldParams(gap_mm=float(gap), stopper_diameter_mm=float(diameter), offset_mm=off, gaps=profile.fold.gaps,
+                      stop_fold_deg=stop, calibrated=calibrated, column=column, length_mm=length,
+                      printed_fold_deg=printed, lever_mm=lever, lever_offset_mm=lever_offset)
+    return prim.to_dict()
+
+
+#: :func:`_fold_shape`'s results per (id(profile), arguments), with the profile kept to check identity
+_SHAPES: dict[tuple, tuple[Any, tuple | None]] = {}
+
+
+def _fold_shape(p: Any, gap: float, diameter: float, column: str, calibrated_only: bool, lever: float,
+                lever_offset: float) -> tuple | None:
+    """The part of :func:`fold_primitive` that does not depend on the printed fold: (offset, stop fold deg,
+    calibrated, length mm, lever, lever offset) or None (unprintable, or a stop at the largest fold).
+    Remembered: the correction asks for the same few voxel pairs thousands of times a round."""
+    key = (id(p), gap, diameter, column, calibrated_only, lever, lever_offset)
+    hit = _SHAPES.get(key)
+    if hit is not None and hit[0] is p:
+        return hit[1]
+    if len(_SHAPES) > 20000:
+        _SHAPES.clear()
+    out = _compute_fold_shape(p, gap, diameter, column, calibrated_only, lever, lever_offset)
+    _SHAPES[key] = (p, out)
+    return out
+
+
+def _compute_fold_shape(p: Any, gap: float, diameter: float, column: str, calibrated_only: bool, lever: float,
+                        lever_offset: float) -> tuple | None:
     f = p.fold
     res = p.printer.xy_resolution
     if gap < res - 1e-9 or not f.min_stopper_diameter - 1e-9 <= diameter <= f.max_stopper_diameter + 1e-9:
@@ -78,13 +111,10 @@ def fold_primitive(profile: Any, gap: float, diameter: float, *, column: str, pr
     if c <= res:
         return None
     stop = math.degrees(f.gaps * gap / c)
-    if stop >= MAX_FOLD_DEG - 0.5 or stop <= printed + 0.2:
+    if stop >= MAX_FOLD_DEG - 0.5:
         return None
-    prim = FoldParams(gap_mm=float(gap), stopper_diameter_mm=float(diameter), offset_mm=off, gaps=f.gaps,
-                      stop_fold_deg=stop, calibrated=p.is_calibrated_distance(gap) and not lever, column=column,
-                      length_mm=float(fold_length(gap, f.stopper_thickness, f.gaps)), printed_fold_deg=printed,
-                      lever_mm=float(lever), lever_offset_mm=float(lever_offset))
-    return prim.to_dict()
+    return (off, stop, p.is_calibrated_distance(gap) and not lever, float(fold_length(gap, f.stopper_thickness, f.gaps)),
+            float(lever), float(lever_offset))
 
 
 def candidate_moves(layout: Any, kinds: tuple[str, ...] = KINDS, plane_step: float = 0.25) -> list[Move]:
@@ -106,32 +136,62 @@ def candidate_moves(layout: Any, kinds: tuple[str, ...] = KINDS, plane_step: flo
     return out
 
 
+_EYE4 = np.eye(4)
+
+
+def _tx(x: float) -> np.ndarray:
+    """4x4 translation by ``x`` mm along +X (:func:`evocad.physics.frames.tx4` for one scalar, cheaper)."""
+    m = _EYE4.copy()
+    m[0, 3] = x
+    return m
+
+
+def _clone(obj: Any) -> Any:
+    """A shallow copy of a plain (``__dict__``) dataclass instance, without ``copy.copy``'s protocol
+    lookups (the correction copies tens of thousands of joints a round)."""
+    new = object.__new__(type(obj))
+    new.__dict__.update(obj.__dict__)
+    return new
+
+
+def joints_by_body(layout: Any) -> dict[int, list[int]]:
+    """Body index -> indices of the joints on that body (what :func:`apply_moves` re-expresses when a
+    body's frame moves); pass it to repeated :func:`apply_moves` calls on the same layout."""
+    out: dict[int, list[int]] = {}
+    for k, j in enumerate(layout.joints):
+        out.setdefault(layout.body_index(j.a), []).append(k)
+        out.setdefault(layout.body_index(j.b), []).append(k)
+    return out
+
+
 class _Editor:
     """Copy-on-write edits of one layout (bodies and joints are copied when first changed)."""
 
-    def __init__(self, layout: Any):
+    def __init__(self, layout: Any, own_meta: bool = True, by_body: dict[int, list[int]] | None = None):
         self.src = layout
+        self.own_meta = own_meta  # copied joints get their own (deep-copied) ``meta``; False: shared, read only
         self.bodies = list(layout.bodies)
         self.joints = list(layout.joints)
         self._copied_b: set[int] = set()
         self._copied_j: set[int] = set()
-        self.by_body: dict[int, list[int]] = {}
-        for k, j in enumerate(layout.joints):
-            self.by_body.setdefault(layout.body_index(j.a), []).append(k)
-            self.by_body.setdefault(layout.body_index(j.b), []).append(k)
+        self.by_body = joints_by_body(layout) if by_body is None else by_body  # read only
         self.shifts: dict[int, float] = {}
         self.min_piece = 2 * layout.profile.resolution
 
     def joint(self, k: int) -> Any:
         if k not in self._copied_j:
             j = self.joints[k]
-            self.joints[k] = replace(j, ideal=dict(j.ideal), meta=copy.deepcopy(j.meta))
+            new = _clone(j)  # the dataclass's fields, shallow; then the dicts an edit may change
+            new.ideal = dict(j.ideal)
+            if self.own_meta:
+                new.meta = copy.deepcopy(j.meta)
+            self.joints[k] = new
             self._copied_j.add(k)
         return self.joints[k]
 
     def body(self, i: int) -> Any:
         if i not in self._copied_b:
-            self.bodies[i] = replace(self.bodies[i])
+            self.bodies[i] = _clone(self.bodies[i])
             self._copied_b.add(i)
         return self.bodies[i]
 
@@ -214,11 +274,12 @@ class _Editor:
     def _shift(self, i: int, s: float, moved: int, side: str) -> set[int]:
         """Move body ``i``'s frame by ``s`` mm along its axis (the joint ``moved`` grows into it)."""
         b = self.body(i)
-        b.flat, b.target = b.flat @ tx4(s), b.target @ tx4(s)
+        fwd = _tx(s)
+        b.flat, b.target = b.flat @ fwd, b.target @ fwd
         b.length = float(b.length - s)
         if b.ideal_length is not None:
             b.ideal_length = float(b.ideal_length - s)
-        back = tx4(-s)
+        back = _tx(-s)
         for k in self.by_body[i]:
             j = self.joint(k)
             for sd in ("a", "b"):
@@ -238,16 +299,19 @@ class _Editor:
         j = self.joint(moved)
         real, ideal = getattr(j, f"anchor_{side}"), getattr(j, f"anchor_{side}_ideal")
         setattr(j, f"anchor_{side}_ideal", real if ideal is None else ideal)
-        setattr(j, f"anchor_{side}", tx4(-s) @ real)
+        setattr(j, f"anchor_{side}", _tx(-s) @ real)
         return {moved}
 
 
-def apply_moves(layout: Any, moves: list[Move], skip_invalid: bool = False, materialize: bool = True) -> MoveSet | None:
+def apply_moves(layout: Any, moves: list[Move], skip_invalid: bool = False, materialize: bool = True,
+                by_body: dict[int, list[int]] | None = None) -> MoveSet | None:
     """The layout after ``moves`` (a new object; ``layout`` is not changed), or None if any move leaves
     something unprintable; with ``skip_invalid`` such moves are left out instead (their ``touched`` entry
     is None).  ``materialize=False``: no new Layout (``MoveSet.layout`` is None), only the edited bodies and
-    joints (what evaluating the touched elements needs; the layout's meta is not copied)."""
-    ed = _Editor(layout)
+    joints (what evaluating the touched elements needs; the layout's meta is not copied, and the edited
+    joints share their ``meta`` with ``layout``'s: read only).  ``by_body``: :func:`joints_by_body` of
+    ``layout``, when already known."""
+    ed = _Editor(layout, own_meta=materialize, by_body=by_body)
     touched: list = []
     for m in moves:
         if m.kind == "plane":
@@ -268,5 +332,5 @@ def shifted_poses(poses: np.ndarray, shifts: dict[int, float]) -> np.ndarray:
     """Body poses (n, 4, 4) re-expressed in frames moved along their axes by ``shifts`` (mm)."""
     out = poses.copy()
     for i, s in shifts.items():
-        out[i] = out[i] @ tx4(s)
+        out[i] = out[i] @ _tx(s)
     return out

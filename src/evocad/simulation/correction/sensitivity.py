@@ -17,7 +17,7 @@ unbiased; ``J`` costs one factorization of ``H`` and one solve per sketch direct
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import scipy.sparse as sp
@@ -26,7 +26,7 @@ from scipy.sparse.linalg import splu
 from ...metrics import rigid_register
 from ..mechanics.model import MechanicsModel
 from ..mechanics.solver import _Assembler, evaluate
-from .moves import Move, apply_moves, shifted_poses
+from .moves import Move, apply_moves, joints_by_body, shifted_poses
 
 __all__ = ["Linearization", "linearize", "registered_residual", "carried_multipliers"]
 
@@ -68,20 +68,25 @@ def _rigid_basis(q: np.ndarray) -> np.ndarray:
     return Q
 
 
-def _points_adjoint(layout: Any, poses: np.ndarray, Rg: np.ndarray, V: np.ndarray, asm: _Assembler) -> np.ndarray:
-    """``D^T V`` (n_free, k): D the registered points' derivative by the free pose increments."""
+def _points_adjoint(layout: Any, poses: np.ndarray, Rg: np.ndarray, asm: _Assembler) -> Callable[[np.ndarray], np.ndarray]:
+    """``V -> D^T V`` ((3N, k) -> (n_free, k)): D the registered points' derivative by the free pose
+    increments (set up once, applied to any number of blocks)."""
     n = len(layout.bodies)
     fmap = np.full(6 * n, -1, np.int64)
     fmap[asm.fi] = np.arange(asm.nf)
-    out = np.zeros((asm.nf, V.shape[1]))
     if layout.kind == "grid":
         idx = np.array([layout.body_index(b) for b in layout.point_bodies])
-        Vp = np.einsum("ji,njk->nik", Rg, V.reshape(len(idx), 3, -1))  # Rg^T v per point
-        for c in range(3):
-            rows = fmap[6 * idx + c]
-            keep = rows >= 0
-            np.add.at(out, rows[keep], Vp[keep, c, :])
-        return out
+        rows = [fmap[6 * idx + c] for c in range(3)]
+        keeps = [r >= 0 for r in rows]
+
+        def grid(V: np.ndarray) -> np.ndarray:
+            out = np.zeros((asm.nf, V.shape[1]))
+            Vp = np.einsum("ji,njk->nik", Rg, V.reshape(len(idx), 3, -1))  # Rg^T v per point
+            for c in range(3):
+                np.add.at(out, rows[c][keeps[c]], Vp[keeps[c], c, :])
+            return out
+
+        return grid
     # curves: the vertices depend on the bar frames; difference quotients (small chains)
     from ..mechanics.solver import expmap
 
@@ -99,7 +104,7 @@ def _points_adjoint(layout: Any, poses: np.ndarray, Rg: np.ndarray, V: np.ndarra
             P[i, :3, :3] = expmap(w[None])[0] @ P[i, :3, :3]
         pts = layout.points({b.id: P[k] for k, b in enumerate(layout.bodies)}) @ Rg.T
         D[:, col] = (pts - base).ravel() / h
-    return D.T @ V
+    return lambda V: D.T @ V
 
 
 def _batches(layout: Any, moves: list[Move]) -> list[list[int]]:
@@ -153,13 +158,28 @@ def linearize(layout: Any, eq: Any, moves: list[Move], *, seed: int = 0) -> Line
         Z -= np.outer(rhat, rhat @ Z)
         Z, _ = np.linalg.qr(Z)
         S = np.hstack([rhat[:, None], Z * np.sqrt((nr - 1) / (SKETCH - 1))])
-    V = S - Q @ (Q.T @ S)
-    Y = lu.solve(_points_adjoint(layout, eq.poses, Rg, V, asm))
     B, valid = _move_columns(layout, eq, moves, model, asm, ev.grad_blocks)
-    J = -np.asarray((B.T @ Y).T)
     keep = np.flatnonzero(valid)
-    return Linearization(S.T @ r, J[:, keep], [moves[i] for i in keep], int(V.shape[1]), exact,
-                         model.fold_ids.copy())
+    J = _sensitivities(lambda W: lu.solve(W), _points_adjoint(layout, eq.poses, Rg, asm),
+                       S - Q @ (Q.T @ S), B[:, keep].tocsc())
+    return Linearization(S.T @ r, J, [moves[i] for i in keep], int(S.shape[1]), exact, model.fold_ids.copy())
+
+
+#: sketch directions solved at once: the (n_free, CHUNK) blocks are what the linearization holds at a time
+CHUNK = 48
+
+
+def _sensitivities(solve: Any, adjoint: Any, V: np.ndarray, B: sp.csc_matrix) -> np.ndarray:
+    """``J = -(B^T H^-1 D^T V)^T`` (k, m) over blocks of :data:`CHUNK` columns of ``V`` (3N, k): ``solve``
+    applies ``H^-1`` to an (n_free, c) block, ``adjoint`` gives ``D^T`` of a (3N, c) block, ``B`` (n_free, m)
+    the moves' gradient changes.  Only one block of the dense (n_free, k) solves exists at a time."""
+    k = V.shape[1]
+    J = np.empty((k, B.shape[1]))
+    BT = B.T.tocsr()
+    for c0 in range(0, k, CHUNK):
+        Y = solve(adjoint(V[:, c0:c0 + CHUNK]))
+        J[c0:c0 + Y.shape[1]] = -(BT @ Y).T
+    return J
 
 
 def carried_multipliers(old_ids: np.ndarray, lam: np.ndarray, new_ids: np.ndarray) -> np.ndarray:
@@ -191,8 +211,9 @@ def _move_columns(layout: Any, eq: Any, moves: list[Move], model: MechanicsModel
     row_of = _rows(model)
     rows, cols, vals = [], [], []
     valid = np.zeros(len(moves), bool)
+    by_body = joints_by_body(layout)
     for group in _batches(layout, moves):
-        ms = apply_moves(layout, [moves[i] for i in group], skip_invalid=True, materialize=False)
+        ms = apply_moves(layout, [moves[i] for i in group], skip_invalid=True, materialize=False, by_body=by_body)
         sub = sorted(set().union(*[t for t in ms.touched if t is not None]))
         if not sub:
             continue
