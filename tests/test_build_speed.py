@@ -135,3 +135,75 @@ def test_release_memory_hands_freed_heap_back():
     assert after <= before
     if trimmed:
         assert after < before - 50
+
+
+def test_sensitivities_in_blocks_equal_the_dense_product(monkeypatch):
+    """``J = -(B^T H^-1 D^T V)^T`` solved a few sketch directions at a time is the product formed whole."""
+    from scipy.sparse.linalg import splu
+    import scipy.sparse as sp
+
+    from evocad.simulation.correction import sensitivity
+
+    rng = np.random.default_rng(3)
+    nf, n3, k, m = 40, 30, 11, 17
+    A = rng.standard_normal((nf, nf))
+    H = sp.csc_matrix(A @ A.T + nf * np.eye(nf))
+    D = rng.standard_normal((n3, nf))
+    V = rng.standard_normal((n3, k))
+    B = sp.random(nf, m, density=0.2, random_state=4, format="csc")
+    lu = splu(H)
+    dense = -(B.T @ np.linalg.solve(H.toarray(), D.T @ V)).T
+    for chunk in (1, 4, k, 100):
+        monkeypatch.setattr(sensitivity, "CHUNK", chunk)
+        J = sensitivity._sensitivities(lu.solve, lambda W: D.T @ W, V, B)
+        assert J.shape == (k, m)
+        np.testing.assert_allclose(J, dense, rtol=1e-10, atol=1e-12 * np.abs(dense).max())
+
+
+def test_linearization_does_not_depend_on_the_block_size(sine4, sine4_eq, monkeypatch):
+    from evocad.simulation.correction import sensitivity
+
+    moves = candidate_moves(sine4, ("gap", "diameter", "plane", "enable"))
+    whole = sensitivity.linearize(sine4, sine4_eq, moves, seed=1)
+    monkeypatch.setattr(sensitivity, "CHUNK", 7)
+    blocks = sensitivity.linearize(sine4, sine4_eq, moves, seed=1)
+    assert whole.J.shape[0] > 7 and whole.J.shape[1] >= 10 and np.abs(whole.J).max() > 0
+    assert blocks.moves == whole.moves and blocks.solves == whole.solves
+    np.testing.assert_array_equal(blocks.r, whole.r)
+    np.testing.assert_allclose(blocks.J, whole.J, rtol=0, atol=1e-12 * np.abs(whole.J).max())
+
+
+def test_remembered_fold_shapes_are_the_computed_ones_per_profile(sine4):
+    """The fold primitives the moves remember per voxel pair are the ones computed afresh, and two profiles
+    (here a coarser printer) never share an entry."""
+    from dataclasses import replace
+
+    from evocad.simulation.correction import moves as mv
+
+    p = sine4.profile
+    coarse = replace(p, printer=replace(p.printer, xy_resolution=2 * p.printer.xy_resolution))
+    res = p.printer.xy_resolution
+    args = [(g * res, d * res, printed) for g in (1, 2, 3, 5, 8) for d in (20, 24, 28, 33) for printed in (0.0, 9.0)]
+    got = {}
+    for prof in (p, coarse, p):
+        for gap, dia, printed in args:
+            a = mv.fold_primitive(prof, gap, dia, column="real", printed=printed, calibrated_only=False)
+            mv._SHAPES.clear()
+            b = mv.fold_primitive(prof, gap, dia, column="real", printed=printed, calibrated_only=False)
+            assert a == b
+            got[(id(prof), gap, dia, printed)] = a
+    assert sum(v is not None for v in got.values()) >= 10
+    assert any(got[(id(p), g, d, q)] != got[(id(coarse), g, d, q)] for g, d, q in args)
+
+
+def test_edited_joints_get_their_own_meta_only_when_materialized(sine4):
+    k = [i for i, j in enumerate(sine4.joints) if j.kind == "fold" and j.primitive is not None][2]
+    before = sine4.joints[k].to_dict()
+    full = apply_moves(sine4, [Move(k, "gap", 1.0)])
+    light = apply_moves(sine4, [Move(k, "gap", 1.0)], materialize=False)
+    assert full.layout.joints[k] is not sine4.joints[k] and full.layout.joints[k].meta is not sine4.joints[k].meta
+    full.layout.joints[k].meta["probe"] = 1
+    assert "probe" not in sine4.joints[k].meta
+    assert light.joints[k] is not sine4.joints[k] and light.joints[k].ideal is not sine4.joints[k].ideal
+    assert light.joints[k].primitive["gap_mm"] != sine4.joints[k].primitive["gap_mm"]
+    assert sine4.joints[k].to_dict() == before  # the input layout is not changed

@@ -114,7 +114,8 @@ def _propose(lin: Linearization, cap: int, allowed: set[str]) -> tuple[list[Move
     """One round's batch of moves of the ``allowed`` kinds (ranked: planes first, then the discrete ones in
     greedy order) and the linear model's predicted residual norm."""
     use = [i for i, m in enumerate(lin.moves) if m.kind in allowed]
-    lin = Linearization(lin.r, lin.J[:, use], [lin.moves[i] for i in use], lin.solves, lin.exact, lin.fold_ids)
+    if len(use) < len(lin.moves):  # (all allowed: the columns as they are, no copy)
+        lin = Linearization(lin.r, lin.J[:, use], [lin.moves[i] for i in use], lin.solves, lin.exact, lin.fold_ids)
     kinds = np.array([m.kind for m in lin.moves])
     steps = np.array([m.step for m in lin.moves])
     joints = np.array([m.joint for m in lin.moves])
@@ -125,7 +126,8 @@ def _propose(lin: Linearization, cap: int, allowed: set[str]) -> tuple[list[Move
     up = {(joints[i], kinds[i]): i for i in disc if steps[i] > 0}
     down = {(joints[i], kinds[i]): i for i in disc if steps[i] < 0}
     pairs = [(up[key], down[key]) for key in up if key in down]
-    Jr = np.stack([(lin.J[:, a] - lin.J[:, b]) / 2 for a, b in pairs], 1) if pairs else np.zeros((len(lin.r), 0))
+    pa, pb = (np.array([p[i] for p in pairs], np.int64) for i in (0, 1))
+    Jr = (lin.J[:, pa] - lin.J[:, pb]) / 2
     d = _damped(np.hstack([Jp, Jr]), lin.r,
                 np.concatenate([np.full(len(plane), PLANE_LIMIT_DEG), np.full(len(pairs), RELAXED_LIMIT)]))
     dp = d[:len(plane)]
