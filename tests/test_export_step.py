@@ -272,3 +272,20 @@ def test_path_that_is_a_directory(tmp_path: Path) -> None:
 def test_read_step_missing_file(tmp_path: Path) -> None:
     with pytest.raises(ExportError, match="no such file"):
         read_step(tmp_path / "missing.step")
+
+
+def test_material_designations_follow_the_written_products():
+    """The designations are found in the written text: one per designated solid product, in product
+    definition order, numbered on from the last entity; wrapped lines, the AP242 formation and quoted
+    names are read; a product without a designation gets none."""
+    text = ("DATA;\n#1 = PRODUCT_DEFINITION('design','',#2,#9);\n#2 = PRODUCT_DEFINITION_FORMATION('','',#3);\n"
+            "#3 = PRODUCT('o''hare','o''hare','',(#8));\n#4 = PRODUCT('asm','asm','',(#8));\n"
+            "#5 = PRODUCT_DEFINITION_FORMATION_WITH_SPECIFIED_SOURCE('','',#4,.NOT_KNOWN.);\n"
+            "#6 = PRODUCT_DEFINITION('design','',#5,#9);\n#7 = PRODUCT('bar_1',\n  'bar_1','',(#8));\n"
+            "#10 = PRODUCT_DEFINITION_FORMATION('','',#7);\n#11 = PRODUCT_DEFINITION('design',\n  '',#10,#9);\n"
+            "#12 = PRODUCT_DEFINITION_SHAPE('','',#11);\nENDSEC;\n")
+    got = step_module._designations(text, {"bar_1": "rigid", "o'hare": "expanding"}, 12)
+    assert got == ["#13 = MATERIAL_DESIGNATION('expanding',#1);", "#14 = MATERIAL_DESIGNATION('rigid',#11);"]
+    assert step_module._designations(text, {"asm": "it's"}, 12) == ["#13 = MATERIAL_DESIGNATION('it''s',#6);"]
+    assert step_module._designations(text, {"bar_1": "st\u00e4rke"}, 12) == [
+        "#13 = MATERIAL_DESIGNATION('st\\X2\\00E4\\X0\\rke',#11);"]

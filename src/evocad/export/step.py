@@ -198,33 +198,58 @@ def _build_document(asm: Assembly):
     return doc, designations
 
 
-def _fix_materials(model: Any, designations: "dict[str, str]") -> tuple[int, int]:
-    """In one walk over the transferred STEP model: set the density unit OCCT writes (g^3 cm^2) to
-    g cm^-3, and add ``MATERIAL_DESIGNATION(<material key>, <product definition>)`` for every solid
-    product (the form AP214/AP242 readers look for), beside OCCT's XCAF material properties.  Returns
-    (units corrected, designations added)."""
-    from OCP.StepBasic import (StepBasic_DerivedUnit, StepBasic_ProductDefinition, StepBasic_SiUnitAndLengthUnit,
-                               StepBasic_SiUnitAndMassUnit)
-    from OCP.StepRepr import StepRepr_CharacterizedDefinition, StepRepr_MaterialDesignation
-    from OCP.TCollection import TCollection_HAsciiString
+def _fix_materials(model: Any) -> tuple[int, int]:
+    """Set the density unit OCCT writes (g^3 cm^2) to g cm^-3 in the transferred STEP model; returns
+    (units corrected, the model's entity count: the designations are numbered on from it)."""
+    from OCP.StepBasic import StepBasic_DerivedUnit, StepBasic_SiUnitAndLengthUnit, StepBasic_SiUnitAndMassUnit
 
     fixed = 0
-    found = []
-    # OCCT selects the two entity types (in model order) itself: a Python walk over every entity of a
+    # OCCT selects the entity type (in model order) itself: a Python walk over every entity of a
     # large grid's model (hundreds of thousands) cost seconds (issue 13)
-    for ent in _entities_of(model, StepBasic_ProductDefinition):
-        name = ent.Formation().OfProduct().Name().ToCString()
-        if name in designations:
-            found.append((name, ent))
     for ent in _entities_of(model, StepBasic_DerivedUnit):
         fixed += _fix_density_unit(ent, StepBasic_SiUnitAndMassUnit, StepBasic_SiUnitAndLengthUnit)
-    for name, pd in found:
-        of = StepRepr_CharacterizedDefinition()
-        of.SetValue(pd)
-        md = StepRepr_MaterialDesignation()
-        md.Init(TCollection_HAsciiString(designations[name]), of)
-        model.AddWithRefs(md)
-    return fixed, len(found)
+    return fixed, model.NbEntities()
+
+
+_Q = r"'(?:[^']|'')*'"
+_PRODUCT = re.compile(r"#(\d+)\s*=\s*PRODUCT\s*\(\s*(" + _Q + ")")
+_FORMATION = re.compile(r"#(\d+)\s*=\s*PRODUCT_DEFINITION_FORMATION(?:_WITH_SPECIFIED_SOURCE)?\s*\(\s*" + _Q
+                        + r"\s*,\s*" + _Q + r"\s*,\s*#(\d+)")
+_DEFINITION = re.compile(r"#(\d+)\s*=\s*PRODUCT_DEFINITION\s*\(\s*" + _Q + r"\s*,\s*" + _Q + r"\s*,\s*#(\d+)")
+
+
+def _designations(text: str, designations: "dict[str, str]", last: int) -> list[str]:
+    """``MATERIAL_DESIGNATION(<material key>, <product definition>)`` statements for every solid product
+    of the written file ``text`` (the form AP214/AP242 readers look for, beside OCCT's XCAF material
+    properties), in product definition order, numbered on from entity ``last``.
+
+    They are added as text (the same statements ``AddWithRefs`` on the model wrote): through OCP each
+    ``StepData_SelectType.SetValue`` and ``AddWithRefs`` cost about 1.5 ms, seconds on a large grid
+    (issue 13)."""
+    names = {m.group(1): m.group(2)[1:-1].replace("''", "'") for m in _PRODUCT.finditer(text)}
+    of_product = {m.group(1): names.get(m.group(2)) for m in _FORMATION.finditer(text)}
+    found = []
+    for m in _DEFINITION.finditer(text):
+        name = of_product.get(m.group(2))
+        if name in designations:
+            found.append((int(m.group(1)), designations[name]))
+    found.sort()
+    return [f"#{last + i} = MATERIAL_DESIGNATION({_step_string(key)},#{num});" for i, (num, key) in enumerate(found, 1)]
+
+
+def _step_string(text: str) -> str:
+    """``text`` as a STEP Part 21 string literal: quotes and backslashes doubled, characters outside
+    printable ASCII as ``\\X2\\`` UTF-16 code units (ISO 10303-21 8.2.2)."""
+    out = []
+    for ch in text:
+        if ch in "'\\":
+            out.append(ch * 2)
+        elif " " <= ch <= "~":
+            out.append(ch)
+        else:
+            units = ch.encode("utf-16-be")
+            out.append("\\X2\\" + units.hex().upper() + "\\X0\\")
+    return "'" + "".join(out) + "'"
 
 
 def _entities_of(model: Any, cls: type) -> Iterator[Any]:
@@ -294,9 +319,16 @@ def _write_file(writer: Any, tmp: Path) -> None:
         raise ExportError(f"OCCT STEP writer returned {status.name}")
 
 
-def _canonicalize(tmp: Path) -> None:
-    """Rewrite ``tmp`` in canonical entity order, occurrence ids numbered in file order."""
+def _canonicalize(tmp: Path, designations: "dict[str, str]", last: int) -> None:
+    """Rewrite ``tmp`` in canonical entity order, occurrence ids numbered in file order, with the
+    solids' :func:`_designations` appended after its last entity (``last``)."""
     text = tmp.read_text(encoding="latin-1")
+    extra = _designations(text, designations, last)
+    if extra:
+        end = text.rfind("ENDSEC;")
+        if end < 0 or text.rfind("DATA;", 0, end) < 0:
+            raise ExportError(f"OCCT wrote no DATA section to {tmp}")
+        text = text[:end] + "".join(line + "\n" for line in extra) + text[end:]
     # occurrence ids come from a process-wide counter in OCCT: number them in (deterministic) file order
     counter = iter(range(1, 1 << 62))
     text = re.sub(r"NEXT_ASSEMBLY_USAGE_OCCURRENCE\('\d+'", lambda _m: f"NEXT_ASSEMBLY_USAGE_OCCURRENCE('{next(counter)}'", text)
@@ -354,12 +386,12 @@ def export_step(obj: Any, path: "str | os.PathLike[str]", schema: Schema = "AP21
             if not writer.Transfer(doc, STEPControl_StepModelType.STEPControl_AsIs):
                 raise ExportError(f"cannot write {dest}: OCCT could not transfer the document to STEP")
             model = writer.ChangeWriter().Model()
-            _fix_materials(model, designations)
+            _, last = _fix_materials(model)
             _set_header(model, dest.name, asm.name, stamp)
             _write_file(writer, tmp)
             del model, writer, doc  # free OCCT's model (hundreds of MB on a large grid) before the text pass
             release_memory()
-            _canonicalize(tmp)
+            _canonicalize(tmp, designations, last)
     return dest
 
 
