@@ -110,6 +110,15 @@ def _greedy(C: np.ndarray, r: np.ndarray, joints: np.ndarray, cap: int) -> list[
     return picked
 
 
+def _half_differences(J: np.ndarray, a: list[int], b: list[int], out: np.ndarray, block: int = 1024) -> None:
+    """``out[:, i] = (J[:, a[i]] - J[:, b[i]]) / 2``, a block of columns at a time (no full-size temporaries)."""
+    ia, ib = np.asarray(a, np.int64), np.asarray(b, np.int64)
+    for s in range(0, len(ia), block):
+        o = out[:, s:s + block]
+        np.subtract(J[:, ia[s:s + block]], J[:, ib[s:s + block]], out=o)
+        o /= 2
+
+
 def _propose(lin: Linearization, cap: int, allowed: set[str]) -> tuple[list[Move], float]:
     """One round's batch of moves of the ``allowed`` kinds (ranked: planes first, then the discrete ones in
     greedy order) and the linear model's predicted residual norm."""
@@ -126,10 +135,11 @@ def _propose(lin: Linearization, cap: int, allowed: set[str]) -> tuple[list[Move
     up = {(joints[i], kinds[i]): i for i in disc if steps[i] > 0}
     down = {(joints[i], kinds[i]): i for i in disc if steps[i] < 0}
     pairs = [(up[key], down[key]) for key in up if key in down]
-    pa, pb = (np.array([p[i] for p in pairs], np.int64) for i in (0, 1))
-    Jr = (lin.J[:, pa] - lin.J[:, pb]) / 2
-    d = _damped(np.hstack([Jp, Jr]), lin.r,
-                np.concatenate([np.full(len(plane), PLANE_LIMIT_DEG), np.full(len(pairs), RELAXED_LIMIT)]))
+    A = np.empty((len(lin.r), len(plane) + len(pairs)))  # [Jp, central differences], built in place
+    A[:, :len(plane)] = Jp
+    _half_differences(lin.J, [p[0] for p in pairs], [p[1] for p in pairs], A[:, len(plane):])
+    d = _damped(A, lin.r, np.concatenate([np.full(len(plane), PLANE_LIMIT_DEG), np.full(len(pairs), RELAXED_LIMIT)]))
+    del A  # (the largest temporaries of a round: one at a time)
     dp = d[:len(plane)]
     picked = [int(disc[i]) for i in _greedy(lin.J[:, disc], lin.r + Jp @ dp, joints[disc], cap)]
     rd = lin.r + lin.J[:, picked].sum(axis=1) if picked else lin.r.copy()
@@ -210,6 +220,7 @@ def _correct(layout: Any, rounds: int, tol_rel: float, backtracks: int, floor_mm
             stop = "no moves"
             break
         say(f"correction round {rnd}: RMS {err['rms_mm']:.4f} mm")
+        lin = None  # the previous round's columns go before this round's are made
         lin = linearize(cur, eq, moves, seed=rnd)
         sens_solves += lin.solves
         n_rounds = rnd
