@@ -80,3 +80,11 @@ def test_other_structures_fall_back_to_the_merkle_order(step_text: str) -> None:
     assert step_canon._style_blocks(odd) is None
     assert canonical_step(odd) == merkle_canonical(odd)
     assert merkle_canonical(merkle_canonical(odd)) == merkle_canonical(odd)
+
+
+def test_references_into_the_colour_blocks_are_found():
+    from evocad.export.step_canon import _refers_into
+
+    assert _refers_into(["12", "", "40"], 40, 45) and _refers_into(["44"], 40, 45)
+    assert not _refers_into(["39", "", "45", "7"], 40, 45)
+    assert not _refers_into([], 40, 45) and not _refers_into(["", ""], 40, 45)

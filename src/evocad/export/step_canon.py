@@ -150,6 +150,21 @@ def _refs(rhs: str) -> list[int]:
     return [int(x) for x in _TOKEN.findall(rhs) if x]
 
 
+def _refers_into(tokens: list[str], lo: int, hi: int) -> bool:
+    """Whether any reference among ``tokens`` (``_TOKEN.findall`` groups: the id, or '' for a quoted
+    string) is one of ``lo .. hi - 1``; vectorized (the head of a large grid's file has millions)."""
+    import numpy as np
+
+    if not tokens:
+        return False
+    ids = np.array(tokens)
+    ids = ids[ids != ""]
+    if not ids.size:
+        return False
+    v = ids.astype(np.int64)
+    return bool(np.any((v >= lo) & (v < hi)))
+
+
 def _style_blocks(text: str) -> "str | None":
     """The fast path of :func:`canonical_step`; None if the file does not have the expected structure."""
     m = re.search(r"\nDATA;\n", text)
@@ -208,7 +223,7 @@ def _style_blocks(text: str) -> "str | None":
     for i in range(stop, len(ids)):  # what follows the blocks must not refer into them
         if any(lo <= c < hi for c in _refs(rhs[i])):
             return None
-    if any(lo <= int(x) < hi for x in _TOKEN.findall(text, m.end(), cut) if x):
+    if _refers_into(_TOKEN.findall(text, m.end(), cut), lo, hi):
         return None
     blocks.sort(key=lambda blk: blk[0])
     order = sorted(shared, key=lambda j: rhs[j]) + [i for _key, own in blocks for i in own]
