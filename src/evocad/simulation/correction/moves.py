@@ -95,6 +95,7 @@ def _fold_shape(p: Any, gap: float, diameter: float, column: str, calibrated_onl
 
 def _compute_fold_shape(p: Any, gap: float, diameter: float, column: str, calibrated_only: bool, lever: float,
                         lever_offset: float) -> tuple | None:
+    """:func:`_fold_shape` computed (the printability rules of :func:`fold_primitive`)."""
     f = p.fold
     res = p.printer.xy_resolution
     if gap < res - 1e-9 or not f.min_stopper_diameter - 1e-9 <= diameter <= f.max_stopper_diameter + 1e-9:
@@ -113,8 +114,8 @@ def _compute_fold_shape(p: Any, gap: float, diameter: float, column: str, calibr
     stop = math.degrees(f.gaps * gap / c)
     if stop >= MAX_FOLD_DEG - 0.5:
         return None
-    return (off, stop, p.is_calibrated_distance(gap) and not lever, float(fold_length(gap, f.stopper_thickness, f.gaps)),
-            float(lever), float(lever_offset))
+    length = float(fold_length(gap, f.stopper_thickness, f.gaps))
+    return off, stop, p.is_calibrated_distance(gap) and not lever, length, float(lever), float(lever_offset)
 
 
 def candidate_moves(layout: Any, kinds: tuple[str, ...] = KINDS, plane_step: float = 0.25) -> list[Move]:

@@ -68,7 +68,8 @@ def _rigid_basis(q: np.ndarray) -> np.ndarray:
     return Q
 
 
-def _points_adjoint(layout: Any, poses: np.ndarray, Rg: np.ndarray, asm: _Assembler) -> Callable[[np.ndarray], np.ndarray]:
+def _points_adjoint(layout: Any, poses: np.ndarray, Rg: np.ndarray,
+                    asm: _Assembler) -> Callable[[np.ndarray], np.ndarray]:
     """``V -> D^T V`` ((3N, k) -> (n_free, k)): D the registered points' derivative by the free pose
     increments (set up once, applied to any number of blocks)."""
     n = len(layout.bodies)
