@@ -213,6 +213,7 @@ def _move_columns(layout: Any, eq: Any, moves: list[Move], model: MechanicsModel
     rows, cols, vals = [], [], []
     valid = np.zeros(len(moves), bool)
     by_body = joints_by_body(layout)
+    gcols = asm.gcols.reshape(-1, 12)  # per element: the free columns of its two bodies' 12 coordinates
     for group in _batches(layout, moves):
         ms = apply_moves(layout, [moves[i] for i in group], skip_invalid=True, materialize=False, by_body=by_body)
         sub = sorted(set().union(*[t for t in ms.touched if t is not None]))
@@ -226,17 +227,21 @@ def _move_columns(layout: Any, eq: Any, moves: list[Move], model: MechanicsModel
         P = shifted_poses(eq.poses, ms.shifts)
         lam2 = carried_multipliers(model.fold_ids, eq.lam, orig[m2.fold_ids])
         ev2 = evaluate(m2, st2, P[:, :3, :3], P[:, :3, 3], lam2, 1e4 * st2.k_hinge, derivatives=True)
+        es, e2s, mis = [], [], []  # per changed element: its row in both models, the move's column
         for mi, touched in zip(group, ms.touched):
             if touched is None:
                 continue
             valid[mi] = True
             for jk in touched:
-                e = row_of[jk]
-                c = asm.gcols[12 * e: 12 * e + 12]  # the same two bodies in both models
-                ok = c >= 0
-                rows.append(c[ok])
-                cols.append(np.full(int(ok.sum()), mi))
-                vals.append((ev2.grad_blocks[row2[jk]] - base_blocks[e])[ok])
+                es.append(row_of[jk])
+                e2s.append(row2[jk])
+                mis.append(mi)
+        if es:
+            c = gcols[es]  # the same two bodies in both models
+            ok = c >= 0
+            rows.append(c[ok])
+            cols.append(np.broadcast_to(np.array(mis)[:, None], c.shape)[ok])
+            vals.append((ev2.grad_blocks[e2s] - base_blocks[es])[ok])
     if rows:
         B = sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
                           shape=(asm.nf, len(moves)))
