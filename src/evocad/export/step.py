@@ -212,10 +212,31 @@ def _fix_materials(model: Any) -> tuple[int, int]:
 
 
 _Q = r"'(?:[^']|'')*'"
-_PRODUCT = re.compile(r"#(\d+)\s*=\s*PRODUCT\s*\(\s*(" + _Q + ")")
-_FORMATION = re.compile(r"#(\d+)\s*=\s*PRODUCT_DEFINITION_FORMATION(?:_WITH_SPECIFIED_SOURCE)?\s*\(\s*" + _Q
-                        + r"\s*,\s*" + _Q + r"\s*,\s*#(\d+)")
-_DEFINITION = re.compile(r"#(\d+)\s*=\s*PRODUCT_DEFINITION\s*\(\s*" + _Q + r"\s*,\s*" + _Q + r"\s*,\s*#(\d+)")
+_FORMATION_NAME = r"PRODUCT_DEFINITION_FORMATION(?:_WITH_SPECIFIED_SOURCE)?"
+#: the three statements as OCCT writes them (``#id = NAME(``: a literal to search for, fast) and in any
+#: Part 21 spacing (the fallback when the first finds fewer than expected)
+_PATTERNS = {
+    "occt": [re.compile(r" = PRODUCT\((" + _Q + ")"),
+             re.compile(r" = " + _FORMATION_NAME + r"\(" + _Q + "," + _Q + r",#(\d+)"),
+             re.compile(r" = PRODUCT_DEFINITION\(" + _Q + "," + _Q + r",#(\d+)")],
+    "any": [re.compile(r"#(\d+)\s*=\s*PRODUCT\s*\(\s*(" + _Q + ")"),
+            re.compile(r"#(\d+)\s*=\s*" + _FORMATION_NAME + r"\s*\(\s*" + _Q + r"\s*,\s*" + _Q + r"\s*,\s*#(\d+)"),
+            re.compile(r"#(\d+)\s*=\s*PRODUCT_DEFINITION\s*\(\s*" + _Q + r"\s*,\s*" + _Q + r"\s*,\s*#(\d+)")],
+}
+
+
+def _statements_of(text: str, pattern: "re.Pattern[str]", spaced: bool) -> "Iterator[tuple[str, str]]":
+    """(entity id, first group) of every match of ``pattern``; ``spaced`` patterns carry the id as their
+    first group, the others start at `` = `` after it."""
+    for m in pattern.finditer(text):
+        if spaced:
+            yield m.group(1), m.group(2)
+            continue
+        h = text.rfind("#", 0, m.start())
+        ident = text[h + 1:m.start()]
+        if h < 0 or not ident.isdigit():
+            continue
+        yield ident, m.group(1)
 
 
 def _designations(text: str, designations: "dict[str, str]", last: int) -> list[str]:
@@ -226,14 +247,14 @@ def _designations(text: str, designations: "dict[str, str]", last: int) -> list[
     They are added as text (the same statements ``AddWithRefs`` on the model wrote): through OCP each
     ``StepData_SelectType.SetValue`` and ``AddWithRefs`` cost about 1.5 ms, seconds on a large grid
     (issue 13)."""
-    names = {m.group(1): m.group(2)[1:-1].replace("''", "'") for m in _PRODUCT.finditer(text)}
-    of_product = {m.group(1): names.get(m.group(2)) for m in _FORMATION.finditer(text)}
-    found = []
-    for m in _DEFINITION.finditer(text):
-        name = of_product.get(m.group(2))
-        if name in designations:
-            found.append((int(m.group(1)), designations[name]))
-    found.sort()
+    for kind in ("occt", "any"):
+        product, formation, definition = (_statements_of(text, p, kind == "any") for p in _PATTERNS[kind])
+        names = {i: q[1:-1].replace("''", "'") for i, q in product}
+        of_product = {i: names.get(ref) for i, ref in formation}
+        found = sorted((int(i), designations[of_product[ref]]) for i, ref in definition
+                       if of_product.get(ref) in designations)
+        if len(found) >= len(designations):
+            break
     return [f"#{last + i} = MATERIAL_DESIGNATION({_step_string(key)},#{num});" for i, (num, key) in enumerate(found, 1)]
 
 
