@@ -155,13 +155,7 @@ def _refers_into(tokens: list[str], lo: int, hi: int) -> bool:
     string) is one of ``lo .. hi - 1``; vectorized (the head of a large grid's file has millions)."""
     import numpy as np
 
-    if not tokens:
-        return False
-    ids = np.array(tokens)
-    ids = ids[ids != ""]
-    if not ids.size:
-        return False
-    v = ids.astype(np.int64)
+    v = np.fromstring(" ".join(tokens), dtype=np.int64, sep=" ")  # (the '' of quoted strings: just spaces)
     return bool(np.any((v >= lo) & (v < hi)))
 
 
