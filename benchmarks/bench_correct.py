@@ -6,7 +6,12 @@ equilibrium passed in), and the whole build with correction (``build_design``: l
 prediction, B-rep, STEP, 3MF, STL).  Wall and CPU seconds (``time.process_time``) for each stage, and
 the simulated error before and after.  Targets: build with correction 10x10 < 20 s, 30x30 < 120 s.
 
-Run: ``PYTHONPATH=src .venv/bin/python benchmarks/bench_correct.py [SIZES...] [--json PATH]``.
+``--against SRC`` instead times the correction alone, this tree against the ``src`` folder of another one
+(e.g. ``/work/main/src``) in alternating fresh interpreters, ``--repeat`` times each, and checks that both
+decide the same (benchmarks/_correct_compare.py).
+
+Run: ``PYTHONPATH=src .venv/bin/python benchmarks/bench_correct.py [SIZES...] [--json PATH]
+[--against SRC [--repeat N]]``.
 """
 
 from __future__ import annotations
@@ -59,8 +64,15 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("sizes", nargs="*", type=int, default=[10, 30])
     ap.add_argument("--json", type=Path, default=None, help="also write the rows as JSON here")
+    ap.add_argument("--against", type=Path, default=None, help="another tree's src folder: correction alone, both trees")
+    ap.add_argument("--repeat", type=int, default=2, help="with --against: runs per tree (alternating; best reported)")
     a = ap.parse_args(argv)
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
+    if a.against is not None:
+        from _correct_compare import compare
+
+        _write(a.json, compare(a.sizes, a.against.resolve(), max(1, a.repeat)))
+        return
     print(f"{'grid':>7s} {'stage':32s} {'wall s':>8s} {'cpu s':>8s}  notes")
     rows = []
     for n in a.sizes:
@@ -73,10 +85,14 @@ def main(argv: list[str] | None = None) -> None:
                         f"{r['equilibrium_solves']} solves, {r['sensitivity_solves']} sensitivity RHS ({r['stopped']})")
             print(f"{r['size']:>7s} {r['stage']:32s} {r['wall_s']:8.2f} {r['cpu_s']:8.2f}  {note}", flush=True)
     print("targets: build with correction 10x10 < 20 s, 30x30 < 120 s")
-    if a.json is not None:
-        tmp = a.json.with_name(a.json.name + ".tmp")
+    _write(a.json, rows)
+
+
+def _write(path: Path | None, rows: list[dict]) -> None:
+    if path is not None:
+        tmp = path.with_name(path.name + ".tmp")
         tmp.write_text(json.dumps({"bench": "correct", "rows": rows}, indent=1) + "\n")
-        tmp.replace(a.json)
+        tmp.replace(path)
 
 
 if __name__ == "__main__":
