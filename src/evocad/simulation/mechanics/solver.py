@@ -395,13 +395,21 @@ def _direction(asm: "_Assembler", H: sp.csc_matrix, g: np.ndarray, mu_damp: floa
         return np.full_like(g, np.nan), None
 
 
-def _contact_direction(asm: _Assembler, ev: Evaluation, lam, rho, g, dx, lu, rounds: int = 4, max_rank: int = 64):
+CONTACT_RANK = 16  # most stop changes one contact prediction folds into a low-rank update (see below)
+
+
+def _contact_direction(asm: _Assembler, ev: Evaluation, lam, rho, g, dx, lu, rounds: int = 4,
+                       max_rank: int = CONTACT_RANK):
     """The quadratic model with the stops' active set predicted along the step (primal-dual active set): a
     stop whose linearised gap ``g - dq.dx`` would close (``lam - rho g_lin >= 0``) gets its penalty term in
     the model, one predicted to open loses it; the changed terms are a low-rank update of the factorized
     Hessian (Woodbury: one triangular solve per changed stop, no refactorization).  Returns the model's
     gradient and its inverse Hessian as a function ``(g_model, solve)`` (the step is ``-solve(g_model)``),
-    or None when the prediction keeps the current active set or changes more than ``max_rank`` stops."""
+    or None when the prediction keeps the current active set or changes more than ``max_rank`` stops.
+    Each changed stop costs one solve with the factorization (2.3 ms at 40x40, about 1/20 of refactorizing);
+    beyond ``max_rank`` = 16 the update costs more than it saves (measured on the 40x40 benchmark grid,
+    25-frame path: rank 64 438 iterations, 71.8 s CPU; rank 16 414 iterations, 63.4 s; same final state
+    to 7e-6 mm)."""
     nf = asm.nfold
     if nf == 0:
         return None
