@@ -19,6 +19,7 @@ from .solver import SolveResult, _Assembler, evaluate, expmap, rotvec, solve
 __all__ = ["Equilibrium", "equilibrium", "simulate_mechanics", "Path", "one_blas_thread"]
 
 KINDS = ("fold", "linear", "ring", "rigid")
+PREVIEW_CONTACT_RANK = 16  # the solver's contact_rank in preview frames (see solver.solve)
 
 
 @dataclass
@@ -227,7 +228,8 @@ def simulate_mechanics(layout: Any, times: Sequence[float] | None = None, frames
     (``criterion``).  Preview frames also let one Hessian factorization serve up to ``frame_refactor_every``
     consecutive full steps while the stops' active set holds (the solver's ``refactor_every``; a
     ``refactor_every`` passed in ``solver_options`` applies to every frame): 40x40 benchmark grid 63.4 ->
-    53.5 s CPU, final state within 7e-6 mm.  The last frame factorizes at every iteration."""
+    53.5 s CPU with the previews' ``contact_rank`` of 16, final state within 7e-6 mm.  The last frame
+    factorizes at every iteration and keeps the solver's default ``contact_rank``."""
     from ..trajectory import Trajectory
 
     if isinstance(frame_refactor_every, bool) or not isinstance(frame_refactor_every, int) or frame_refactor_every < 1:
@@ -245,7 +247,8 @@ def simulate_mechanics(layout: Any, times: Sequence[float] | None = None, frames
             preview = {"tol_rel": max(frame_tol_rel, solver_options.get("tol_rel", 0.0)),
                        "tol_contact": max(100 * frame_tol_rel ** 1.5, solver_options.get("tol_contact", 0.0)),
                        "tol_step": max(tol_step, solver_options.get("tol_step", 0.0)),
-                       "refactor_every": solver_options.get("refactor_every", frame_refactor_every)}
+                       "refactor_every": solver_options.get("refactor_every", frame_refactor_every),
+                       "contact_rank": solver_options.get("contact_rank", PREVIEW_CONTACT_RANK)}
             eq = path.solve(float(fk)) if last else path.solve(float(fk), **preview)
             states.append(eq)
             log.append({"fraction": float(fk), "time_min": float(tk), **eq.summary()})

@@ -241,6 +241,7 @@ class MechanicsModel:
         self.fold_frames = FoldFrames(self)
         self._states: dict[float, ElementState] = {}
         self._tree: dict[tuple[float, bytes], np.ndarray] = {}
+        self._walk: tuple[np.ndarray, np.ndarray, list[tuple[int, int, int, bool]], np.ndarray] | None = None
 
     @staticmethod
     def _other_kind(j: Any) -> str:
@@ -284,8 +285,13 @@ class MechanicsModel:
         comp = np.zeros((n, 6))
         sw = self.swelling
         p = self.profile
+        seen: dict[tuple, tuple[float, np.ndarray]] = {}  # elements of the same primitive share the numbers
         for i, j in enumerate(self._other):
-            length[i], comp[i] = self._other_element(j, f, sw, p)
+            key = _element_key(j)
+            hit = seen.get(key)
+            if hit is None:
+                hit = seen[key] = self._other_element(j, f, sw, p)
+            length[i], comp[i] = hit
         X = tx4(length)
         M = tx4(length / 2)
         Ca = self.Aa_o @ M
@@ -332,33 +338,54 @@ class MechanicsModel:
             X[self.fold_ids] = Xf
         if self.other_ids.size:
             X[self.other_ids] = st.X_other
+        A, B, order, reached = self._tree_walk()
+        step = A @ X @ np.linalg.inv(B)
+        back = np.linalg.inv(step)
         poses = np.full((self.n, 4, 4), np.nan)
         poses[self.root] = root_pose
-        J = self.layout.joints
-        ia = np.array([self.index[j.a] for j in J], int)
-        ib = np.array([self.index[j.b] for j in J], int)
-        A = np.array([j.anchor_a for j in J])
-        B = np.array([j.anchor_b for j in J])
-        step = A @ X @ np.linalg.inv(B)
-        adj: dict[int, list[tuple[int, int, bool]]] = {}
-        for k in range(len(J)):
-            adj.setdefault(ia[k], []).append((k, ib[k], True))
-            adj.setdefault(ib[k], []).append((k, ia[k], False))
-        done = np.zeros(self.n, bool)
-        done[self.root] = True
-        queue = [self.root]
-        while queue:
-            nxt = []
-            for u in queue:
-                for k, v, fwd in adj.get(u, []):
-                    if not done[v]:
-                        poses[v] = poses[u] @ (step[k] if fwd else np.linalg.inv(step[k]))
-                        done[v] = True
-                        nxt.append(v)
-            queue = nxt
-        if not done.all():
-            poses[~done] = np.array([b.flat for b in self.layout.bodies])[~done]
+        for v, u, k, fwd in order:
+            poses[v] = poses[u] @ (step[k] if fwd else back[k])
+        if not reached.all():
+            poses[~reached] = np.array([b.flat for b in self.layout.bodies])[~reached]
         return poses
+
+    def _tree_walk(self) -> tuple[np.ndarray, np.ndarray, list[tuple[int, int, int, bool]], np.ndarray]:
+        """The joints' anchors (A, B) and the breadth-first spanning tree from the root, computed once:
+        ``(body, parent, joint, joint runs parent -> body)`` in walking order, and which bodies it reaches."""
+        if self._walk is None:
+            J = self.layout.joints
+            A = np.array([j.anchor_a for j in J]).reshape(-1, 4, 4)
+            B = np.array([j.anchor_b for j in J]).reshape(-1, 4, 4)
+            adj: dict[int, list[tuple[int, int, bool]]] = {}
+            for k, j in enumerate(J):
+                a, b = self.index[j.a], self.index[j.b]
+                adj.setdefault(a, []).append((k, b, True))
+                adj.setdefault(b, []).append((k, a, False))
+            done = np.zeros(self.n, bool)
+            done[self.root] = True
+            order: list[tuple[int, int, int, bool]] = []
+            queue = [self.root]
+            while queue:
+                nxt = []
+                for u in queue:
+                    for k, v, fwd in adj.get(u, []):
+                        if not done[v]:
+                            order.append((v, u, k, fwd))
+                            done[v] = True
+                            nxt.append(v)
+                queue = nxt
+            self._walk = (A, B, order, done)
+        return self._walk
+
+
+def _element_key(j: Any) -> tuple:
+    """What :meth:`MechanicsModel._other_element` reads of a joint (at a given activation and profile)."""
+    pr = j.primitive
+    if j.kind == "stretch" and pr is not None and pr["kind"] == "linear":
+        return ("linear", pr["layers"], pr["rigid_thickness_mm"], pr["diameter_mm"])
+    if j.kind == "stretch" and pr is not None and pr["kind"] == "ring":
+        return ("ring", pr["radius_mm"], pr["t_expanding_mm"], pr["t_rigid_mm"], pr["height_mm"])
+    return (j.kind, float(j.printed_length), float(j.extension_realized) if j.kind == "stretch" else 0.0)
 
 
 def ring_neck(profile: Any, wall: float) -> tuple[float, float]:

@@ -395,21 +395,16 @@ def _direction(asm: "_Assembler", H: sp.csc_matrix, g: np.ndarray, mu_damp: floa
         return np.full_like(g, np.nan), None
 
 
-CONTACT_RANK = 16  # most stop changes one contact prediction folds into a low-rank update (see below)
-
-
 def _contact_direction(asm: _Assembler, ev: Evaluation, lam, rho, g, dx, lu, rounds: int = 4,
-                       max_rank: int = CONTACT_RANK):
+                       max_rank: int = 64):
     """The quadratic model with the stops' active set predicted along the step (primal-dual active set): a
     stop whose linearised gap ``g - dq.dx`` would close (``lam - rho g_lin >= 0``) gets its penalty term in
     the model, one predicted to open loses it; the changed terms are a low-rank update of the factorized
     Hessian (Woodbury: one triangular solve per changed stop, no refactorization).  Returns the model's
     gradient and its inverse Hessian as a function ``(g_model, solve)`` (the step is ``-solve(g_model)``),
     or None when the prediction keeps the current active set or changes more than ``max_rank`` stops.
-    Each changed stop costs one solve with the factorization (2.3 ms at 40x40, about 1/20 of refactorizing);
-    beyond ``max_rank`` = 16 the update costs more than it saves (measured on the 40x40 benchmark grid,
-    25-frame path: rank 64 438 iterations, 71.8 s CPU; rank 16 414 iterations, 63.4 s; same final state
-    to 7e-6 mm)."""
+    Each changed stop costs one solve with the factorization (2.3 ms at 40x40, about 1/20 of refactorizing):
+    the solver's ``contact_rank`` sets ``max_rank``."""
     nf = asm.nfold
     if nf == 0:
         return None
@@ -452,7 +447,8 @@ def _contact_direction(asm: _Assembler, ev: Evaluation, lam, rho, g, dx, lu, rou
     return out
 
 
-def _step(model, st, R, t, lam, rho, ev, g, asm, mu_damp: float, pairs: list, contacts: bool, reuse=None):
+def _step(model, st, R, t, lam, rho, ev, g, asm, mu_damp: float, pairs: list, contacts: bool, reuse=None,
+          contact_rank: int = 64):
     """One damped (Gauss-)Newton step with Armijo backtracking on the merit.  Returns
     ``(accepted, R, t, step, mu_damp, dx, lu, fresh)``; with secant ``pairs`` the Gauss-Newton direction (on
     the contact-predicted model, when the prediction changes the stops' active set) is corrected by them
@@ -472,7 +468,7 @@ def _step(model, st, R, t, lam, rho, ev, g, asm, mu_damp: float, pairs: list, co
         if not np.all(np.isfinite(dx)) or slope >= 0:
             mu_damp = max(mu_damp * 100, 1e-8) if fresh else mu_damp
             continue
-        model_ = _contact_direction(asm, ev, lam, rho, g, dx, lu) if contacts else None
+        model_ = _contact_direction(asm, ev, lam, rho, g, dx, lu, max_rank=contact_rank) if contacts else None
         g_model, solve_ = model_ if model_ is not None else (g, lu.solve)
         cands = []
         if pairs:
@@ -498,7 +494,8 @@ def _step(model, st, R, t, lam, rho, ev, g, asm, mu_damp: float, pairs: list, co
 def solve(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarray, lam: np.ndarray, *,
           tol_grad: float = 1e-12, tol_rel: float = 1e-6, tol_contact: float = 1e-10, rho_factor: float = 1e4, max_iter: int = 500,
           assembler: _Assembler | None = None, newton: bool = True, memory: int = 8,
-          secant_keep: int = 2, refactor_every: int = 1, tol_step: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, SolveResult]:
+          secant_keep: int = 2, refactor_every: int = 1, tol_step: float = 0.0,
+          contact_rank: int = 64) -> tuple[np.ndarray, np.ndarray, np.ndarray, SolveResult]:
     """Minimise from the poses ``R``, ``t`` (warm start) with multipliers ``lam``; returns the new poses,
     multipliers and a :class:`SolveResult`.  The gradient (N, N mm) is converged at ``tol_grad`` or at
     ``tol_rel`` times the largest element force or moment (the internal load scale); ``tol_contact``: rad.
@@ -511,6 +508,11 @@ def solve(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarray,
     stalled the 30x30 build grid of benchmarks/bench_layout.py at the 500-iteration cap (its fallback path
     then cost 225 s CPU, and it ended in another state), where one factorization per iteration converges
     in 108 iterations, 12.3 s.
+    ``contact_rank``: the most stop changes a step's contact prediction takes as a low-rank update of
+    the factorization (one solve each; more: the plain direction); the previews of the activation path
+    use 16 (40x40 benchmark grid, 25 frames: 64 -> 16 took 438 -> 414 iterations, 71.8 -> 63.4 s CPU, the
+    same final state to 7e-6 mm), full solves keep 64 (16 there changed which moves the correction of the
+    10x10 benchmark grid accepted, and made it five times slower).
     ``tol_step`` (mm, 0: off): an inner solve also ends when the displacement still to come, predicted
     from the last two full steps (:func:`_step_small`), is within it (a preview's accuracy: a fraction of
     the printer's voxel); ``SolveResult.criterion`` says which rule ended the last inner solve."""
@@ -541,7 +543,7 @@ def solve(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarray,
                 break
             reuse = keep if keep is not None and age < refactor_every else None
             accepted, R, t, step, mu_damp, s_k, lu, fresh = _step(model, st, R, t, lam, rho, ev, g, asm, mu_damp,
-                                                                  pairs, newton, reuse)
+                                                                  pairs, newton, reuse, contact_rank)
             products += bool(pairs)
             factorizations += fresh
             it += 1
