@@ -413,6 +413,7 @@ def _contact_direction(asm: _Assembler, ev: Evaluation, lam, rho, g, dx, lu, rou
     idx = np.where(keep, cols, 0)
     a0 = (lam - rho * ev.gap) >= 0
     cur, out = a0, None
+    solved: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     for _ in range(rounds):
         g_lin = ev.gap - np.einsum("mj,mj->m", ev.dq_blocks, np.where(keep, dx[idx], 0.0))
         new = (lam - rho * g_lin) >= 0
@@ -425,10 +426,13 @@ def _contact_direction(asm: _Assembler, ev: Evaluation, lam, rho, g, dx, lu, rou
         if len(ch) > max_rank:
             return out
         sign = np.where(cur[ch], 1.0, -1.0)
-        U = np.zeros((len(g), len(ch)))
-        for j, k in enumerate(ch):
-            np.add.at(U[:, j], cols[k][keep[k]], ev.dq_blocks[k][keep[k]])
-        HU = lu.solve(U)
+        for k in ch:  # each stop's column and its solve, once per call (the rounds share them)
+            if k not in solved:
+                u = np.zeros(len(g))
+                np.add.at(u, cols[k][keep[k]], ev.dq_blocks[k][keep[k]])
+                solved[k] = (u, lu.solve(u[:, None])[:, 0])
+        U = np.stack([solved[k][0] for k in ch], 1)
+        HU = np.stack([solved[k][1] for k in ch], 1)
         S = np.diag(1.0 / (sign * rho[ch])) + U.T @ HU
         try:
             S_lu = scipy.linalg.lu_factor(S, check_finite=True)
