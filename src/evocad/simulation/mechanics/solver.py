@@ -131,19 +131,29 @@ class Evaluation:
     grad_blocks: np.ndarray | None = None  # (m, 12)
     hess_blocks: np.ndarray | None = None  # (m, 12, 12)
     dq_blocks: np.ndarray | None = None  # (nf, 12) d q_eff / d x of the fold elements (the stop gaps' -gradient)
+    terms: tuple | None = field(default=None, repr=False, compare=False)  # the element terms, for ``base``
 
 
 def evaluate(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarray, lam: np.ndarray,
-             rho: np.ndarray, derivatives: bool = False, hessian: str = "gn") -> Evaluation:
+             rho: np.ndarray, derivatives: bool = False, hessian: str = "gn",
+             base: Evaluation | None = None) -> Evaluation:
     """Total energy of the poses ``R`` (n,3,3), ``t`` (n,3) at state ``st`` with contact multipliers ``lam``.
 
     With ``derivatives`` also the element gradient blocks and (``hessian="gn"``) the Gauss-Newton Hessian
-    blocks ``J^T K J`` (``hessian="none"``: gradient only)."""
+    blocks ``J^T K J`` (``hessian="none"``: gradient only).  ``base``: an evaluation without derivatives of
+    these same poses, state and multipliers (an accepted line-search trial): its element terms are reused,
+    only the derivatives are computed (the same numbers as a fresh evaluation)."""
     mo = model
-    el = _element_poses(mo, R, t)
     hess = hessian == "gn"
-    fold = _fold_terms(mo, st, el[:4], lam, rho, derivatives, hess) if mo.fold_ids.size else None
-    other = _other_terms(st, el[4:], derivatives, hess) if mo.other_ids.size else None
+    if base is not None and base.terms is not None:
+        fold, other = base.terms
+    else:
+        el = _element_poses(mo, R, t)
+        fold = _fold_terms(mo, st, el[:4], lam, rho, False) if mo.fold_ids.size else None
+        other = _other_terms(st, el[4:], False) if mo.other_ids.size else None
+    if derivatives:
+        fold = _fold_derivatives(mo, st, fold, lam, rho, hess) if fold is not None else None
+        other = _other_derivatives(st, other, hess) if other is not None else None
     if fold is not None:
         q_eff, g, mu, e_h, e_o, psi = fold["q_eff"], fold["gap"], fold["mu"], fold["e_h"], fold["e_o"], fold["psi"]
     else:
@@ -160,6 +170,7 @@ def evaluate(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarr
     kmax = max(float(st.k_fold.max(initial=0.0)), float(st.k_other.max(initial=0.0)))
     out.roundoff = 1e-14 * kmax * max(1.0, float(np.abs(t).max(initial=0.0)))
     if not derivatives:
+        out.terms = (fold, other)
         return out
     parts = [x for x in (fold, other) if x is not None]
     out.grad_blocks = np.concatenate([x["grad"] for x in parts]) if parts else np.zeros((0, 12))
@@ -193,9 +204,17 @@ def _fold_terms(mo: MechanicsModel, st: ElementState, el, lam, rho, derivatives:
     g = mo.q_stop - q_eff
     mu = np.maximum(0.0, lam - rho * g)
     out = {"q_eff": q_eff, "gap": g, "mu": mu, "e": e, "kf": kf, "e_h": 0.5 * st.k_hinge * (q_eff - st.q_nat) ** 2,
-           "e_o": 0.5 * np.einsum("mi,mi->m", kf, e * e), "psi": (mu**2 - lam**2) / (2 * rho)}
-    if not derivatives:
-        return out
+           "e_o": 0.5 * np.einsum("mi,mi->m", kf, e * e), "psi": (mu**2 - lam**2) / (2 * rho),
+           "_x": (Fb, rel, Sx, q, twists, parts_f)}
+    return _fold_derivatives(mo, st, out, lam, rho, hessian) if derivatives else out
+
+
+def _fold_derivatives(mo: MechanicsModel, st: ElementState, terms: dict[str, Any], lam, rho,
+                      hessian: bool = True) -> dict[str, Any]:
+    """The fold ``terms`` of :func:`_fold_terms` with their gradient and Gauss-Newton Hessian blocks."""
+    Fb, rel, Sx, q, twists, parts_f = terms["_x"]
+    e, kf, g, mu, q_eff = terms["e"], terms["kf"], terms["gap"], terms["mu"], terms["q_eff"]
+    out = dict(terms)
     Jf = _jacobian(parts_f)
     de_dq = _strain_rate(parts_f, e, twists)  # (nf, 6)
     # d q* / d x: q* = -(Rx(psi) log(Fa^T Fb))_y, d log = Jr^-1 Fb^T (w_b - w_a)
@@ -222,12 +241,18 @@ def _other_terms(st: ElementState, el, derivatives: bool, hessian: bool = True) 
     """Energies and (with ``derivatives``) gradient and Gauss-Newton Hessian blocks of the stretch and
     rigid elements, from the poses ``el`` = (Ra, ta, Rb, tb) of their bodies."""
     eo, parts_o = _strain(*el, st.Ca, st.Cb)
-    out = {"e": eo, "energy": 0.5 * np.einsum("mi,mi->m", st.k_other, eo * eo)}
-    if derivatives:
-        Jo = _jacobian(parts_o)
-        out["grad"] = np.einsum("mij,mi->mj", Jo, st.k_other * eo)
-        if hessian:
-            out["hess"] = (np.swapaxes(Jo, 1, 2) * st.k_other[:, None, :]) @ Jo
+    out = {"e": eo, "energy": 0.5 * np.einsum("mi,mi->m", st.k_other, eo * eo), "_x": parts_o}
+    return _other_derivatives(st, out, hessian) if derivatives else out
+
+
+def _other_derivatives(st: ElementState, terms: dict[str, Any], hessian: bool = True) -> dict[str, Any]:
+    """The stretch and rigid ``terms`` of :func:`_other_terms` with their gradient and Hessian blocks."""
+    out = dict(terms)
+    eo = out["e"]
+    Jo = _jacobian(out["_x"])
+    out["grad"] = np.einsum("mij,mi->mj", Jo, st.k_other * eo)
+    if hessian:
+        out["hess"] = (np.swapaxes(Jo, 1, 2) * st.k_other[:, None, :]) @ Jo
     return out
 
 
@@ -454,7 +479,7 @@ def _contact_direction(asm: _Assembler, ev: Evaluation, lam, rho, g, dx, lu, rou
 def _step(model, st, R, t, lam, rho, ev, g, asm, mu_damp: float, pairs: list, contacts: bool, reuse=None,
           contact_rank: int = 64):
     """One damped (Gauss-)Newton step with Armijo backtracking on the merit.  Returns
-    ``(accepted, R, t, step, mu_damp, dx, lu, fresh)``; with secant ``pairs`` the Gauss-Newton direction (on
+    ``(accepted, R, t, step, mu_damp, dx, lu, fresh, trial)`` (``trial``: the accepted point's evaluation); with secant ``pairs`` the Gauss-Newton direction (on
     the contact-predicted model, when the prediction changes the stops' active set) is corrected by them
     (:func:`~evocad.simulation.mechanics.newton.secant_direction`).  ``reuse``: a factorization of an
     earlier iterate's damped Hessian to try first (the secant pairs then also carry the Hessian's change
@@ -489,10 +514,10 @@ def _step(model, st, R, t, lam, rho, ev, g, asm, mu_damp: float, pairs: list, co
             Rn, tn = _apply(R, t, dx, asm.fi, model.n, step)
             trial = evaluate(model, st, Rn, tn, lam, rho)
             if np.isfinite(trial.phi) and trial.phi <= ev.phi + 1e-4 * step * slope:
-                return True, Rn, tn, step, mu_damp, step * dx, lu, fresh
+                return True, Rn, tn, step, mu_damp, step * dx, lu, fresh, trial
             step *= 0.5
         mu_damp = max(mu_damp * 100, 1e-8) if fresh else mu_damp
-    return False, R, t, 0.0, mu_damp, None, None, True
+    return False, R, t, 0.0, mu_damp, None, None, True, None
 
 
 def solve(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarray, lam: np.ndarray, *,
@@ -546,7 +571,7 @@ def solve(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarray,
             if small:
                 break
             reuse = keep if keep is not None and age < refactor_every else None
-            accepted, R, t, step, mu_damp, s_k, lu, fresh = _step(model, st, R, t, lam, rho, ev, g, asm, mu_damp,
+            accepted, R, t, step, mu_damp, s_k, lu, fresh, trial = _step(model, st, R, t, lam, rho, ev, g, asm, mu_damp,
                                                                   pairs, newton, reuse, contact_rank)
             products += bool(pairs)
             factorizations += fresh
@@ -557,7 +582,7 @@ def solve(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarray,
                 d_last = _displacement(asm, model, s_k)
                 small = step == 1.0 and _step_small(d_last, d_prev, tol_step)
                 d_prev = d_last if step == 1.0 else None
-            ev = evaluate(model, st, R, t, lam, rho, derivatives=True)
+            ev = evaluate(model, st, R, t, lam, rho, derivatives=True, base=trial)
             act = (lam - rho * ev.gap) >= 0
             if newton and step == 1.0 and active is not None and int((act != active).sum()) <= secant_keep:
                 pairs = (pairs + [(s_k, asm.gradient(ev.grad_blocks) - g)])[-memory:]
