@@ -4,6 +4,7 @@ factorization with reuse, and the default activation path against the plain-Newt
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -12,7 +13,6 @@ import pytest
 
 from evocad import solve_layout
 from evocad.design import load_design
-from evocad.errors import ParameterError
 from evocad.simulation.mechanics import equilibrium, simulate_mechanics
 from evocad.simulation.mechanics import solver as S
 from evocad.simulation.mechanics.model import FoldFrames, MechanicsModel, fold_family
@@ -150,17 +150,21 @@ def test_preview_frames_stop_at_the_voxel_rule_and_the_last_frame_at_the_full_on
     assert new.metrics["energy_by_kind"]["total"] <= off.metrics["energy_by_kind"]["total"] * (1 + 1e-12)
 
 
-def test_preview_frames_reuse_the_factorization_and_the_last_frame_does_not():
-    """Preview frames let one factorization serve several full steps (``frame_refactor_every``); the last
-    frame factorizes at every iteration; the final state matches the path that never reuses to 1e-6 mm.
-    (On the double-curvature model; the saddle's previews toggle stops at nearly every step.)"""
-    layout = solve_layout(load_design(MODELS / "double_curvature.toml"), correct=False)
-    new = simulate_mechanics(layout, frames=25)
-    plain = simulate_mechanics(layout, frames=25, frame_refactor_every=1)
-    log, ref = new.metrics["log"], plain.metrics["log"]
-    assert all(e["factorizations"] == e["iterations"] for e in ref)
-    assert sum(e["factorizations"] for e in log[:-1]) < sum(e["iterations"] for e in log[:-1])
-    assert log[-1]["factorizations"] == log[-1]["iterations"]
-    assert np.abs(new.positions[-1] - plain.positions[-1]).max() < 1e-6
-    with pytest.raises(ParameterError, match="frame_refactor_every"):
-        simulate_mechanics(layout, frames=3, frame_refactor_every=0)
+def test_preview_frames_cap_the_contact_update_and_the_last_frame_does_not(saddle, monkeypatch):
+    """Preview frames pass the preview contact rank to the solver, the last frame the solver's default;
+    the final state matches the path that uses the default everywhere to 1e-6 mm."""
+    E = sys.modules["evocad.simulation.mechanics.equilibrium"]
+    seen = []
+    real = E.solve
+
+    def spy(*a, **k):
+        seen.append(k.get("contact_rank"))
+        return real(*a, **k)
+
+    monkeypatch.setattr(E, "solve", spy)
+    new = simulate_mechanics(saddle, frames=6)
+    assert seen[:-1] == [E.PREVIEW_CONTACT_RANK] * 5 and seen[-1] is None
+    monkeypatch.setattr(E, "solve", real)
+    ref = simulate_mechanics(saddle, frames=6, contact_rank=64)
+    assert new.metrics["converged"] and ref.metrics["converged"]
+    assert np.abs(new.positions[-1] - ref.positions[-1]).max() < 1e-6

@@ -216,7 +216,7 @@ def _joint_angles(layout: Any, model: MechanicsModel, poses: np.ndarray) -> np.n
 def simulate_mechanics(layout: Any, times: Sequence[float] | None = None, frames: int = 25, *,
                        final_fraction: float = 0.999, design: Any = None, profile: Any = None,
                        progress: Callable[[int, int], None] | None = None, frame_tol_rel: float = 1e-4,
-                       frame_tol_voxels: float = 0.5, frame_refactor_every: int = 3, **solver_options: Any):
+                       frame_tol_voxels: float = 0.5, **solver_options: Any):
     """Follow the activation of ``layout`` over ``times`` (minutes; default ``frames`` times up to
     ``final_fraction`` activation, the last frame fully activated): one equilibrium per frame, warm-started
     from the previous one.  Returns a :class:`~evocad.simulate.trajectory.Trajectory` whose metrics have
@@ -225,15 +225,13 @@ def simulate_mechanics(layout: Any, times: Sequence[float] | None = None, frames
     preview; contacts to ``100 frame_tol_rel^1.5`` rad) or until the displacement still to come is within
     ``frame_tol_voxels`` of the printer's XY voxel (the solver's ``tol_step``; 0: off), the last one to the
     solver's defaults, so its final state is the equilibrium's; each frame's log says which rule ended it
-    (``criterion``).  Preview frames also let one Hessian factorization serve up to ``frame_refactor_every``
-    consecutive full steps while the stops' active set holds (the solver's ``refactor_every``; a
-    ``refactor_every`` passed in ``solver_options`` applies to every frame): 40x40 benchmark grid 63.4 ->
-    53.5 s CPU with the previews' ``contact_rank`` of 16, final state within 7e-6 mm.  The last frame
-    factorizes at every iteration and keeps the solver's default ``contact_rank``."""
+    (``criterion``).  Preview frames cap the contact prediction's low-rank update at
+    ``PREVIEW_CONTACT_RANK`` stops (the solver's ``contact_rank``; the last frame keeps the default): on
+    four 20x20 variants of the benchmark grid 45.3 -> 38.0 s CPU in all, on the 40x40 grid 71.8 -> 63.4 s,
+    the final states within 7e-6 mm.  (Letting one factorization serve three preview steps as well,
+    ``refactor_every=3``, saved more on some grids and stalled one: 13.1 -> 73 s, 812 iterations.)"""
     from ..trajectory import Trajectory
 
-    if isinstance(frame_refactor_every, bool) or not isinstance(frame_refactor_every, int) or frame_refactor_every < 1:
-        raise ParameterError("frame_refactor_every", frame_refactor_every, "must be an integer >= 1 (1: factorize every iteration)")
     p = profile if profile is not None else layout.profile
     ts, fr = activation_schedule(p, times, frames, final_fraction)
     t_start = time.perf_counter()
@@ -247,7 +245,6 @@ def simulate_mechanics(layout: Any, times: Sequence[float] | None = None, frames
             preview = {"tol_rel": max(frame_tol_rel, solver_options.get("tol_rel", 0.0)),
                        "tol_contact": max(100 * frame_tol_rel ** 1.5, solver_options.get("tol_contact", 0.0)),
                        "tol_step": max(tol_step, solver_options.get("tol_step", 0.0)),
-                       "refactor_every": solver_options.get("refactor_every", frame_refactor_every),
                        "contact_rank": solver_options.get("contact_rank", PREVIEW_CONTACT_RANK)}
             eq = path.solve(float(fk)) if last else path.solve(float(fk), **preview)
             states.append(eq)
