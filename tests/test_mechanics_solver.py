@@ -4,6 +4,7 @@ factorization with reuse, and the default activation path against the plain-Newt
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -147,3 +148,23 @@ def test_preview_frames_stop_at_the_voxel_rule_and_the_last_frame_at_the_full_on
     assert sum(e["iterations"] for e in log) < sum(e["iterations"] for e in off.metrics["log"])
     assert np.abs(new.positions[-1] - off.positions[-1]).max() < 1e-6
     assert new.metrics["energy_by_kind"]["total"] <= off.metrics["energy_by_kind"]["total"] * (1 + 1e-12)
+
+
+def test_preview_frames_cap_the_contact_update_and_the_last_frame_does_not(saddle, monkeypatch):
+    """Preview frames pass the preview contact rank to the solver, the last frame the solver's default;
+    the final state matches the path that uses the default everywhere to 1e-6 mm."""
+    E = sys.modules["evocad.simulation.mechanics.equilibrium"]
+    seen = []
+    real = E.solve
+
+    def spy(*a, **k):
+        seen.append(k.get("contact_rank"))
+        return real(*a, **k)
+
+    monkeypatch.setattr(E, "solve", spy)
+    new = simulate_mechanics(saddle, frames=6)
+    assert seen[:-1] == [E.PREVIEW_CONTACT_RANK] * 5 and seen[-1] is None
+    monkeypatch.setattr(E, "solve", real)
+    ref = simulate_mechanics(saddle, frames=6, contact_rank=64)
+    assert new.metrics["converged"] and ref.metrics["converged"]
+    assert np.abs(new.positions[-1] - ref.positions[-1]).max() < 1e-6

@@ -19,6 +19,7 @@ from .solver import SolveResult, _Assembler, evaluate, expmap, rotvec, solve
 __all__ = ["Equilibrium", "equilibrium", "simulate_mechanics", "Path", "one_blas_thread"]
 
 KINDS = ("fold", "linear", "ring", "rigid")
+PREVIEW_CONTACT_RANK = 16  # the solver's contact_rank in preview frames (see solver.solve)
 
 
 @dataclass
@@ -224,7 +225,11 @@ def simulate_mechanics(layout: Any, times: Sequence[float] | None = None, frames
     preview; contacts to ``100 frame_tol_rel^1.5`` rad) or until the displacement still to come is within
     ``frame_tol_voxels`` of the printer's XY voxel (the solver's ``tol_step``; 0: off), the last one to the
     solver's defaults, so its final state is the equilibrium's; each frame's log says which rule ended it
-    (``criterion``)."""
+    (``criterion``).  Preview frames cap the contact prediction's low-rank update at
+    ``PREVIEW_CONTACT_RANK`` stops (the solver's ``contact_rank``; the last frame keeps the default): on
+    four 20x20 variants of the benchmark grid 45.3 -> 38.0 s CPU in all, on the 40x40 grid 71.8 -> 63.4 s,
+    the final states within 7e-6 mm.  (Letting one factorization serve three preview steps as well,
+    ``refactor_every=3``, saved more on some grids and stalled one: 13.1 -> 73 s, 812 iterations.)"""
     from ..trajectory import Trajectory
 
     p = profile if profile is not None else layout.profile
@@ -239,7 +244,8 @@ def simulate_mechanics(layout: Any, times: Sequence[float] | None = None, frames
             last = k == len(ts) - 1
             preview = {"tol_rel": max(frame_tol_rel, solver_options.get("tol_rel", 0.0)),
                        "tol_contact": max(100 * frame_tol_rel ** 1.5, solver_options.get("tol_contact", 0.0)),
-                       "tol_step": max(tol_step, solver_options.get("tol_step", 0.0))}
+                       "tol_step": max(tol_step, solver_options.get("tol_step", 0.0)),
+                       "contact_rank": solver_options.get("contact_rank", PREVIEW_CONTACT_RANK)}
             eq = path.solve(float(fk)) if last else path.solve(float(fk), **preview)
             states.append(eq)
             log.append({"fraction": float(fk), "time_min": float(tk), **eq.summary()})
