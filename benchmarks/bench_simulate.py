@@ -4,7 +4,12 @@ The grids are the same double-curvature shape at a fixed cell size (15 mm), so t
 grows with the square of the cell count.  Prints one row per grid (wall and CPU seconds,
 ``time.process_time``; Gauss-Newton iterations and Hessian factorizations over the 25 frames) and the exponent of CPU
 time ~ elements^p fitted by least squares in log-log.
-Run: ``make bench`` or ``.venv/bin/python benchmarks/bench_simulate.py [--json PATH] [sizes...]``.
+Run: ``make bench`` or ``.venv/bin/python benchmarks/bench_simulate.py [--json PATH] [--amplitudes A,B,..] [sizes...]``.
+
+``--amplitudes``: also run variants of the surface with other bump heights (default only 0.14, as a
+fraction of the grid width) and print, per size, the spread of CPU time and iterations over them.  The
+iteration count of one path is not a smooth function of its input (round-off-level changes of the
+layout move it by ~10 %), so compare solver changes over several variants, not one grid.
 """
 
 from __future__ import annotations
@@ -25,9 +30,10 @@ CELL = 15.0
 SURFACE = "0.14*W*exp(-(u*u+v*v)*7) - 0.04*W*exp(-((u-0.3)**2+(v+0.28)**2)*30)"
 
 
-def design(n: int):
+def design(n: int, amplitude: float = 0.14):
+    """The n x n benchmark design; ``amplitude``: the main bump's height as a fraction of the width W."""
     return load_design({
-        "name": f"dc{n}", "target": {"surface": SURFACE},
+        "name": f"dc{n}", "target": {"surface": SURFACE.replace("0.14*W", f"{amplitude!r}*W", 1)},
         "grid": {"size": [CELL * n, CELL * n], "cells": [n, n]}, "alignment": {"method": "sectional"},
     })
 
@@ -53,27 +59,50 @@ def write_json(path: str, doc: dict[str, Any]) -> None:
     os.replace(tmp, path)
 
 
-def main(sizes=(10, 20, 40), frames: int = 25, json_path: str | None = None) -> None:
+def _run(n: int, amp: float, frames: int, simulate: Callable[..., Any], rows: list[dict[str, Any]],
+         main_row: bool) -> dict[str, Any]:
+    """Solve and simulate the n x n grid of bump height ``amp``; append its rows (stages ``layout`` and
+    ``simulate`` for the main variant, ``simulate_variant`` for the others), print its line, return the
+    simulation row."""
+    d = design(n, amp)
+    L, lw, lc = timed(lambda: solve_layout(d))
+    tr, sw, sc = timed(lambda: simulate(L, frames=frames, design=d))
+    m = tr.metrics
+    el = len(L.bodies) + len(L.joints)
+    fact = int(sum(e.get("factorizations", 0) for e in m["log"]))
+    sim = {"stage": "simulate" if main_row else "simulate_variant", "size": f"{n}x{n}", "amplitude": amp,
+           "wall_s": sw, "cpu_s": sc, "elements": el, "iterations": int(m["solver"]["iterations"]),
+           "factorizations": fact,
+           "preview_frames_by_step_rule": int(sum(e.get("criterion") == "step" for e in m["log"])),
+           "converged": bool(m["converged"]), "rms_pct_diag": float(m["final"]["rms_pct_diag"])}
+    if main_row:
+        rows.append({"stage": "layout", "size": f"{n}x{n}", "wall_s": lw, "cpu_s": lc, "elements": el})
+    rows.append(sim)
+    tag = "" if main_row else f"  (amplitude {amp:g})"
+    print(f"{n:>3d}x{n:<3d} {len(L.bodies):7d} {len(L.joints):7d} {el:8d} {lw:9.2f} {sw:11.2f} {sc:8.2f} "
+          f"{m['steps']:6d} {m['solver']['iterations']:6d} {fact:6d} {str(m['converged']):>5s} "
+          f"{m['final']['rms_pct_diag']:10.3f}{tag}")
+    return sim
+
+
+def main(sizes=(10, 20, 40), frames: int = 25, json_path: str | None = None,
+         amplitudes: tuple[float, ...] = (0.14,)) -> None:
     from evocad.simulation import simulate
 
     print(f"{'grid':>7s} {'bodies':>7s} {'joints':>7s} {'elements':>8s} {'layout s':>9s} {'simulate s':>11s} "
           f"{'cpu s':>8s} {'steps':>6s} {'iters':>6s} {'factor':>6s} {'conv':>5s} {'RMS %diag':>10s}")
     rows = []
     for n in sizes:
-        d = design(n)
-        L, lw, lc = timed(lambda: solve_layout(d))
-        tr, sw, sc = timed(lambda: simulate(L, frames=frames, design=d))
-        m = tr.metrics
-        el = len(L.bodies) + len(L.joints)
-        fact = int(sum(e.get("factorizations", 0) for e in m["log"]))
-        rows.append({"stage": "layout", "size": f"{n}x{n}", "wall_s": lw, "cpu_s": lc, "elements": el})
-        rows.append({"stage": "simulate", "size": f"{n}x{n}", "wall_s": sw, "cpu_s": sc, "elements": el,
-                     "iterations": int(m["solver"]["iterations"]), "factorizations": fact,
-                     "preview_frames_by_step_rule": int(sum(e.get("criterion") == "step" for e in m["log"])),
-                     "converged": bool(m["converged"]),
-                     "rms_pct_diag": float(m["final"]["rms_pct_diag"])})
-        print(f"{n:>3d}x{n:<3d} {len(L.bodies):7d} {len(L.joints):7d} {el:8d} {lw:9.2f} {sw:11.2f} {sc:8.2f} "
-              f"{m['steps']:6d} {m['solver']['iterations']:6d} {fact:6d} {str(m['converged']):>5s} {m['final']['rms_pct_diag']:10.3f}")
+        variants = []
+        for k, amp in enumerate(amplitudes):
+            row = _run(n, amp, frames, simulate, rows, main_row=k == 0)
+            variants.append(row)
+        if len(variants) > 1:
+            cpu = sorted(r["cpu_s"] for r in variants)
+            its = sorted(r["iterations"] for r in variants)
+            print(f"  {n}x{n} over {len(variants)} amplitudes {list(amplitudes)}: CPU s min {cpu[0]:.2f} "
+                  f"median {float(np.median(cpu)):.2f} max {cpu[-1]:.2f} (sum {sum(cpu):.2f}); iterations "
+                  f"min {its[0]} median {float(np.median(its)):.0f} max {its[-1]}")
         sys.stdout.flush()
     sims = [(r["elements"], r["cpu_s"]) for r in rows if r["stage"] == "simulate"]
     exps = {}
@@ -85,11 +114,27 @@ def main(sizes=(10, 20, 40), frames: int = 25, json_path: str | None = None) -> 
         write_json(json_path, {"bench": "simulate", "rows": rows, "exponents": exps, "floors": {}})
 
 
+def _amplitudes(text: str) -> tuple[float, ...]:
+    """``--amplitudes`` "0.14,0.10,0.18": bump heights, fractions of the width in (0, 0.5]."""
+    try:
+        amps = tuple(float(a) for a in text.split(","))
+    except ValueError:
+        raise SystemExit(f"--amplitudes {text!r}: must be comma-separated numbers, e.g. 0.14,0.10,0.18") from None
+    if not amps or not all(0.0 < a <= 0.5 for a in amps):
+        raise SystemExit(f"--amplitudes {text!r}: each must be in (0, 0.5] (a fraction of the grid width)")
+    return amps
+
+
 if __name__ == "__main__":
     args = sys.argv[1:]
     out = None
+    amps = (0.14,)
     if "--json" in args:
         i = args.index("--json")
         out = args[i + 1]
         del args[i:i + 2]
-    main(tuple(int(a) for a in args) or (10, 20, 40), json_path=out)
+    if "--amplitudes" in args:
+        i = args.index("--amplitudes")
+        amps = _amplitudes(args[i + 1])
+        del args[i:i + 2]
+    main(tuple(int(a) for a in args) or (10, 20, 40), json_path=out, amplitudes=amps)

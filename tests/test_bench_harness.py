@@ -82,3 +82,27 @@ def test_bad_args_override_is_refused(run_all, capsys):
     with pytest.raises(SystemExit) as exc:
         run_all.main(["--args", "nope=1"])
     assert exc.value.code == 2 and "--args wants NAME=ARGS" in capsys.readouterr().err
+
+
+def test_simulate_benchmark_runs_amplitude_variants_and_refuses_bad_ones(tmp_path):
+    """benchmarks/bench_simulate.py --amplitudes: the first amplitude gives the main rows (the default
+    0.14 is the unchanged benchmark surface), the others variant rows, and a spread line per size."""
+    bench = ROOT / "benchmarks" / "bench_simulate.py"
+    spec = importlib.util.spec_from_file_location("bench_simulate", bench)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.design(3).raw["target"]["surface"] == mod.SURFACE
+    out = tmp_path / "sim.json"
+    run = subprocess.run([sys.executable, str(bench), "--amplitudes", "0.14,0.10", "--json", str(out), "3"],
+                         capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr
+    import json
+
+    rows = json.loads(out.read_text())["rows"]
+    assert [(r["stage"], r.get("amplitude")) for r in rows] == [("layout", None), ("simulate", 0.14),
+                                                                 ("simulate_variant", 0.1)]
+    assert all(r["converged"] for r in rows if "converged" in r)
+    assert "3x3 over 2 amplitudes" in run.stdout
+    bad = subprocess.run([sys.executable, str(bench), "--amplitudes", "0.14,x", "3"], capture_output=True,
+                         text=True, timeout=120)
+    assert bad.returncode != 0 and "--amplitudes" in bad.stderr
