@@ -168,3 +168,27 @@ def test_preview_frames_cap_the_contact_update_and_the_last_frame_does_not(saddl
     ref = simulate_mechanics(saddle, frames=6, contact_rank=64)
     assert new.metrics["converged"] and ref.metrics["converged"]
     assert np.abs(new.positions[-1] - ref.positions[-1]).max() < 1e-6
+
+
+def test_hessian_assembly_is_the_plain_sum_of_the_element_blocks(saddle):
+    """The assembler's sparse scatter equals summing every element's 12x12 block into the free columns
+    (root body removed) one after another, to the last bit (the same additions in the same order)."""
+    m = MechanicsModel(saddle)
+    asm = S._Assembler(m)
+    rng = np.random.default_rng(7)
+    blocks = rng.normal(size=(len(asm.cols), 12, 12))
+    H = asm.hessian(blocks).toarray()
+    ref = np.zeros((asm.nf, asm.nf))
+    for e, cols in enumerate(asm.cols):
+        for i, ci in enumerate(cols):
+            for j, cj in enumerate(cols):
+                if ci >= 0 and cj >= 0:
+                    ref[ci, cj] += blocks[e, i, j]
+    assert np.array_equal(H, ref)
+    g = rng.normal(size=(len(asm.cols), 12))
+    gref = np.zeros(asm.nf)
+    for e, cols in enumerate(asm.cols):
+        for i, ci in enumerate(cols):
+            if ci >= 0:
+                gref[ci] += g[e, i]
+    assert np.array_equal(asm.gradient(g), gref)

@@ -295,6 +295,16 @@ class _Assembler:
         self.indices = self.hrow[self.csc_order].astype(np.int32)
         self.indptr = np.concatenate([[0], np.cumsum(np.bincount(self.hcol, minlength=self.nf))]).astype(np.int32)
         self.diag_pos = np.flatnonzero(self.hrow[self.csc_order] == self.hcol[self.csc_order])
+        # the scatter as one sparse sum: row r of ``scatter`` adds the block entries that land on the r-th
+        # stored entry, in the order of the flattened blocks (the same additions as a bincount, so the
+        # same numbers; ~2.5x faster at 40x40)
+        at = np.empty_like(self.csc_order)
+        at[self.csc_order] = np.arange(len(self.csc_order))
+        rows, src = at[self.hpos], np.flatnonzero(self.hkeep)
+        order = np.lexsort((src, rows))
+        self.scatter = sp.csr_matrix((np.ones(len(rows)), (rows[order], src[order])), shape=(self.nnz, 144 * len(cols)))
+        self.scatter.sort_indices()
+        del self.hpos, self.hkeep
         if len(self.diag_pos) != self.nf:
             raise ValueError("mechanics model has a free coordinate on no element")
         # the upper triangle (with the diagonal) of that layout, for the LDL^T factorization
@@ -311,8 +321,8 @@ class _Assembler:
         return np.bincount(self.gcols[self.gkeep], weights=blocks.ravel()[self.gkeep], minlength=self.nf)
 
     def hessian(self, blocks: np.ndarray) -> sp.csc_matrix:
-        data = np.bincount(self.hpos, weights=blocks.ravel()[self.hkeep], minlength=self.nnz)
-        H = sp.csc_matrix((data[self.csc_order], self.indices, self.indptr), shape=(self.nf, self.nf))
+        data = self.scatter @ np.ascontiguousarray(blocks).ravel()
+        H = sp.csc_matrix((data, self.indices, self.indptr), shape=(self.nf, self.nf))
         H.has_sorted_indices = True
         return H
 
