@@ -84,7 +84,7 @@ def _strain(Ra, ta, Rb, tb, Ca, Cb):
     return np.concatenate([phi, u], 1), (Qa, Qb, ra, rb, d, phi)
 
 
-def _strain_rate(parts, e: np.ndarray, twists) -> np.ndarray:
+def _strain_rate(parts, e: np.ndarray, twists, jri: np.ndarray | None = None) -> np.ndarray:
     """d e / d q (m, 6) at fixed poses when the element frames move along their family by the body twists
     ``(omega_a, v_a, omega_b, v_b)`` per unit ``q``: the relative transform ``T = Ca^-1 Z Cb`` changes by
     ``T eta``, ``eta = xi_b - Ad(T^-1) xi_a``; ``d phi = Jr^-1(phi) eta_w``, ``d u = R_T eta_v``."""
@@ -95,15 +95,16 @@ def _strain_rate(parts, e: np.ndarray, twists) -> np.ndarray:
     RtT = np.swapaxes(Rt, 1, 2)
     eta_w = wb - np.einsum("mij,mj->mi", RtT, wa)
     eta_v = vb - np.einsum("mij,mj->mi", RtT, np.cross(wa, u) + va)
-    return np.concatenate([np.einsum("mij,mj->mi", jr_inv(phi), eta_w), np.einsum("mij,mj->mi", Rt, eta_v)], 1)
+    jri = jr_inv(phi) if jri is None else jri
+    return np.concatenate([np.einsum("mij,mj->mi", jri, eta_w), np.einsum("mij,mj->mi", Rt, eta_v)], 1)
 
 
-def _jacobian(parts) -> np.ndarray:
-    """d e / d (t_a, w_a, t_b, w_b): (m, 6, 12)."""
+def _jacobian(parts, jri: np.ndarray | None = None) -> np.ndarray:
+    """d e / d (t_a, w_a, t_b, w_b): (m, 6, 12); ``jri``: ``jr_inv(phi)`` when already computed."""
     Qa, Qb, ra, rb, d, phi = parts
     m = len(Qa)
     J = np.zeros((m, 6, 12))
-    A = jr_inv(phi) @ np.swapaxes(Qb, 1, 2)
+    A = (jr_inv(phi) if jri is None else jri) @ np.swapaxes(Qb, 1, 2)
     QaT = np.swapaxes(Qa, 1, 2)
     J[:, 0:3, 3:6] = -A
     J[:, 0:3, 9:12] = A
@@ -193,7 +194,7 @@ def _fold_terms(mo: MechanicsModel, st: ElementState, el, lam, rho, derivatives:
     Fa = Ra @ mo.Aa_f[:, :3, :3]
     Fb = Rb @ mo.Ab_f[:, :3, :3]
     rel = rotvec(np.swapaxes(Fa, 1, 2) @ Fb)
-    Sx = _rx3(mo.psi)
+    Sx = mo.hinge_rx
     q = -np.einsum("mj,mj->m", Sx[:, 1, :], rel)
 
     Ca, Cb, twists = mo.fold_frames.at(q)
@@ -215,8 +216,9 @@ def _fold_derivatives(mo: MechanicsModel, st: ElementState, terms: dict[str, Any
     Fb, rel, Sx, q, twists, parts_f = terms["_x"]
     e, kf, g, mu, q_eff = terms["e"], terms["kf"], terms["gap"], terms["mu"], terms["q_eff"]
     out = dict(terms)
-    Jf = _jacobian(parts_f)
-    de_dq = _strain_rate(parts_f, e, twists)  # (nf, 6)
+    jri = jr_inv(parts_f[5])
+    Jf = _jacobian(parts_f, jri)
+    de_dq = _strain_rate(parts_f, e, twists, jri)  # (nf, 6)
     # d q* / d x: q* = -(Rx(psi) log(Fa^T Fb))_y, d log = Jr^-1 Fb^T (w_b - w_a)
     row = -np.einsum("mj,mjk->mk", Sx[:, 1, :], jr_inv(rel) @ np.swapaxes(Fb, 1, 2))
     a_q = np.zeros((len(q), 12))
@@ -253,15 +255,6 @@ def _other_derivatives(st: ElementState, terms: dict[str, Any], hessian: bool = 
     out["grad"] = np.einsum("mij,mi->mj", Jo, st.k_other * eo)
     if hessian:
         out["hess"] = (np.swapaxes(Jo, 1, 2) * st.k_other[:, None, :]) @ Jo
-    return out
-
-
-def _rx3(deg: np.ndarray) -> np.ndarray:
-    a = np.radians(np.asarray(deg, float))
-    c, s = np.cos(a), np.sin(a)
-    out = np.zeros(a.shape + (3, 3))
-    out[..., 0, 0] = 1
-    out[..., 1, 1], out[..., 1, 2], out[..., 2, 1], out[..., 2, 2] = c, -s, s, c
     return out
 
 
