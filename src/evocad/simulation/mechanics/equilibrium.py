@@ -226,10 +226,8 @@ def simulate_mechanics(layout: Any, times: Sequence[float] | None = None, frames
     ``frame_tol_voxels`` of the printer's XY voxel (the solver's ``tol_step``; 0: off), the last one to the
     solver's defaults, so its final state is the equilibrium's; each frame's log says which rule ended it
     (``criterion``).  Preview frames cap the contact prediction's low-rank update at
-    ``PREVIEW_CONTACT_RANK`` stops (the solver's ``contact_rank``; the last frame keeps the default): on
-    four 20x20 variants of the benchmark grid 45.3 -> 38.0 s CPU in all, on the 40x40 grid 71.8 -> 63.4 s,
-    the final states within 7e-6 mm.  (Letting one factorization serve three preview steps as well,
-    ``refactor_every=3``, saved more on some grids and stalled one: 13.1 -> 73 s, 812 iterations.)"""
+    ``PREVIEW_CONTACT_RANK`` stops (the solver's ``contact_rank``, measured there); the last frame keeps
+    the default."""
     from ..trajectory import Trajectory
 
     p = profile if profile is not None else layout.profile

@@ -150,8 +150,8 @@ def evaluate(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarr
         fold, other = base.terms
     else:
         el = _element_poses(mo, R, t)
-        fold = _fold_terms(mo, st, el[:4], lam, rho, False) if mo.fold_ids.size else None
-        other = _other_terms(st, el[4:], False) if mo.other_ids.size else None
+        fold = _fold_terms(mo, st, el[:4], lam, rho) if mo.fold_ids.size else None
+        other = _other_terms(st, el[4:]) if mo.other_ids.size else None
     if derivatives:
         fold = _fold_derivatives(mo, st, fold, lam, rho, hess) if fold is not None else None
         other = _other_derivatives(st, other, hess) if other is not None else None
@@ -186,10 +186,9 @@ def _element_poses(mo: MechanicsModel, R: np.ndarray, t: np.ndarray) -> list[np.
     return [R[mo.ia_f], t[mo.ia_f], R[mo.ib_f], t[mo.ib_f], R[mo.ia_o], t[mo.ia_o], R[mo.ib_o], t[mo.ib_o]]
 
 
-def _fold_terms(mo: MechanicsModel, st: ElementState, el, lam, rho, derivatives: bool,
-                hessian: bool = True) -> dict[str, Any]:
-    """Energies, gap and (with ``derivatives``) gradient and Gauss-Newton Hessian blocks of the fold
-    elements, from the poses ``el`` = (Ra, ta, Rb, tb) of their bodies."""
+def _fold_terms(mo: MechanicsModel, st: ElementState, el, lam, rho) -> dict[str, Any]:
+    """Energies and gap of the fold elements, from the poses ``el`` = (Ra, ta, Rb, tb) of their bodies
+    (with what :func:`_fold_derivatives` needs for the gradient and Hessian blocks)."""
     Ra, ta, Rb, tb = el
     Fa = Ra @ mo.Aa_f[:, :3, :3]
     Fb = Rb @ mo.Ab_f[:, :3, :3]
@@ -207,7 +206,7 @@ def _fold_terms(mo: MechanicsModel, st: ElementState, el, lam, rho, derivatives:
     out = {"q_eff": q_eff, "gap": g, "mu": mu, "e": e, "kf": kf, "e_h": 0.5 * st.k_hinge * (q_eff - st.q_nat) ** 2,
            "e_o": 0.5 * np.einsum("mi,mi->m", kf, e * e), "psi": (mu**2 - lam**2) / (2 * rho),
            "_x": (Fb, rel, Sx, q, twists, parts_f)}
-    return _fold_derivatives(mo, st, out, lam, rho, hessian) if derivatives else out
+    return out
 
 
 def _fold_derivatives(mo: MechanicsModel, st: ElementState, terms: dict[str, Any], lam, rho,
@@ -239,12 +238,11 @@ def _fold_derivatives(mo: MechanicsModel, st: ElementState, terms: dict[str, Any
     return out
 
 
-def _other_terms(st: ElementState, el, derivatives: bool, hessian: bool = True) -> dict[str, Any]:
-    """Energies and (with ``derivatives``) gradient and Gauss-Newton Hessian blocks of the stretch and
-    rigid elements, from the poses ``el`` = (Ra, ta, Rb, tb) of their bodies."""
+def _other_terms(st: ElementState, el) -> dict[str, Any]:
+    """Energies of the stretch and rigid elements, from the poses ``el`` = (Ra, ta, Rb, tb) of their
+    bodies (with what :func:`_other_derivatives` needs)."""
     eo, parts_o = _strain(*el, st.Ca, st.Cb)
-    out = {"e": eo, "energy": 0.5 * np.einsum("mi,mi->m", st.k_other, eo * eo), "_x": parts_o}
-    return _other_derivatives(st, out, hessian) if derivatives else out
+    return {"e": eo, "energy": 0.5 * np.einsum("mi,mi->m", st.k_other, eo * eo), "_x": parts_o}
 
 
 def _other_derivatives(st: ElementState, terms: dict[str, Any], hessian: bool = True) -> dict[str, Any]:
@@ -295,7 +293,7 @@ class _Assembler:
         at[self.csc_order] = np.arange(len(self.csc_order))
         rows, src = at[self.hpos], np.flatnonzero(self.hkeep)
         order = np.lexsort((src, rows))
-        self.scatter = sp.csr_matrix((np.ones(len(rows)), (rows[order], src[order])), shape=(self.nnz, 144 * len(cols)))
+        self.scatter = sp.csr_matrix((np.ones(len(rows)), (rows[order], src[order])), shape=(self.nnz, 144 * len(self.cols)))
         self.scatter.sort_indices()
         del self.hpos, self.hkeep
         if len(self.diag_pos) != self.nf:
@@ -351,9 +349,7 @@ def _tolerance(ev: Evaluation, tol_grad: float, tol_rel: float) -> float:
 def _displacement(asm: "_Assembler", model: MechanicsModel, s: np.ndarray) -> float:
     """Largest displacement (mm) of a body's attachment points under the step ``s`` (free coordinates):
     ``|dt| + lever |dw|`` per body, ``lever`` the longest anchor offset from a body origin (mm)."""
-    d = np.zeros(6 * model.n)
-    d[asm.fi] = s
-    d = d.reshape(model.n, 6)
+    d = _per_body(s, asm.fi, model.n)
     return float((np.linalg.norm(d[:, :3], axis=1) + asm.lever * np.linalg.norm(d[:, 3:], axis=1)).max(initial=0.0))
 
 
@@ -367,10 +363,15 @@ def _step_small(d: float, d_prev: float | None, tol_step: float) -> bool:
     return r < 1.0 and d * r / (1.0 - r) <= tol_step
 
 
+def _per_body(s: np.ndarray, fi: np.ndarray, n: int) -> np.ndarray:
+    """The free coordinates ``s`` (indices ``fi`` of the 6n) as (n, 6) per body: translation, rotation."""
+    d = np.zeros(6 * n)
+    d[fi] = s
+    return d.reshape(n, 6)
+
+
 def _apply(R, t, dx_free, fi, n, scale):
-    dx = np.zeros(6 * n)
-    dx[fi] = dx_free * scale
-    d = dx.reshape(n, 6)
+    d = _per_body(dx_free * scale, fi, n)
     return expmap(d[:, 3:]) @ R, t + d[:, :3]
 
 
@@ -389,13 +390,13 @@ class _Factorization:
             return self.ldl.solve(b)
         return np.stack([self.ldl.solve(np.ascontiguousarray(c)) for c in b.T], 1) if b.shape[1] else b.copy()
 
-    def solve(self, b: np.ndarray) -> np.ndarray:
-        """``A^-1 b``; a vector gets the refinement step, the columns of a block (the contact model's
-        low-rank update, which only shapes the step) do not."""
+    def solve(self, b: np.ndarray, refine: bool | None = None) -> np.ndarray:
+        """``A^-1 b``; by default a vector gets the refinement step and the columns of a block do not
+        (``refine`` False: neither; the contact model's low-rank update only shapes the step)."""
         if self.lu is not None:
             return self.lu.solve(b)
         x = self._ldl_solve(b)
-        return x + self._ldl_solve(b - self.A @ x) if b.ndim == 1 else x
+        return x + self._ldl_solve(b - self.A @ x) if (b.ndim == 1 if refine is None else refine) else x
 
 
 def _factorize(asm: "_Assembler", A: sp.csc_matrix) -> _Factorization:
@@ -458,7 +459,7 @@ def _contact_direction(asm: _Assembler, ev: Evaluation, lam, rho, g, dx, lu, rou
             if k not in solved:
                 u = np.zeros(len(g))
                 np.add.at(u, cols[k][keep[k]], ev.dq_blocks[k][keep[k]])
-                solved[k] = (u, lu.solve(u[:, None])[:, 0])
+                solved[k] = (u, lu.solve(u, refine=False))
         U = np.stack([solved[k][0] for k in ch], 1)
         HU = np.stack([solved[k][1] for k in ch], 1)
         S = np.diag(1.0 / (sign * rho[ch])) + U.T @ HU
@@ -482,8 +483,9 @@ def _contact_direction(asm: _Assembler, ev: Evaluation, lam, rho, g, dx, lu, rou
 def _step(model, st, R, t, lam, rho, ev, g, asm, mu_damp: float, pairs: list, contacts: bool, reuse=None,
           contact_rank: int = 64):
     """One damped (Gauss-)Newton step with Armijo backtracking on the merit.  Returns
-    ``(accepted, R, t, step, mu_damp, dx, lu, fresh, trial)`` (``trial``: the accepted point's evaluation); with secant ``pairs`` the Gauss-Newton direction (on
-    the contact-predicted model, when the prediction changes the stops' active set) is corrected by them
+    ``(accepted, R, t, step, mu_damp, dx, lu, fresh, trial)`` (``trial``: the accepted point's evaluation);
+    with secant ``pairs`` the Gauss-Newton direction (on the contact-predicted model, when the prediction
+    changes the stops' active set) is corrected by them
     (:func:`~evocad.simulation.mechanics.newton.secant_direction`).  ``reuse``: a factorization of an
     earlier iterate's damped Hessian to try first (the secant pairs then also carry the Hessian's change
     since); a full step must pass with it, else the current Hessian is factorized (``fresh``)."""
@@ -574,8 +576,8 @@ def solve(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarray,
             if small:
                 break
             reuse = keep if keep is not None and age < refactor_every else None
-            accepted, R, t, step, mu_damp, s_k, lu, fresh, trial = _step(model, st, R, t, lam, rho, ev, g, asm, mu_damp,
-                                                                  pairs, newton, reuse, contact_rank)
+            accepted, R, t, step, mu_damp, s_k, lu, fresh, trial = _step(
+                model, st, R, t, lam, rho, ev, g, asm, mu_damp, pairs, newton, reuse, contact_rank)
             products += bool(pairs)
             factorizations += fresh
             it += 1
