@@ -13,7 +13,7 @@ all: test
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[test,render]'
+	$(BIN)/python -m pip install --quiet -e '.[test,render,fast]'
 	@touch $(STAMP)
 
 venv: $(STAMP)

@@ -82,7 +82,57 @@ def _run(n: int, amp: float, frames: int, simulate: Callable[..., Any], rows: li
     print(f"{n:>3d}x{n:<3d} {len(L.bodies):7d} {len(L.joints):7d} {el:8d} {lw:9.2f} {sw:11.2f} {sc:8.2f} "
           f"{m['steps']:6d} {m['solver']['iterations']:6d} {fact:6d} {str(m['converged']):>5s} "
           f"{m['final']['rms_pct_diag']:10.3f}{tag}")
+    sim["factorization"] = _backend()
+    sim["floor"] = factorization_floor(L, tr.poses[-1], {c["joint"]: c["moment_Nmm"] for c in m["contacts"]})
     return sim
+
+
+def _backend() -> str:
+    from evocad.simulation.mechanics.solver import factorization_backend
+
+    return factorization_backend()
+
+
+def factorization_floor(layout: Any, poses: np.ndarray, moments: dict[str, float],
+                        fraction: float = 1.0) -> dict[str, dict[str, float]]:
+    """CPU ms of one numeric factorization and one solve of the Gauss-Newton Hessian at ``poses`` with the
+    stops' contact ``moments`` (joint id -> N mm; the state the simulation ended in), per sparse backend
+    installed (best of 5; the symbolic analysis done before).  The solver factorizes once per iteration,
+    so this is the floor of its per-iteration cost."""
+    from evocad.simulation.mechanics import solver as S
+    from evocad.simulation.mechanics.model import MechanicsModel
+
+    m = MechanicsModel(layout)
+    st = m.state(fraction)
+    lam = np.array([moments.get(layout.joints[k].id, 0.0) for k in m.fold_ids])
+    out: dict[str, dict[str, float]] = {}
+    saved = os.environ.get("EVOCAD_FACTORIZATION")
+    try:
+        for name in S.FACTORIZATIONS:
+            os.environ["EVOCAD_FACTORIZATION"] = name
+            try:
+                asm = S._Assembler(m)
+            except Exception:  # noqa: BLE001 - the backend is not installed here
+                continue
+            ev = S.evaluate(m, st, poses[:, :3, :3], poses[:, :3, 3], lam, 1e4 * st.k_hinge, derivatives=True)
+            H = asm.hessian(ev.hess_blocks)
+            H.data[asm.diag_pos] *= 1 + 1e-10
+            g = asm.gradient(ev.grad_blocks)
+            S._factorize(asm, H)  # the analysis, once
+            best = [np.inf, np.inf]
+            for _ in range(5):
+                c0 = time.process_time()
+                f = S._factorize(asm, H)
+                c1 = time.process_time()
+                f.solve(g, refine=False)
+                best = [min(best[0], c1 - c0), min(best[1], time.process_time() - c1)]
+            out[name] = {"factor_ms": 1e3 * best[0], "solve_ms": 1e3 * best[1]}
+    finally:
+        if saved is None:
+            os.environ.pop("EVOCAD_FACTORIZATION", None)
+        else:
+            os.environ["EVOCAD_FACTORIZATION"] = saved
+    return out
 
 
 def main(sizes=(10, 20, 40), frames: int = 25, json_path: str | None = None,
@@ -92,11 +142,15 @@ def main(sizes=(10, 20, 40), frames: int = 25, json_path: str | None = None,
     print(f"{'grid':>7s} {'bodies':>7s} {'joints':>7s} {'elements':>8s} {'layout s':>9s} {'simulate s':>11s} "
           f"{'cpu s':>8s} {'steps':>6s} {'iters':>6s} {'factor':>6s} {'conv':>5s} {'RMS %diag':>10s}")
     rows = []
+    print(f"sparse factorization: {_backend()} (EVOCAD_FACTORIZATION chooses; floors below per backend)")
     for n in sizes:
         variants = []
         for k, amp in enumerate(amplitudes):
             row = _run(n, amp, frames, simulate, rows, main_row=k == 0)
             variants.append(row)
+        fl = variants[0]["floor"]
+        print(f"  {n}x{n} floor, one factorization / solve (CPU ms): "
+              + "; ".join(f"{k} {v['factor_ms']:.1f} / {v['solve_ms']:.2f}" for k, v in fl.items()))
         if len(variants) > 1:
             cpu = sorted(r["cpu_s"] for r in variants)
             its = sorted(r["iterations"] for r in variants)
@@ -111,7 +165,9 @@ def main(sizes=(10, 20, 40), frames: int = 25, json_path: str | None = None,
         print(f"growth exponent (cpu ~ elements^p): p = {exps['simulate']:.2f}  (goal <= 1.27, issue 8)")
         print("  targets (CPU, issue 8): 10x10 < 5 s; 40x40 < 60 s")
     if json_path:
-        write_json(json_path, {"bench": "simulate", "rows": rows, "exponents": exps, "floors": {}})
+        floors = {f"{r['size']} {k}": v for r in rows if r["stage"] == "simulate" for k, v in r["floor"].items()}
+        write_json(json_path, {"bench": "simulate", "rows": [{k: v for k, v in r.items() if k != "floor"} for r in rows],
+                               "exponents": exps, "floors": floors})
 
 
 def _amplitudes(text: str) -> tuple[float, ...]:

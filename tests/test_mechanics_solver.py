@@ -91,12 +91,28 @@ def test_cached_states_and_kinematics_are_the_computed_ones_and_independent(sadd
     assert np.isfinite(m.tree_poses(0.8)).all() and np.abs(m.tree_poses(0.8)).max() > 0
 
 
-def test_superlu_and_ldl_factorizations_reach_the_same_equilibrium(saddle, monkeypatch):
-    ldl = equilibrium(saddle, 1.0)
+@pytest.mark.parametrize("backend", S.FACTORIZATIONS)
+def test_every_factorization_backend_reaches_the_same_equilibrium(saddle, monkeypatch, backend):
+    """PARDISO's Cholesky, QDLDL's LDL^T and SuperLU (EVOCAD_FACTORIZATION) against the default."""
+    from evocad.simulation.mechanics import pardiso
+
+    if backend == "pardiso" and not pardiso.available():
+        pytest.skip("oneMKL (pip install mkl) is not installed")
+    monkeypatch.delenv("EVOCAD_FACTORIZATION", raising=False)
+    ref = equilibrium(saddle, 1.0)
+    monkeypatch.setenv("EVOCAD_FACTORIZATION", backend)
+    assert S._Assembler(MechanicsModel(saddle)).backend == backend
+    out = equilibrium(saddle, 1.0)
+    assert ref.converged and out.converged
+    assert np.abs(ref.poses[:, :3, 3] - out.poses[:, :3, 3]).max() < 1e-6
+
+
+def test_qdldl_missing_falls_back_to_superlu(saddle, monkeypatch):
     monkeypatch.setattr(S, "_qdldl", None)
-    lu = equilibrium(saddle, 1.0)
-    assert ldl.converged and lu.converged
-    assert np.abs(ldl.poses[:, :3, 3] - lu.poses[:, :3, 3]).max() < 1e-6
+    monkeypatch.setattr(S._pardiso, "available", lambda: False)
+    monkeypatch.delenv("EVOCAD_FACTORIZATION", raising=False)
+    assert S._Assembler(MechanicsModel(saddle)).backend == "superlu"
+    assert equilibrium(saddle, 1.0).converged
 
 
 def test_factorization_reuse_counts_and_matches_one_factorization_per_iteration(saddle):
@@ -192,3 +208,59 @@ def test_hessian_assembly_is_the_plain_sum_of_the_element_blocks(saddle):
             if ci >= 0:
                 gref[ci] += g[e, i]
     assert np.array_equal(asm.gradient(g), gref)
+
+
+def _near_equilibrium(saddle, shift_mm: float):
+    """The saddle's model, its equilibrium with every body moved by ``shift_mm``, and the merit there."""
+    m = MechanicsModel(saddle)
+    asm = S._Assembler(m)
+    eq = equilibrium(saddle, 1.0)
+    st = m.state(1.0)
+    rho = 1e4 * st.k_hinge
+    P = eq.poses.copy()
+    P[:, :3, 3] += shift_mm * np.random.default_rng(7).standard_normal((len(P), 3))
+    P[m.root] = eq.poses[m.root]
+    R, t = P[:, :3, :3].copy(), P[:, :3, 3].copy()
+    ev = S.evaluate(m, st, R, t, eq.lam, rho, derivatives=True)
+    return m, asm, st, rho, eq.lam, R, t, ev, asm.gradient(ev.grad_blocks)
+
+
+def test_line_search_in_the_merits_round_off_takes_the_full_step_that_lowers_the_gradient(saddle, monkeypatch):
+    """Where the merit cannot show a step's decrease (every trial comes out a round-off above the current
+    merit, as measured on the 40x40 benchmark grid's last state), the full step is taken when it lowers the
+    gradient, instead of backtracking to ever tinier accepted steps."""
+    m, asm, st, rho, lam, R, t, ev, g = _near_equilibrium(saddle, 1e-5)
+    real, trials = S.evaluate, []
+
+    def flat(model, st_, R_, t_, lam_, rho_, derivatives=False, **kw):
+        out = real(model, st_, R_, t_, lam_, rho_, derivatives=derivatives, **kw)
+        if not derivatives:
+            out.phi = ev.phi + 1e-14 * abs(ev.phi)
+            trials.append(out)
+        return out
+
+    monkeypatch.setattr(S, "evaluate", flat)
+    accepted, Rn, tn, step, *_, trial = S._step(m, st, R, t, lam, rho, ev, g, asm, 1e-10, [], True)
+    assert accepted and step == 1.0 and len(trials) == 1
+    assert trial.grad_blocks is not None  # the derivatives of the accepted point, computed once
+    assert np.linalg.norm(asm.gradient(trial.grad_blocks)) < np.linalg.norm(g)
+
+
+def test_line_search_in_the_merits_round_off_stops_as_a_stall_when_the_gradient_does_not_fall(saddle, monkeypatch):
+    m, asm, st, rho, lam, R, t, ev, g = _near_equilibrium(saddle, 1e-5)
+    real, trials = S.evaluate, []
+
+    def flat_and_worse(model, st_, R_, t_, lam_, rho_, derivatives=False, **kw):
+        out = real(model, st_, R_, t_, lam_, rho_, derivatives=derivatives, **kw)
+        if not derivatives:
+            out.phi = ev.phi + 1e-14 * abs(ev.phi)
+            trials.append(out)
+        elif kw.get("base") is not None:
+            out.grad_blocks = 2.0 * ev.grad_blocks  # the full step "raises" the gradient
+        return out
+
+    monkeypatch.setattr(S, "evaluate", flat_and_worse)
+    accepted, *_ = S._step(m, st, R, t, lam, rho, ev, g, asm, 1e-10, [], True)
+    assert not accepted
+    # it stops once the decrease still possible is below the merit's round-off (12 dampings x 40 halvings before)
+    assert len(trials) < 40, f"{len(trials)} trial evaluations: the line search crept on"

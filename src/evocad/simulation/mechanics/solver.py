@@ -28,10 +28,35 @@ try:  # sparse LDL^T with a reusable symbolic analysis (optional: SuperLU otherw
     import qdldl as _qdldl
 except ImportError:  # pragma: no cover - depends on the environment
     _qdldl = None
+from . import pardiso as _pardiso
 from .model import ElementState, MechanicsModel
 from .newton import secant_direction
 
-__all__ = ["Evaluation", "evaluate", "solve", "SolveResult"]
+__all__ = ["Evaluation", "evaluate", "solve", "SolveResult", "FACTORIZATIONS", "factorization_backend"]
+
+FACTORIZATIONS = ("pardiso", "qdldl", "superlu")  # fastest first (see _Factorization)
+
+
+def factorization_backend() -> str:
+    """The sparse factorization the solver uses here: ``EVOCAD_FACTORIZATION`` (one of
+    :data:`FACTORIZATIONS`) when set, else the fastest one installed: oneMKL PARDISO's supernodal
+    Cholesky (the optional ``mkl`` package), QDLDL's LDL^T, SciPy's SuperLU."""
+    import os
+
+    from ...errors import ParameterError
+
+    name = os.environ.get("EVOCAD_FACTORIZATION", "").strip().lower()
+    if name:
+        if name not in FACTORIZATIONS:
+            raise ParameterError("EVOCAD_FACTORIZATION", name, f"must be one of {', '.join(FACTORIZATIONS)}")
+        if name == "pardiso" and not _pardiso.available():
+            raise ParameterError("EVOCAD_FACTORIZATION", name, "needs oneMKL: `pip install mkl` (x86-64)")
+        if name == "qdldl" and _qdldl is None:
+            raise ParameterError("EVOCAD_FACTORIZATION", name, "needs the qdldl package: `pip install qdldl`")
+        return name
+    if _pardiso.available():
+        return "pardiso"
+    return "qdldl" if _qdldl is not None else "superlu"
 
 def _skew(v: np.ndarray) -> np.ndarray:
     k = np.zeros(v.shape[:-1] + (3, 3))
@@ -304,7 +329,12 @@ class _Assembler:
         self.upper = np.flatnonzero(rows <= cols)
         self.upper_indices = rows[self.upper]
         self.upper_indptr = np.concatenate([[0], np.cumsum(np.bincount(cols[self.upper], minlength=self.nf))]).astype(np.int32)
-        self.ldl: Any = None  # the QDLDL solver (symbolic analysis kept between factorizations)
+        # the lower triangle in compressed columns is the upper triangle in compressed rows (PARDISO's input)
+        self.lower = np.flatnonzero(rows >= cols)
+        self.lower_indices = rows[self.lower]
+        self.lower_indptr = np.concatenate([[0], np.cumsum(np.bincount(cols[self.lower], minlength=self.nf))]).astype(np.int32)
+        self.backend = factorization_backend()
+        self.ldl: Any = None  # the QDLDL or PARDISO solver (symbolic analysis kept between factorizations)
         anchors = [A[:, :3, 3] for A in (model.Aa_f, model.Ab_f, model.Aa_o, model.Ab_o) if len(A)]
         self.lever = float(np.linalg.norm(np.concatenate(anchors), axis=1).max()) if anchors else 0.0
 
@@ -376,7 +406,8 @@ def _apply(R, t, dx_free, fi, n, scale):
 
 
 class _Factorization:
-    """``A^-1`` of one damped Hessian: QDLDL's sparse LDL^T (the AMD ordering and elimination tree analysed
+    """``A^-1`` of one damped Hessian: PARDISO's supernodal Cholesky (:mod:`.pardiso`, when oneMKL is installed; the
+    same reuse of the analysis, 2-2.6x faster again) or QDLDL's sparse LDL^T (the AMD ordering and elimination tree analysed
     once per assembler and reused, only the numeric factorization redone: ~3x faster than SuperLU here)
     with one step of iterative refinement (the unpivoted LDL^T loses digits on these ill-conditioned
     systems), or, without the ``qdldl`` package, SuperLU with a symmetric ordering.  ``solve`` takes (n,)
@@ -386,7 +417,7 @@ class _Factorization:
         self.ldl, self.A, self.lu = ldl, A, lu
 
     def _ldl_solve(self, b: np.ndarray) -> np.ndarray:
-        if b.ndim == 1:
+        if b.ndim == 1 or isinstance(self.ldl, _pardiso.Cholesky):
             return self.ldl.solve(b)
         return np.stack([self.ldl.solve(np.ascontiguousarray(c)) for c in b.T], 1) if b.shape[1] else b.copy()
 
@@ -401,7 +432,15 @@ class _Factorization:
 
 def _factorize(asm: "_Assembler", A: sp.csc_matrix) -> _Factorization:
     """Factorize ``A`` (SPD, ``asm``'s pattern); raises RuntimeError when it is singular."""
-    if _qdldl is None:
+    if asm.backend == "pardiso":
+        if asm.ldl is None:
+            asm.ldl = _pardiso.Cholesky(asm.nf, asm.lower_indptr, asm.lower_indices)
+        try:
+            asm.ldl.factor(A.data[asm.lower])
+        except _pardiso.NotPositiveDefinite as exc:
+            raise RuntimeError(str(exc)) from None
+        return _Factorization(ldl=asm.ldl, A=A)
+    if asm.backend == "superlu" or _qdldl is None:
         return _Factorization(lu=splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                                       options=dict(SymmetricMode=True)))
     U = sp.csc_matrix((A.data[asm.upper], asm.upper_indices, asm.upper_indptr), shape=A.shape)
@@ -480,6 +519,18 @@ def _contact_direction(asm: _Assembler, ev: Evaluation, lam, rho, g, dx, lu, rou
     return out
 
 
+MERIT_NOISE = 1e-12  # relative round-off of the merit (observed ~2e-14 x its terms at 40x40; a 50x margin)
+
+
+def _merit_noise(ev: Evaluation) -> float:
+    """Round-off level of the merit ``Phi`` (N mm): :data:`MERIT_NOISE` times the size of its terms (the
+    elastic energy and the contact terms).  Below it the Armijo test is decided by round-off: measured on
+    the 40x40 benchmark grid's last state, trial merits came out 1e-12 N mm *above* the current one (of
+    57.5) at every step length from 1 down to 1e-10, so a line search on ``Phi`` alone crept at tiny
+    accepted steps to the iteration cap."""
+    return MERIT_NOISE * max(abs(ev.energy) + abs(ev.phi - ev.energy), 1e-300)
+
+
 def _step(model, st, R, t, lam, rho, ev, g, asm, mu_damp: float, pairs: list, contacts: bool, reuse=None,
           contact_rank: int = 64):
     """One damped (Gauss-)Newton step with Armijo backtracking on the merit.  Returns
@@ -515,12 +566,20 @@ def _step(model, st, R, t, lam, rho, ev, g, asm, mu_damp: float, pairs: list, co
                 dx, slope = dn, sn
                 break
         step = 1.0
+        noise = _merit_noise(ev)
         for _ls in range(40 if fresh else 1):
             Rn, tn = _apply(R, t, dx, asm.fi, model.n, step)
             trial = evaluate(model, st, Rn, tn, lam, rho)
             if np.isfinite(trial.phi) and trial.phi <= ev.phi + 1e-4 * step * slope:
                 return True, Rn, tn, step, mu_damp, step * dx, lu, fresh, trial
+            if step == 1.0 and fresh and trial.phi <= ev.phi + noise:
+                # the merit cannot show the decrease (round-off): take the full step if it lowers the gradient
+                full = evaluate(model, st, Rn, tn, lam, rho, derivatives=True, base=trial)
+                if np.linalg.norm(asm.gradient(full.grad_blocks)) < np.linalg.norm(g):
+                    return True, Rn, tn, step, mu_damp, step * dx, lu, fresh, full
             step *= 0.5
+            if step * -slope < 0.1 * noise:  # no decrease left that the merit could resolve: a stall
+                return False, R, t, 0.0, mu_damp, None, None, True, None
         mu_damp = max(mu_damp * 100, 1e-8) if fresh else mu_damp
     return False, R, t, 0.0, mu_damp, None, None, True, None
 
@@ -587,7 +646,8 @@ def solve(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarray,
                 d_last = _displacement(asm, model, s_k)
                 small = step == 1.0 and _step_small(d_last, d_prev, tol_step)
                 d_prev = d_last if step == 1.0 else None
-            ev = evaluate(model, st, R, t, lam, rho, derivatives=True, base=trial)
+            ev = trial if trial.grad_blocks is not None else evaluate(model, st, R, t, lam, rho, derivatives=True,
+                                                                          base=trial)
             act = (lam - rho * ev.gap) >= 0
             if newton and step == 1.0 and active is not None and int((act != active).sum()) <= secant_keep:
                 pairs = (pairs + [(s_k, asm.gradient(ev.grad_blocks) - g)])[-memory:]
