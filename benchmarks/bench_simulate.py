@@ -83,13 +83,16 @@ def _run(n: int, amp: float, frames: int, simulate: Callable[..., Any], rows: li
           f"{m['steps']:6d} {m['solver']['iterations']:6d} {fact:6d} {str(m['converged']):>5s} "
           f"{m['final']['rms_pct_diag']:10.3f}{tag}")
     sim["factorization"] = _backend()
-    sim["floor"] = factorization_floor(L, tr.poses[-1], {c["joint"]: c["moment_Nmm"] for c in m["contacts"]})
+    sim["floor"] = factorization_floor(L, tr.poses[-1], {c["joint"]: c["moment_Nmm"] for c in m.get("contacts", [])})
     return sim
 
 
 def _backend() -> str:
-    from evocad.simulation.mechanics.solver import factorization_backend
-
+    """The solver's sparse factorization (a tree measured by ``run_all.py --compare`` may predate the choice)."""
+    try:
+        from evocad.simulation.mechanics.solver import factorization_backend
+    except ImportError:
+        return "the tree's own (it has no factorization_backend)"
     return factorization_backend()
 
 
@@ -102,6 +105,8 @@ def factorization_floor(layout: Any, poses: np.ndarray, moments: dict[str, float
     from evocad.simulation.mechanics import solver as S
     from evocad.simulation.mechanics.model import MechanicsModel
 
+    if not hasattr(S, "FACTORIZATIONS"):  # an older tree (run_all.py --compare): no backends to compare
+        return {}
     m = MechanicsModel(layout)
     st = m.state(fraction)
     lam = np.array([moments.get(layout.joints[k].id, 0.0) for k in m.fold_ids])
@@ -149,8 +154,9 @@ def main(sizes=(10, 20, 40), frames: int = 25, json_path: str | None = None,
             row = _run(n, amp, frames, simulate, rows, main_row=k == 0)
             variants.append(row)
         fl = variants[0]["floor"]
-        print(f"  {n}x{n} floor, one factorization / solve (CPU ms): "
-              + "; ".join(f"{k} {v['factor_ms']:.1f} / {v['solve_ms']:.2f}" for k, v in fl.items()))
+        if fl:
+            print(f"  {n}x{n} floor, one factorization / solve (CPU ms): "
+                  + "; ".join(f"{k} {v['factor_ms']:.1f} / {v['solve_ms']:.2f}" for k, v in fl.items()))
         if len(variants) > 1:
             cpu = sorted(r["cpu_s"] for r in variants)
             its = sorted(r["iterations"] for r in variants)
