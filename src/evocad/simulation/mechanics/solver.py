@@ -494,11 +494,14 @@ def _contact_direction(asm: _Assembler, ev: Evaluation, lam, rho, g, dx, lu, rou
         if len(ch) > max_rank:
             return out
         sign = np.where(cur[ch], 1.0, -1.0)
-        for k in ch:  # each stop's column and its solve, once per call (the rounds share them)
-            if k not in solved:
-                u = np.zeros(len(g))
-                np.add.at(u, cols[k][keep[k]], ev.dq_blocks[k][keep[k]])
-                solved[k] = (u, lu.solve(u, refine=False))
+        new_k = [int(k) for k in ch if k not in solved]  # each stop's column and its solve, once per call
+        if new_k:  # (the rounds share them; one block solve: PARDISO solves many right-hand sides at once)
+            Unew = np.zeros((len(g), len(new_k)))
+            for c, k in enumerate(new_k):
+                np.add.at(Unew[:, c], cols[k][keep[k]], ev.dq_blocks[k][keep[k]])
+            Xnew = lu.solve(Unew, refine=False)
+            for c, k in enumerate(new_k):
+                solved[k] = (Unew[:, c], Xnew[:, c])
         U = np.stack([solved[k][0] for k in ch], 1)
         HU = np.stack([solved[k][1] for k in ch], 1)
         S = np.diag(1.0 / (sign * rho[ch])) + U.T @ HU
