@@ -102,3 +102,20 @@ def test_a_missing_library_is_reported_with_what_to_install(monkeypatch):
     monkeypatch.setenv("EVOCAD_FACTORIZATION", "pardiso")
     with pytest.raises(ParameterError, match="needs oneMKL"):
         S.factorization_backend()
+
+
+def test_the_simulation_records_which_factorization_it_used(monkeypatch):
+    from evocad import load_design, solve_layout
+    from evocad.simulation import simulate
+
+    d = load_design({"name": "sine4", "target": {"surface": "4*sin(2*pi*x/40)"},
+                     "grid": {"size": [40.0, 40.0], "cells": [4, 4]}, "alignment": {"method": "length"},
+                     "layout": {"stretch": "none"}})
+    L = solve_layout(d)
+    monkeypatch.setenv("EVOCAD_FACTORIZATION", "qdldl")
+    q = simulate(L, frames=3)
+    assert q.metrics["solver"]["factorization"] == "qdldl"
+    monkeypatch.setenv("EVOCAD_FACTORIZATION", "superlu")
+    s = simulate(L, frames=3)
+    assert s.metrics["solver"]["factorization"] == "superlu"
+    assert np.abs(q.positions[-1] - s.positions[-1]).max() < 1e-6

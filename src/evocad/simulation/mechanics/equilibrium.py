@@ -14,7 +14,7 @@ from ...errors import ParameterError
 from ...metrics import rigid_register, shape_error
 from ..schedule import activation_schedule
 from .model import MechanicsModel
-from .solver import SolveResult, _Assembler, evaluate, expmap, rotvec, solve
+from .solver import SolveResult, _Assembler, evaluate, expmap, factorization_backend, rotvec, solve
 
 __all__ = ["Equilibrium", "equilibrium", "simulate_mechanics", "Path", "one_blas_thread"]
 
@@ -292,6 +292,7 @@ def _metrics(traj: Any, model: MechanicsModel, states: list[Equilibrium], design
         "contacts": last.contacts,
         "predicted": {k: v for k, v in layout.predicted.items() if k != "points_mm"},
         "solver": {"method": "elastic equilibrium: Gauss-Newton on SE(3), stops by augmented Lagrangian",
+                   "factorization": factorization_backend(),
                    "iterations": int(sum(s.info.iterations for s in states)), "seconds": seconds,
                    "bodies": len(layout.bodies), "elements": len(layout.joints),
                    "final_gradient_max": float(last.info.gradient_max),
