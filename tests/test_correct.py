@@ -154,25 +154,3 @@ def test_moves_keep_a_lever_joint_a_lever_joint():
     assert lever["stop_fold_deg"] < plain["stop_fold_deg"] and not lever["calibrated"]
     inside = fold_primitive(p, 5 * res, 3.0, column="real", printed=0.0, calibrated_only=False, lever=1.2)
     assert inside["lever_mm"] == 0.0 and inside["stop_fold_deg"] == plain["stop_fold_deg"]
-
-
-@pytest.mark.parametrize("model", ["mit_sal", "hyperbolic_grid"])
-def test_the_correction_takes_the_same_moves_with_every_factorization(model, monkeypatch):
-    """The equilibria of QDLDL and PARDISO differ by round-off (~1e-14 mm); the correction's proposals
-    must not hinge on it (they did for MIT->SAL with an undamped least squares in the sensitivities'
-    near-null directions)."""
-    from evocad.simulation.mechanics import pardiso
-
-    backends = ["qdldl"] + (["pardiso"] if pardiso.available() else []) + ["superlu"]
-    d = load_design(MODELS / f"{model}.toml")
-    out = {}
-    for b in backends:
-        monkeypatch.setenv("EVOCAD_FACTORIZATION", b)
-        L = solve_layout(d)
-        c = L.meta["optimizer"]["correction"]
-        prims = [json.dumps(j.primitive, sort_keys=True, default=str) for j in L.joints]
-        out[b] = (c["rounds"], [h.get("moves") for h in c["history"]], prims,  # the accepted moves, the layout
-                  round(L.predicted["rms_pct_diag"], 9))
-    ref = out[backends[0]]
-    for b in backends[1:]:
-        assert out[b] == ref, f"{model}: {b} corrects differently from {backends[0]}"

@@ -76,21 +76,13 @@ def warm_equilibrium(layout: Any, previous: Equilibrium, shifts: dict[int, float
     return eq if eq.converged else equilibrium(layout, 1.0)
 
 
-#: the least-squares damping's floor, relative to the mean of ``J J^T``'s diagonal (see :func:`_damped`)
-DAMPING_FLOOR = 1e-4
-
-
 def _damped(J: np.ndarray, r: np.ndarray, limit: np.ndarray) -> np.ndarray:
-    """``argmin |r + J d|^2 + mu |d|^2`` with the smallest damping ``mu`` (a factor 4 ladder from
-    :data:`DAMPING_FLOOR` times the mean of ``J J^T``'s diagonal) that keeps ``|d_i| <= limit_i``; solved in
-    the residual space (``k x k``).  The floor keeps the solution out of ``J``'s near-null directions, where
-    the sensitivities are round-off (they pass through the ill-conditioned Hessian): from 1e-8, a 1e-14 mm
-    difference in the equilibrium (QDLDL against PARDISO) changed the MIT->SAL proposal's residual by 46 %
-    and so its first move; from 1e-4 the five bundled models take the same rounds and moves with either."""
+    """``argmin |r + J d|^2 + mu |d|^2`` with the smallest damping ``mu`` (a factor 4 ladder) that keeps
+    ``|d_i| <= limit_i``; solved in the residual space (``k x k``)."""
     if J.shape[1] == 0:
         return np.zeros(0)
     JJ = J @ J.T
-    mu = DAMPING_FLOOR * max(float(np.trace(JJ)) / max(len(r), 1), 1e-300)
+    mu = 1e-8 * max(float(np.trace(JJ)) / max(len(r), 1), 1e-300)
     for _ in range(40):
         d = -J.T @ np.linalg.solve(JJ + mu * np.eye(len(r)), r)
         if np.all(np.abs(d) <= limit):
