@@ -225,21 +225,31 @@ def _near_equilibrium(saddle, shift_mm: float):
     return m, asm, st, rho, eq.lam, R, t, ev, asm.gradient(ev.grad_blocks)
 
 
+def _merit_in_round_off(monkeypatch, ev, raise_gradient: bool) -> list:
+    """Make every trial merit come out a round-off (1e-14 relative) above ``ev``'s; with
+    ``raise_gradient`` the derivatives of a trial report twice ``ev``'s gradient.  Returns the list the
+    trial evaluations are appended to."""
+    real, trials = S.evaluate, []
+
+    def stub(model, st_, R_, t_, lam_, rho_, derivatives=False, **kw):
+        out = real(model, st_, R_, t_, lam_, rho_, derivatives=derivatives, **kw)
+        if not derivatives:
+            out.phi = ev.phi + 1e-14 * abs(ev.phi)
+            trials.append(out)
+        elif raise_gradient and kw.get("base") is not None:
+            out.grad_blocks = 2.0 * ev.grad_blocks
+        return out
+
+    monkeypatch.setattr(S, "evaluate", stub)
+    return trials
+
+
 def test_line_search_in_the_merits_round_off_takes_the_full_step_that_lowers_the_gradient(saddle, monkeypatch):
     """Where the merit cannot show a step's decrease (every trial comes out a round-off above the current
     merit, as measured on the 40x40 benchmark grid's last state), the full step is taken when it lowers the
     gradient, instead of backtracking to ever tinier accepted steps."""
     m, asm, st, rho, lam, R, t, ev, g = _near_equilibrium(saddle, 1e-5)
-    real, trials = S.evaluate, []
-
-    def flat(model, st_, R_, t_, lam_, rho_, derivatives=False, **kw):
-        out = real(model, st_, R_, t_, lam_, rho_, derivatives=derivatives, **kw)
-        if not derivatives:
-            out.phi = ev.phi + 1e-14 * abs(ev.phi)
-            trials.append(out)
-        return out
-
-    monkeypatch.setattr(S, "evaluate", flat)
+    trials = _merit_in_round_off(monkeypatch, ev, raise_gradient=False)
     accepted, Rn, tn, step, *_, trial = S._step(m, st, R, t, lam, rho, ev, g, asm, 1e-10, [], True)
     assert accepted and step == 1.0 and len(trials) == 1
     assert trial.grad_blocks is not None  # the derivatives of the accepted point, computed once
@@ -248,18 +258,7 @@ def test_line_search_in_the_merits_round_off_takes_the_full_step_that_lowers_the
 
 def test_line_search_in_the_merits_round_off_stops_as_a_stall_when_the_gradient_does_not_fall(saddle, monkeypatch):
     m, asm, st, rho, lam, R, t, ev, g = _near_equilibrium(saddle, 1e-5)
-    real, trials = S.evaluate, []
-
-    def flat_and_worse(model, st_, R_, t_, lam_, rho_, derivatives=False, **kw):
-        out = real(model, st_, R_, t_, lam_, rho_, derivatives=derivatives, **kw)
-        if not derivatives:
-            out.phi = ev.phi + 1e-14 * abs(ev.phi)
-            trials.append(out)
-        elif kw.get("base") is not None:
-            out.grad_blocks = 2.0 * ev.grad_blocks  # the full step "raises" the gradient
-        return out
-
-    monkeypatch.setattr(S, "evaluate", flat_and_worse)
+    trials = _merit_in_round_off(monkeypatch, ev, raise_gradient=True)
     accepted, *_ = S._step(m, st, R, t, lam, rho, ev, g, asm, 1e-10, [], True)
     assert not accepted
     # it stops once the decrease still possible is below the merit's round-off (12 dampings x 40 halvings before)
