@@ -119,3 +119,20 @@ def test_output_piped_to_a_closed_reader_is_not_a_crash():
     r = subprocess.run(f"{sys.executable} -m evocad profile show --json | head -c 10", shell=True,
                        capture_output=True, text=True, timeout=120)
     assert "internal error" not in r.stderr and "Traceback" not in r.stderr
+
+
+def test_python_m_evocad_silences_only_the_unclosed_pyc_of_an_interrupted_import(tmp_path):
+    """An interrupt while Python reads cached bytecode drops the open .pyc (a ResourceWarning line before
+    evocad's one line when warnings are on); evocad.__main__ filters exactly that warning, no other."""
+    from pathlib import Path
+
+    main_py = Path(__file__).resolve().parents[1] / "src" / "evocad" / "__main__.py"
+    setup = main_py.read_text(encoding="utf-8").split("try:")[0]
+    (tmp_path / "m.cpython-311.pyc").write_bytes(b"x")
+    (tmp_path / "other.txt").write_bytes(b"x")
+    code = (setup + "\nimport io\n"
+            f"io.BufferedReader(io.FileIO({str(tmp_path / 'm.cpython-311.pyc')!r}, 'r'))\n"
+            f"io.BufferedReader(io.FileIO({str(tmp_path / 'other.txt')!r}, 'r'))\n")
+    out = subprocess.run([sys.executable, "-W", "default", "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert "other.txt" in out.stderr and ".pyc" not in out.stderr, out.stderr
