@@ -3,11 +3,11 @@
 The grids are the simulator benchmark's double-curvature shape at a fixed cell size (15 mm).  For every
 grid and solver path (``old``: Gauss-Newton only, ``newton=False``, the previous algorithm's iterates;
 ``plain``: secant tail, one factorization per iteration, secant restarts at every stop toggle;
-``new``: the default, secant pairs kept across toggles of <= 2 stops, one factorization for up to 3 steps) it prints one
+``new``: the default, secant pairs kept across toggles of <= 2 stops) it prints one
 static equilibrium at full activation and a ``frames``-frame simulation: wall and CPU seconds
 (``time.process_time``), Gauss-Newton iterations, and how far the new final shape lies from the old one
 (mm).  Then the growth exponents (time ~ elements^p, least squares in log-log), and the floor: one sparse
-factorization of the final Hessian, alone (SuperLU with the previous options, and the solver's LDL^T).
+factorization and one solve of the final Hessian, alone, per backend installed (bench_simulate's).
 Run: ``PYTHONPATH=src .venv/bin/python benchmarks/bench_mechanics.py [--frames N] [--sim-max N]
 [--paths old,new] [--json PATH] [sizes...]`` (``--frames 0``: equilibrium only; ``--sim-max N``: simulate
 only grids up to NxN).  BLAS runs single-threaded (threadpoolctl): more threads burn CPU for no wall time.
@@ -15,10 +15,8 @@ only grids up to NxN).  BLAS runs single-threaded (threadpoolctl): more threads 
 
 from __future__ import annotations
 
-import json
 import os
 import sys
-import time
 from typing import Any
 
 import numpy as np
@@ -26,33 +24,9 @@ import numpy as np
 from evocad import solve_layout
 from evocad.simulation.mechanics import equilibrium, simulate_mechanics
 
-from bench_simulate import design, exponent, timed, write_json  # the same grids at a fixed cell size
+from bench_simulate import design, exponent, factorization_floor, timed, write_json  # the same grids
 
 PATHS = {"old": {"newton": False}, "plain": {"refactor_every": 1, "secant_keep": 0}, "new": {}}
-
-
-def factorization_floor(layout: Any, eq: Any) -> tuple[float, float]:
-    """CPU seconds of one factorization of the Gauss-Newton Hessian at the equilibrium ``eq``: SuperLU
-    (the previous solver's options) and the solver's own (QDLDL's numeric LDL^T after the first analysis)."""
-    from scipy.sparse.linalg import splu
-
-    from evocad.simulation.mechanics.model import MechanicsModel
-    from evocad.simulation.mechanics.solver import _Assembler, _factorize, evaluate
-
-    m = MechanicsModel(layout)
-    asm = _Assembler(m)
-    st = m.state(eq.fraction)
-    ev = evaluate(m, st, eq.poses[:, :3, :3], eq.poses[:, :3, 3], eq.lam, 1e4 * st.k_hinge, derivatives=True)
-    H = asm.hessian(ev.hess_blocks)
-    H.data[asm.diag_pos] *= 1 + 1e-10
-    best = [np.inf, np.inf]
-    for _ in range(3):
-        c0 = time.process_time()
-        splu(H, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options=dict(SymmetricMode=True))
-        c1 = time.process_time()
-        _factorize(asm, H)
-        best = [min(best[0], c1 - c0), min(best[1], time.process_time() - c1)]
-    return float(best[0]), float(best[1])
 
 
 def _points(layout, poses):
@@ -65,7 +39,7 @@ def main(sizes=(10, 20, 40), frames: int = 25, sim_max: int | None = None, paths
     print(f"{'grid':>7s} {'path':>4s} {'elements':>8s} {'stage':>11s} {'wall s':>8s} {'cpu s':>8s} {'iters':>6s} "
           f"{'conv':>5s} {'vs old mm':>10s} {'stops':>9s} {'load':>5s}")
     rows: list[dict[str, Any]] = []
-    floors: dict[str, float] = {}
+    floors: dict[str, dict[str, dict[str, float]]] = {}
     for n in sizes:
         d = design(n)
         L = solve_layout(d)
@@ -82,7 +56,8 @@ def main(sizes=(10, 20, 40), frames: int = 25, sim_max: int | None = None, paths
                     poses, its, conv = out.poses, out.info.iterations, out.converged
                     stops = f"{out.stops_engaged}/{out.stops_total}"
                     if name == paths[-1]:
-                        floors[f"{n}x{n}"] = factorization_floor(L, out)
+                        floors[f"{n}x{n}"] = factorization_floor(
+                            L, out.poses, {c["joint"]: c["moment_Nmm"] for c in out.contacts})
                 else:
                     poses, its, conv = out.poses[-1], out.metrics["solver"]["iterations"], out.metrics["converged"]
                     stops = f"{out.metrics['stops_engaged']}/{out.metrics['final']['stops_total']}"
@@ -96,8 +71,9 @@ def main(sizes=(10, 20, 40), frames: int = 25, sim_max: int | None = None, paths
                 print(f"{n:>3d}x{n:<3d} {name:>4s} {el:8d} {stage:>11s} {wall:8.2f} {cpu:8.2f} {its:6d} {str(conv):>5s} "
                       f"{diff:10.2e} {stops:>9s} {os.getloadavg()[0]:5.2f}")
                 sys.stdout.flush()
-        fl = floors.get(f"{n}x{n}", (float("nan"), float("nan")))
-        print(f"{'':7s} floor: one factorization of the final Hessian: SuperLU {fl[0]:.3f} s, LDL^T {fl[1]:.3f} s CPU")
+        fl = floors.get(f"{n}x{n}", {})
+        print(f"{'':7s} floor, one factorization / solve of the final Hessian (CPU ms): "
+              + ("; ".join(f"{k} {v['factor_ms']:.1f} / {v['solve_ms']:.2f}" for k, v in fl.items()) or "-"))
     exps = {}
     for r0 in {r["stage"] for r in rows}:
         pts = [(r["elements"], r["cpu_s"]) for r in rows if r["stage"] == r0]
@@ -107,8 +83,7 @@ def main(sizes=(10, 20, 40), frames: int = 25, sim_max: int | None = None, paths
     print(f"load average after: {os.getloadavg()[0]:.2f}; goals (CPU): 10x10 simulation < 5 s, 40x40 < 48 s")
     if json_path:
         write_json(json_path, {"bench": "mechanics", "rows": rows, "exponents": exps,
-                               "floors": {**{f"factorization superlu {k}": v[0] for k, v in floors.items()},
-                                          **{f"factorization ldl {k}": v[1] for k, v in floors.items()}}})
+                               "floors": {f"{size} {k}": v for size, fl in floors.items() for k, v in fl.items()}})
 
 
 if __name__ == "__main__":

@@ -83,7 +83,8 @@ def _run(n: int, amp: float, frames: int, simulate: Callable[..., Any], rows: li
           f"{m['steps']:6d} {m['solver']['iterations']:6d} {fact:6d} {str(m['converged']):>5s} "
           f"{m['final']['rms_pct_diag']:10.3f}{tag}")
     sim["factorization"] = _backend()
-    sim["floor"] = factorization_floor(L, tr.poses[-1], {c["joint"]: c["moment_Nmm"] for c in m.get("contacts", [])})
+    if main_row:  # (the floor is the grid's, printed once per size)
+        sim["floor"] = factorization_floor(L, tr.poses[-1], {c["joint"]: c["moment_Nmm"] for c in m.get("contacts", [])})
     return sim
 
 
@@ -102,6 +103,7 @@ def factorization_floor(layout: Any, poses: np.ndarray, moments: dict[str, float
     stops' contact ``moments`` (joint id -> N mm; the state the simulation ended in), per sparse backend
     installed (best of 5; the symbolic analysis done before).  The solver factorizes once per iteration,
     so this is the floor of its per-iteration cost."""
+    from evocad.errors import ParameterError
     from evocad.simulation.mechanics import solver as S
     from evocad.simulation.mechanics.model import MechanicsModel
 
@@ -117,7 +119,7 @@ def factorization_floor(layout: Any, poses: np.ndarray, moments: dict[str, float
             os.environ["EVOCAD_FACTORIZATION"] = name
             try:
                 asm = S._Assembler(m)
-            except Exception:  # noqa: BLE001 - the backend is not installed here
+            except ParameterError:  # the backend is not installed here
                 continue
             ev = S.evaluate(m, st, poses[:, :3, :3], poses[:, :3, 3], lam, 1e4 * st.k_hinge, derivatives=True)
             H = asm.hessian(ev.hess_blocks)
@@ -171,7 +173,7 @@ def main(sizes=(10, 20, 40), frames: int = 25, json_path: str | None = None,
         print(f"growth exponent (cpu ~ elements^p): p = {exps['simulate']:.2f}  (goal <= 1.27, issue 8)")
         print("  targets (CPU, issue 8): 10x10 < 5 s; 40x40 < 60 s")
     if json_path:
-        floors = {f"{r['size']} {k}": v for r in rows if r["stage"] == "simulate" for k, v in r["floor"].items()}
+        floors = {f"{r['size']} {k}": v for r in rows if "floor" in r for k, v in r["floor"].items()}
         write_json(json_path, {"bench": "simulate", "rows": [{k: v for k, v in r.items() if k != "floor"} for r in rows],
                                "exponents": exps, "floors": floors})
 

@@ -28,6 +28,10 @@ def homogeneous(r: np.ndarray | None = None, t: np.ndarray | None = None, shape:
 
 def tx4(x: "float | np.ndarray") -> np.ndarray:
     """4x4 translation by ``x`` mm along +X (``x`` may be an array: (..., 4, 4))."""
+    if isinstance(x, (float, int)):  # the common scalar case without the broadcast (the correction's hot path)
+        m = np.eye(4)
+        m[0, 3] = x
+        return m
     x = np.asarray(x, float)
     m = np.broadcast_to(np.eye(4), x.shape + (4, 4)).copy()
     m[..., 0, 3] = x

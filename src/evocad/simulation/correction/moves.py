@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from ...physics import fold_length
+from ...physics.frames import tx4
 from ...primitives import FoldParams
 from ...physics.joints import effective_plane
 from ...primitives.fold import MAX_FOLD_DEG
@@ -135,16 +136,6 @@ def candidate_moves(layout: Any, kinds: tuple[str, ...] = KINDS, plane_step: flo
             steps = (plane_step,) if kind == "plane" else (1.0, -1.0)
             out += [Move(k, kind, s) for s in steps]
     return out
-
-
-_EYE4 = np.eye(4)
-
-
-def _tx(x: float) -> np.ndarray:
-    """4x4 translation by ``x`` mm along +X (:func:`evocad.physics.frames.tx4` for one scalar, cheaper)."""
-    m = _EYE4.copy()
-    m[0, 3] = x
-    return m
 
 
 def _clone(obj: Any) -> Any:
@@ -275,12 +266,12 @@ class _Editor:
     def _shift(self, i: int, s: float, moved: int, side: str) -> set[int]:
         """Move body ``i``'s frame by ``s`` mm along its axis (the joint ``moved`` grows into it)."""
         b = self.body(i)
-        fwd = _tx(s)
+        fwd = tx4(s)
         b.flat, b.target = b.flat @ fwd, b.target @ fwd
         b.length = float(b.length - s)
         if b.ideal_length is not None:
             b.ideal_length = float(b.ideal_length - s)
-        back = _tx(-s)
+        back = tx4(-s)
         for k in self.by_body[i]:
             j = self.joint(k)
             for sd in ("a", "b"):
@@ -300,7 +291,7 @@ class _Editor:
         j = self.joint(moved)
         real, ideal = getattr(j, f"anchor_{side}"), getattr(j, f"anchor_{side}_ideal")
         setattr(j, f"anchor_{side}_ideal", real if ideal is None else ideal)
-        setattr(j, f"anchor_{side}", _tx(-s) @ real)
+        setattr(j, f"anchor_{side}", tx4(-s) @ real)
         return {moved}
 
 
@@ -333,5 +324,5 @@ def shifted_poses(poses: np.ndarray, shifts: dict[int, float]) -> np.ndarray:
     """Body poses (n, 4, 4) re-expressed in frames moved along their axes by ``shifts`` (mm)."""
     out = poses.copy()
     for i, s in shifts.items():
-        out[i] = out[i] @ _tx(s)
+        out[i] = out[i] @ tx4(s)
     return out

@@ -27,7 +27,7 @@ import numpy as np
 
 from ...physics.elements import (LayeredStrip, arc_axial_compliance, arc_chord, segment_compliance,
                                 stack_compliance)
-from ...physics.frames import rx4, tx4
+from ...physics.frames import rx, rx4, tx4
 from ...physics.joints import fold_end_transform, fold_transform
 from ...physics.swelling import mechanics_settings, swelling
 
@@ -231,7 +231,7 @@ class MechanicsModel:
         self.dia = np.array([x["stopper_diameter_mm"] for x in pr], float)
         self.off = np.array([x["offset_mm"] for x in pr], float)
         self.psi = np.array([J[k].psi_eff for k in fold], float)
-        self.hinge_rx = _rx3(self.psi)  # Rx(psi) per fold element (3x3): its hinge axis in the anchor frame
+        self.hinge_rx = rx(self.psi)  # Rx(psi) per fold element (3x3): its hinge axis in the anchor frame
         self.q0 = np.radians([J[k].fold_printed for k in fold])
         self.q_stop = np.radians([J[k].fold_realized for k in fold])
         # stopper levers (primitives.lever) move the contact out to the lever tip: max(D/2, lever) - offset
@@ -377,16 +377,6 @@ class MechanicsModel:
                 queue = nxt
             self._walk = (A, B, order, done)
         return self._walk
-
-
-def _rx3(deg: np.ndarray) -> np.ndarray:
-    """Rotations (..., 3, 3) about x by ``deg`` degrees."""
-    a = np.radians(np.asarray(deg, float))
-    c, s = np.cos(a), np.sin(a)
-    out = np.zeros(a.shape + (3, 3))
-    out[..., 0, 0] = 1
-    out[..., 1, 1], out[..., 1, 2], out[..., 2, 1], out[..., 2, 2] = c, -s, s, c
-    return out
 
 
 def _element_key(j: Any) -> tuple:

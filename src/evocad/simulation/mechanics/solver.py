@@ -13,6 +13,7 @@ never on an iteration count (a safety cap reports non-convergence).
 from __future__ import annotations
 
 import math
+import os
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -22,6 +23,7 @@ import scipy.linalg
 import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
+from ...errors import ParameterError
 from ...physics.frames import rotation_vector as rotvec
 
 try:  # sparse LDL^T with a reusable symbolic analysis (optional: SuperLU otherwise)
@@ -41,10 +43,6 @@ def factorization_backend() -> str:
     """The sparse factorization the solver uses here: ``EVOCAD_FACTORIZATION`` (one of
     :data:`FACTORIZATIONS`) when set, else the fastest one installed: oneMKL PARDISO's supernodal
     Cholesky (the optional ``mkl`` package), QDLDL's LDL^T, SciPy's SuperLU."""
-    import os
-
-    from ...errors import ParameterError
-
     name = os.environ.get("EVOCAD_FACTORIZATION", "").strip().lower()
     if name:
         if name not in FACTORIZATIONS:
@@ -323,17 +321,14 @@ class _Assembler:
         del self.hpos, self.hkeep
         if len(self.diag_pos) != self.nf:
             raise ValueError("mechanics model has a free coordinate on no element")
-        # the upper triangle (with the diagonal) of that layout, for the LDL^T factorization
+        # the triangle (with the diagonal) the factorization reads: the upper one in compressed columns for
+        # QDLDL; for PARDISO the lower one in compressed columns, which is the upper one in compressed rows
+        self.backend = factorization_backend()
         rows = self.indices
         cols = np.repeat(np.arange(self.nf), np.diff(self.indptr))
-        self.upper = np.flatnonzero(rows <= cols)
-        self.upper_indices = rows[self.upper]
-        self.upper_indptr = np.concatenate([[0], np.cumsum(np.bincount(cols[self.upper], minlength=self.nf))]).astype(np.int32)
-        # the lower triangle in compressed columns is the upper triangle in compressed rows (PARDISO's input)
-        self.lower = np.flatnonzero(rows >= cols)
-        self.lower_indices = rows[self.lower]
-        self.lower_indptr = np.concatenate([[0], np.cumsum(np.bincount(cols[self.lower], minlength=self.nf))]).astype(np.int32)
-        self.backend = factorization_backend()
+        self.tri = np.flatnonzero(rows >= cols if self.backend == "pardiso" else rows <= cols)
+        self.tri_indices = rows[self.tri]
+        self.tri_indptr = np.concatenate([[0], np.cumsum(np.bincount(cols[self.tri], minlength=self.nf))]).astype(np.int32)
         self.ldl: Any = None  # the QDLDL or PARDISO solver (symbolic analysis kept between factorizations)
         anchors = [A[:, :3, 3] for A in (model.Aa_f, model.Ab_f, model.Aa_o, model.Ab_o) if len(A)]
         self.lever = float(np.linalg.norm(np.concatenate(anchors), axis=1).max()) if anchors else 0.0
@@ -406,12 +401,10 @@ def _apply(R, t, dx_free, fi, n, scale):
 
 
 class _Factorization:
-    """``A^-1`` of one damped Hessian: PARDISO's supernodal Cholesky (:mod:`.pardiso`, when oneMKL is installed; the
-    same reuse of the analysis, 2-2.6x faster again) or QDLDL's sparse LDL^T (the AMD ordering and elimination tree analysed
-    once per assembler and reused, only the numeric factorization redone: ~3x faster than SuperLU here)
-    with one step of iterative refinement (the unpivoted LDL^T loses digits on these ill-conditioned
-    systems), or, without the ``qdldl`` package, SuperLU with a symmetric ordering.  ``solve`` takes (n,)
-    or (n, k)."""
+    """``A^-1`` of one damped Hessian (the assembler's ``backend``): PARDISO's supernodal Cholesky
+    (:mod:`.pardiso`) or QDLDL's sparse LDL^T, both with the symbolic analysis done once per assembler and
+    one step of iterative refinement for a vector (these systems are ill-conditioned); or SuperLU with a
+    symmetric ordering.  ``solve`` takes (n,) or (n, k)."""
 
     def __init__(self, ldl: Any = None, A: sp.csc_matrix | None = None, lu: Any = None):
         self.ldl, self.A, self.lu = ldl, A, lu
@@ -434,16 +427,16 @@ def _factorize(asm: "_Assembler", A: sp.csc_matrix) -> _Factorization:
     """Factorize ``A`` (SPD, ``asm``'s pattern); raises RuntimeError when it is singular."""
     if asm.backend == "pardiso":
         if asm.ldl is None:
-            asm.ldl = _pardiso.Cholesky(asm.nf, asm.lower_indptr, asm.lower_indices)
+            asm.ldl = _pardiso.Cholesky(asm.nf, asm.tri_indptr, asm.tri_indices)
         try:
-            asm.ldl.factor(A.data[asm.lower])
+            asm.ldl.factor(A.data[asm.tri])
         except _pardiso.NotPositiveDefinite as exc:
             raise RuntimeError(str(exc)) from None
         return _Factorization(ldl=asm.ldl, A=A)
-    if asm.backend == "superlu" or _qdldl is None:
+    if asm.backend == "superlu":
         return _Factorization(lu=splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                                       options=dict(SymmetricMode=True)))
-    U = sp.csc_matrix((A.data[asm.upper], asm.upper_indices, asm.upper_indptr), shape=A.shape)
+    U = sp.csc_matrix((A.data[asm.tri], asm.tri_indices, asm.tri_indptr), shape=A.shape)
     if asm.ldl is None:
         asm.ldl = _qdldl.Solver(U, upper=True)
     else:
