@@ -30,14 +30,15 @@ def _timed(fn: Callable[[], Any]) -> tuple[Any, float, float]:
 
 
 def _layout(n: int):
-    """The grid's layout (the mechanics equilibrium prediction replaced by the tree prediction)."""
+    """The grid's layout (no correction, and the mechanics equilibrium prediction replaced by the tree
+    prediction: neither is an export cost)."""
     import evocad.app.pipeline as pipeline
     from evocad.layout import predict
 
     saved = pipeline.predict_equilibrium
-    pipeline.predict_equilibrium = lambda layout, d=None: dict(predict(layout, d))
+    pipeline.predict_equilibrium = lambda layout, d=None, eq=None: dict(predict(layout, d))
     try:
-        return pipeline.solve_layout(design(n))
+        return pipeline.solve_layout(design(n), correct=False)
     finally:
         pipeline.predict_equilibrium = saved
 
@@ -73,9 +74,9 @@ def _xde_floor(asm: Any, path: Path) -> None:
     from OCP.STEPCAFControl import STEPCAFControl_Controller, STEPCAFControl_Writer
     from OCP.STEPControl import STEPControl_StepModelType
 
-    from evocad.export.step import _build_document, _quiet_occt
+    from evocad.export.step import _quiet_occt
 
-    doc, _ = _build_document(asm)
+    doc, _ = _xde_document(asm)
     with _quiet_occt():
         STEPCAFControl_Controller.Init_s()
         w = STEPCAFControl_Writer()
@@ -84,6 +85,74 @@ def _xde_floor(asm: Any, path: Path) -> None:
         w.SetMaterialMode(True)
         w.Transfer(doc, STEPControl_StepModelType.STEPControl_AsIs)
         w.Write(os.fspath(path))
+
+
+def _xde_document(asm: Any):
+    """The XCAF document of the whole assembly (what evocad's STEP export built before it wrote the
+    assembly structure itself): one product per distinct solid, one assembly product per placed part or
+    sub-assembly, a component per placement, the same names."""
+    from OCP.TCollection import TCollection_HAsciiString
+    from OCP.TopLoc import TopLoc_Location
+    from OCP.XCAFDoc import XCAFDoc_ColorType, XCAFDoc_DocumentTool
+
+    from evocad.export._common import UniqueNames, collect, materials_of, solid_key
+    from evocad.export.step import _DENSITY_NAME, _DENSITY_TYPE, _get_name, _new_document, _set_name, _srgb_color
+    from evocad.model import Assembly
+
+    mats = materials_of(asm)
+    protos = collect(asm)
+    doc = _new_document()
+    main = doc.Main()
+    st = XCAFDoc_DocumentTool.ShapeTool_s(main)
+    ct = XCAFDoc_DocumentTool.ColorTool_s(main)
+    mt = XCAFDoc_DocumentTool.MaterialTool_s(main)
+    names = UniqueNames()
+
+    mat_labels = {}
+    colors = {}
+    for key, m in mats.items():
+        mat_labels[key] = mt.AddMaterial(
+            TCollection_HAsciiString(m.key), TCollection_HAsciiString(m.printer_material), float(m.density),
+            TCollection_HAsciiString(_DENSITY_NAME), TCollection_HAsciiString(_DENSITY_TYPE),
+        )
+        colors[key] = _srgb_color(m.color)
+
+    root = st.NewShape()
+    _set_name(root, names(asm.name))
+    designations: dict[str, str] = {}
+    solid_labels = {}
+    for key, body in protos.solids.items():
+        shape = body.solid.wrapped
+        bare = shape.Located(TopLoc_Location()) if not shape.Location().IsIdentity() else shape
+        lab = st.AddShape(bare, False, False)
+        solid_name = names(body.name)
+        designations[solid_name] = body.material
+        _set_name(lab, solid_name)
+        ct.SetColor(lab, colors[body.material], XCAFDoc_ColorType.XCAFDoc_ColorSurf)
+        mt.SetMaterial(lab, mat_labels[body.material])
+        solid_labels[key] = lab
+
+    def place(parent: Any, a: Assembly, world: Any) -> None:
+        # Each placed part / sub-assembly gets its own product, at identity, and every body component
+        # carries its location relative to the root: OCCT's writer maps located shapes to occurrences, so
+        # a solid at the same local location in two products would lose one occurrence name.
+        for inst in a.instances:
+            lab = st.NewShape()  # one product per placement: readers key sub-assemblies on product names
+            _set_name(lab, names(inst.name))
+            wl = world.Multiplied(inst.location.wrapped)
+            if isinstance(inst.item, Assembly):
+                place(lab, inst.item, wl)
+            else:
+                for b in inst.item.bodies:
+                    loc = wl.Multiplied(b.location.wrapped).Multiplied(b.solid.wrapped.Location())
+                    comp = st.AddComponent(lab, solid_labels[solid_key(b)], loc)
+                    _set_name(comp, names(f"{inst.name}_{b.name}"))
+            comp = st.AddComponent(parent, lab, TopLoc_Location())
+            _set_name(comp, _get_name(lab))
+
+    place(root, asm, TopLoc_Location())
+    st.UpdateAssemblies()
+    return doc, designations
 
 
 def _mesh_floor(asm: Any) -> None:

@@ -17,8 +17,8 @@ times and the best is reported; meshing is cached per solid, so the first 3MF wr
 separately as "3MF 1st") includes tessellation and the later ones do not.
 
 Then, for each ``--grid`` size (default 10 and 30), the double-curvature grid of bench_layout.py (its
-layout solved once; the mechanics equilibrium prediction is replaced by the tree prediction, since it is
-not an export cost): assembly, STEP, 3MF and STL with a cold prototype cache (a fresh folder) and then
+layout solved once, without the correction, and the mechanics equilibrium prediction replaced by the tree
+prediction: neither is an export cost): assembly, STEP, 3MF and STL with a cold prototype cache (a fresh folder) and then
 warm (same folder, in-process caches cleared), wall and CPU seconds; the old per-placement STL loop
 against the streamed per-prototype writer in the same run (records compared); and two floors: raw OCCT
 XDE (``STEPCAFControl_Writer`` on the same document: same instances and hierarchy, no material fixes, no

@@ -1,5 +1,5 @@
 """STEP files that other CAD tools read as they are: cadquery's ``Assembly.importStep``, build123d's
-``import_step`` and gmsh get every body with a unique identifier name and its colour; materials are in
+``import_step`` and gmsh get every body (PrusaSlicer: every body as a part of one object, at its volume) with a unique identifier name and its colour; materials are in
 the file both as XCAF material properties and as ``MATERIAL_DESIGNATION``; the same input gives the same
 bytes (time stamp fixed)."""
 
@@ -19,7 +19,7 @@ from evocad.errors import ParameterError
 from evocad.export import export_step, read_step
 from evocad.export._common import identifier
 
-from _helpers import hand_assembly
+from _helpers import PRUSA, hand_assembly, run_prusa
 
 IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
@@ -111,8 +111,23 @@ def check_gmsh(asm, path: Path) -> None:
         gmsh.finalize()
 
 
+def check_prusaslicer(asm, path: Path) -> None:
+    """PrusaSlicer (its OCCT-based STEP import, headless ``--info``) loads one object with a part per body,
+    manifold, at the bodies' total volume (its tessellation: within 1 %)."""
+    if PRUSA is None:
+        pytest.skip("prusa-slicer is not on PATH (CI installs it)")
+    r = run_prusa(["--info", str(path)], path.parent / "prusa_home")
+    assert r.returncode == 0, r.stderr[-2000:]
+    placements = list(asm.placements())
+    assert re.findall(r"^number_of_parts =\s*(\d+)", r.stdout, flags=re.M) == [str(len(placements))], r.stdout[-2000:]
+    assert re.findall(r"^manifold = (\w+)", r.stdout, flags=re.M) == ["yes"]
+    volume = float(re.search(r"^volume = ([\d.eE+-]+)", r.stdout, flags=re.M).group(1))
+    assert volume == pytest.approx(sum(p.body.volume for p in placements), rel=0.01)
+
+
 @pytest.mark.parametrize("kind", sorted(SMALL))
-@pytest.mark.parametrize("reader", [check_cadquery, check_build123d, check_gmsh], ids=["cadquery", "build123d", "gmsh"])
+@pytest.mark.parametrize("reader", [check_cadquery, check_build123d, check_gmsh, check_prusaslicer],
+                         ids=["cadquery", "build123d", "gmsh", "prusaslicer"])
 def test_cad_readers_get_names_and_colours(kind: str, reader, steps) -> None:
     asm, path = steps[kind]
     reader(asm, path)
