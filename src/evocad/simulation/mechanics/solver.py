@@ -371,6 +371,22 @@ def _tolerance(ev: Evaluation, tol_grad: float, tol_rel: float) -> float:
     return max(tol_grad, tol_rel * ev.load_scale, ev.roundoff)
 
 
+#: how many times the gradient tolerance a stop's penalty force may carry before its gap counts as resolved
+CONTACT_RESOLUTION = 2.0
+
+
+def _contact_tolerance(ev: Evaluation, tol_grad: float, tol_rel: float, tol_contact: float,
+                       rho: np.ndarray) -> np.ndarray:
+    """Per stop, the penetration (rad) the outer loop accepts: ``tol_contact``, but no finer than the inner
+    solve resolves.  Through the penalty a gap ``g_k`` adds ``rho_k g_k`` to the gradient, so an inner
+    solve converged to the gradient tolerance ``tol_g`` leaves gaps of order ``tol_g / rho_k``: below
+    :data:`CONTACT_RESOLUTION` times that the outer loop only shifted multipliers by amounts the inner
+    solve did not see.  Measured on the last state of the 20x20 simulation benchmark: penetrations
+    hovered at 1.5-6e-10 rad against 1e-10 for 27 multiplier updates (33 iterations); now 3 (18), the
+    poses within 8.5e-5 mm, inside the 1.4e-4 mm by which two activation paths (25 and 9 frames) differ."""
+    return np.maximum(tol_contact, CONTACT_RESOLUTION * _tolerance(ev, tol_grad, tol_rel) / np.maximum(rho, 1e-300))
+
+
 def _displacement(asm: "_Assembler", model: MechanicsModel, s: np.ndarray) -> float:
     """Largest displacement (mm) of a body's attachment points under the step ``s`` (free coordinates):
     ``|dt| + lever |dw|`` per body, ``lever`` the longest anchor offset from a body origin (mm)."""
@@ -587,7 +603,9 @@ def solve(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarray,
           contact_rank: int = 64) -> tuple[np.ndarray, np.ndarray, np.ndarray, SolveResult]:
     """Minimise from the poses ``R``, ``t`` (warm start) with multipliers ``lam``; returns the new poses,
     multipliers and a :class:`SolveResult`.  The gradient (N, N mm) is converged at ``tol_grad`` or at
-    ``tol_rel`` times the largest element force or moment (the internal load scale); ``tol_contact``: rad.
+    ``tol_rel`` times the largest element force or moment (the internal load scale); ``tol_contact``: rad
+    (penetration and multiplier change; per stop no finer than the gradient tolerance resolves, see
+    :func:`_contact_tolerance`).
     ``newton``: once full Gauss-Newton steps are accepted, refine them toward full-Hessian Newton steps
     (False: Gauss-Newton only, the previous algorithm).  ``secant_keep``: the secant pairs survive a step
     that changes the active set of at most this many stops (0: any change restarts them).
@@ -662,10 +680,10 @@ def solve(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarray,
             if gmax > 1e-6 * max(ev.load_scale, 1e-12) * max(1.0, float(np.abs(t).max())):
                 break
         new_lam = ev.mu
-        pen = float(np.maximum(0.0, -ev.gap).max()) if ev.gap.size else 0.0
-        change = float(np.abs(new_lam - lam).max()) if lam.size else 0.0
+        tol_c = _contact_tolerance(ev, tol_grad, tol_rel, tol_contact, rho)
+        done = bool(np.all(np.maximum(0.0, -ev.gap) <= tol_c) and np.all(np.abs(new_lam - lam) <= rho * tol_c))
         lam = new_lam
-        if pen <= tol_contact and change <= float(np.max(rho, initial=1.0)) * tol_contact:
+        if done:
             converged = True
             break
     pen = float(np.maximum(0.0, -ev.gap).max()) if ev.gap.size else 0.0
