@@ -169,39 +169,44 @@ def _build_slicer_model(asm: Assembly, tolerance: float, angular_tolerance: floa
     protos = collect(asm)
     meshes = {key: mesh_solid(b.solid, tolerance, angular_tolerance) for key, b in protos.solids.items()}
     names = UniqueNames()
-    verts, placed, mat_keys, volumes = [], [], [], []
+    placed, volumes = [], []  # (prototype mesh, world matrix, first vertex, first triangle, material) per body
     nv = nt = 0
+    zmin = np.inf
     for part, world, path in part_instances(asm):
         for b in part.bodies:
             v, t = meshes[solid_key(b)]
             m = world @ location_matrix(b.location)
-            verts.append(transform_points(m, v))
-            placed.append((t, nv, nt))
-            mat_keys.append((b.material, len(t)))
+            zmin = min(zmin, float((v @ m[2, :3] + m[2, 3]).min(initial=np.inf)))
+            placed.append((v, t, m, nv, nt, b.material))
             volumes.append(Volume(names("_".join(path[1:] + (b.name,))), b.material, mats[b.material].extruder,
                                   nt, nt + len(t) - 1))
             nv += len(v)
             nt += len(t)
     if not volumes:
         raise ExportError(f"cannot export {asm.name!r}: the assembly places no parts")
-    vertices = np.concatenate(verts)
-    del verts
-    vertices[:, 2] -= vertices[:, 2].min()  # the part lies on the bed as printed
-    vertices = vertices.astype(np.float32)
-    triangles = np.empty((nt, 3), dtype=np.uint32)  # filled in place: no per-body copies to concatenate
-    for t, v0, t0 in placed:
-        np.add(t, v0, out=triangles[t0:t0 + len(t)], casting="unsafe")
-    del placed
+    # the whole mesh filled in place, in the types lib3mf takes: no per-body copies to concatenate, and
+    # the part lies on the bed as printed (z - zmin in float64, then float32, body by body)
+    vertices = np.empty((nv, 3), dtype=np.float32)
+    triangles = np.empty((nt, 3), dtype=np.uint32)
     model, gid, pids = _new_model(asm)
+    pindex = np.empty(nt, dtype=np.uint32)
+    for v, t, m, v0, t0, material in placed:
+        w = transform_points(m, v)
+        w[:, 2] -= zmin
+        vertices[v0:v0 + len(v)] = w
+        np.add(t, v0, out=triangles[t0:t0 + len(t)], casting="unsafe")
+        pindex[t0:t0 + len(t)] = pids[material]
+    del placed
     mo = model.AddMeshObject()
     mo.SetName(asm.name)
     mo.SetType(lib3mf.ObjectType.Model)
     _set_geometry(mo, vertices, triangles)
-    mo.SetObjectLevelProperty(gid, pids[volumes[0].material])
-    _set_triangle_materials(mo, gid, np.repeat([pids[k] for k, _ in mat_keys], [n for _, n in mat_keys]))
-    model.AddBuildItem(mo, _wrapper().GetIdentityTransform())
     seed = _content_seed(asm, {0: (vertices, triangles)})
     del vertices, triangles  # lib3mf holds its own copy
+    mo.SetObjectLevelProperty(gid, pids[volumes[0].material])
+    _set_triangle_materials(mo, gid, pindex)
+    del pindex
+    model.AddBuildItem(mo, _wrapper().GetIdentityTransform())
     _stable_uuids(model, seed)
     oid = mo.GetResourceID()
     for uri, data in ((PRUSA_CONFIG, prusa_config(oid, asm.name, volumes)),
