@@ -136,6 +136,7 @@ def build_design(design_path: Any, outdir: "str | Path", *, method: str | None =
 
     from ..assembly import build_assembly
     from ..design import Design, load_design
+    from ..export._common import release_memory
     from .outputs import staged_outputs
     from .pipeline import solve_layout
 
@@ -151,6 +152,7 @@ def build_design(design_path: Any, outdir: "str | Path", *, method: str | None =
     prog.stage("aligning and solving layout")
     layout = solve_layout(design, correct=correct)
     timing["layout"] = time.perf_counter() - t
+    release_memory()  # the solver's freed heap (30x30 grid: 118 MB) back before the kernel and exporters
     t = time.perf_counter()
     prog.stage("building B-rep assembly")
     asm = build_assembly(layout, progress=prog.update)
@@ -176,6 +178,7 @@ def _write_files(out: Any, name: str, layout: Any, asm: Any, formats: Sequence[s
                  timing: dict[str, float]) -> None:
     """Write the chosen build files (all but the report) into the staging folder, timing each."""
     from ..export import export_3mf, export_step, export_stl_per_material
+    from ..export._common import release_memory
 
     writers = {
         "step": ("writing STEP", lambda: export_step(asm, out.path(f"{name}.step"))),
@@ -188,6 +191,7 @@ def _write_files(out: Any, name: str, layout: Any, asm: Any, formats: Sequence[s
             t = time.perf_counter()
             prog.stage(label)
             write()
+            release_memory()  # each writer's freed buffers go back before the next one's peak
             timing[fmt] = time.perf_counter() - t
 
 

@@ -134,12 +134,11 @@ def _rgba(hex_color: str) -> tuple[int, int, int, int]:
     return int(s[0:2], 16), int(s[2:4], 16), int(s[4:6], 16), 255
 
 
-def _set_triangle_materials(mesh_object: Any, gid: int, pindex: np.ndarray) -> None:
-    """Per-triangle material ``(gid, pindex[i])`` for every triangle, in one C call."""
+def _set_triangle_materials(mesh_object: Any, props: np.ndarray) -> None:
+    """Per-triangle materials in one C call: ``props`` (n, 4) uint32 rows ``(group id, p1, p2, p3)``, the
+    layout of lib3mf's ``TriangleProperties``."""
     lib3mf = _lib3mf()
-    props = np.zeros((len(pindex), 4), dtype=np.uint32)
-    props[:, 0] = gid
-    props[:, 1:] = np.asarray(pindex, dtype=np.uint32)[:, None]
+    props = np.ascontiguousarray(props, dtype=np.uint32)
     w = mesh_object._wrapper
     w.checkError(mesh_object, w.lib.lib3mf_meshobject_setalltriangleproperties(
         mesh_object._handle, ctypes.c_uint64(len(props)), props.ctypes.data_as(ctypes.POINTER(lib3mf.TriangleProperties))))
@@ -189,13 +188,14 @@ def _build_slicer_model(asm: Assembly, tolerance: float, angular_tolerance: floa
     vertices = np.empty((nv, 3), dtype=np.float32)
     triangles = np.empty((nt, 3), dtype=np.uint32)
     model, gid, pids = _new_model(asm)
-    pindex = np.empty(nt, dtype=np.uint32)
+    props = np.empty((nt, 4), dtype=np.uint32)  # per triangle: (material group, its body's material x 3)
+    props[:, 0] = gid
     for v, t, m, v0, t0, material in placed:
         w = transform_points(m, v)
         w[:, 2] -= zmin
         vertices[v0:v0 + len(v)] = w
         np.add(t, v0, out=triangles[t0:t0 + len(t)], casting="unsafe")
-        pindex[t0:t0 + len(t)] = pids[material]
+        props[t0:t0 + len(t), 1:] = pids[material]
     del placed
     mo = model.AddMeshObject()
     mo.SetName(asm.name)
@@ -204,8 +204,8 @@ def _build_slicer_model(asm: Assembly, tolerance: float, angular_tolerance: floa
     seed = _content_seed(asm, {0: (vertices, triangles)})
     del vertices, triangles  # lib3mf holds its own copy
     mo.SetObjectLevelProperty(gid, pids[volumes[0].material])
-    _set_triangle_materials(mo, gid, pindex)
-    del pindex
+    _set_triangle_materials(mo, props)
+    del props
     model.AddBuildItem(mo, _wrapper().GetIdentityTransform())
     _stable_uuids(model, seed)
     oid = mo.GetResourceID()
@@ -294,9 +294,9 @@ def _content_seed(asm: Assembly, meshes: "dict[Any, Any]") -> str:
     import hashlib
 
     h = hashlib.sha256(asm.name.encode("utf-8"))
-    for v, t in meshes.values():
-        h.update(np.ascontiguousarray(v, dtype=np.float32).tobytes())
-        h.update(np.ascontiguousarray(t, dtype=np.uint32).tobytes())
+    for v, t in meshes.values():  # (the arrays' buffers: no bytes copies of a large grid's mesh)
+        h.update(np.ascontiguousarray(v, dtype=np.float32).data)
+        h.update(np.ascontiguousarray(t, dtype=np.uint32).data)
     return h.hexdigest()
 
 
