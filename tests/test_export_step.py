@@ -216,6 +216,41 @@ def test_unknown_material_is_an_export_error(tmp_path: Path) -> None:
     assert not (tmp_path / "odd.step").exists()
 
 
+def test_nothing_to_write_is_an_export_error(tmp_path: Path) -> None:
+    with pytest.raises(ExportError, match="places no solids"):
+        export_step(Assembly("empty"), tmp_path / "empty.step")
+    assert not (tmp_path / "empty.step").exists()
+
+
+def test_one_shape_in_two_materials_gets_two_products(tmp_path: Path) -> None:
+    """Two bodies on the very same solid, in different materials: OCCT writes one product per shape, so
+    the second material's body gets a copy of the shape (its own product, its own material)."""
+    from build123d import Box
+
+    box = Box(2, 3, 4)
+    part = Part("p", (Body("a", "rigid", box), Body("b", "expanding", box, Location((5.0, 0.0, 0.0)))))
+    got = read_step(export_step(part, tmp_path / "two.step"))
+    assert sorted((d["material"], round(d["matrix"][0, 3], 9)) for d in got) == [("expanding", 5.0), ("rigid", 0.0)]
+    assert len({d["product"] for d in got}) == 2
+    assert all(d["volume"] == pytest.approx(24.0, rel=1e-9) for d in got)
+
+
+def test_assembly_statements_are_numbered_in_file_order(tmp_path: Path) -> None:
+    """evocad writes the assembly structure after OCCT's entities: every id once, increasing in file
+    order, every reference to an entity of the file, one NEXT_ASSEMBLY_USAGE_OCCURRENCE per component
+    numbered 1..n (what the canonical order and byte-identical output rely on)."""
+    text = export_step(hand_assembly(), tmp_path / "hand.step").read_text(encoding="latin-1")
+    data = text[text.index("\nDATA;\n") + 7:text.rindex("ENDSEC;")]
+    ids = [int(x) for x in re.findall(r"^#(\d+) = ", data, flags=re.M)]
+    assert ids == list(range(1, len(ids) + 1))
+    refs = {int(x) for x in re.findall(r"#(\d+)", re.sub(r"'(?:[^']|'')*'", "", data.replace("\n", " ")))}
+    assert refs <= set(ids)
+    uses = re.findall(r"NEXT_ASSEMBLY_USAGE_OCCURRENCE\('(\d+)'", data)
+    assert uses == [str(k) for k in range(1, len(uses) + 1)]
+    asm = hand_assembly()
+    assert len(uses) == len(list(asm.placements())) + sum(1 for _ in _walk_instances(asm))
+
+
 def test_top_level_lazy_reexport() -> None:
     assert evocad.export_step is export_step
 

@@ -213,37 +213,40 @@ class _Products:
     def __init__(self, text: str) -> None:
         flat = re.sub(r"\n[ \t]*", "", text[text.index("\nDATA;\n"):text.rfind("ENDSEC;")])
         self._flat = flat
-        # one pass over the statements of the five kinds needed: (kind, first string or reference arguments)
-        found: dict[str, dict[str, tuple[str, ...]]] = {k: {} for k in ("P", "F", "D", "S", "R", "I")}
-        kind_of = {"PRODUCT": "P", "PRODUCT_DEFINITION": "D", "PRODUCT_DEFINITION_SHAPE": "S",
-                   "SHAPE_DEFINITION_REPRESENTATION": "R"}
+        # one pass over the statements of the kinds needed, each to {id: what is read of it}
+        names: dict[str, str] = {}  # product -> its name
+        refs: dict[str, dict[str, list[str]]] = {"formation": {}, "definition": {}, "def_shape": {}, "sdr": {}}
+        first_item: dict[str, str] = {}  # shape representation -> its first item
+        kinds = {"PRODUCT_DEFINITION": "definition", "PRODUCT_DEFINITION_SHAPE": "def_shape",
+                 "SHAPE_DEFINITION_REPRESENTATION": "sdr"}
         for m in _NEEDED.finditer(flat):
             ident, kind, args = m.group(1), m.group(2), m.group(3)
-            k = "F" if kind.startswith("PRODUCT_DEFINITION_FORMATION") else kind_of.get(kind, "I")
-            if k == "P":
+            if kind == "PRODUCT":
                 name = re.match(r"\s*'((?:[^']|'')*)'", args)
                 if name is not None:
-                    found["P"][ident] = (name.group(1).replace("''", "'"),)
-            elif k == "I":  # a representation: its first item (inside the nested list that ends the match)
-                first = re.match(r"\(\s*#(\d+)", flat[m.end():m.end() + 32])
-                if first is not None:
-                    found["I"][ident] = (first.group(1),)
-            else:
-                found[k][ident] = tuple(re.findall(r"#(\d+)", re.sub(_Q, "", args)))
-        product, formation, definition, def_shape, rel, reps = (found[k] for k in "PFDSRI")
-        rep_of = {def_shape[r[0]][0]: r[1] for r in rel.values() if len(r) == 2 and r[0] in def_shape}
+                    names[ident] = name.group(1).replace("''", "'")
+            elif kind.startswith("PRODUCT_DEFINITION_FORMATION") or kind in kinds:
+                key = "formation" if kind.startswith("PRODUCT_DEFINITION_FORMATION") else kinds[kind]
+                refs[key][ident] = re.findall(r"#(\d+)", re.sub(_Q, "", args))
+            else:  # a shape representation: its first item opens the nested list the match stops at
+                item = re.match(r"\(\s*#(\d+)", flat[m.end():m.end() + 32])
+                if item is not None:
+                    first_item[ident] = item.group(1)
+        def_shape = refs["def_shape"]
+        rep_of = {def_shape[r[0]][0]: r[1] for r in refs["sdr"].values() if len(r) == 2 and def_shape.get(r[0])}
         self.of_name: dict[str, tuple[int, int, int]] = {}
         checked: set[str] = set()
-        for pd, refs in definition.items():
-            name = product.get(formation.get(refs[0], ("",))[0]) if refs else None
+        for pd, (pdf, *_rest) in ((k, v) for k, v in refs["definition"].items() if v):
+            of = refs["formation"].get(pdf)
+            name = names.get(of[0]) if of else None
             rep = rep_of.get(pd)
-            if name is None or rep is None or not reps.get(rep):
+            if name is None or rep not in first_item:
                 continue
-            origin = reps[rep][0]
+            origin = first_item[rep]
             if origin not in checked:
-                self._check_origin(int(origin), name[0])
+                self._check_origin(int(origin), name)
                 checked.add(origin)
-            self.of_name[name[0]] = (int(pd), int(rep), int(origin))
+            self.of_name[name] = (int(pd), int(rep), int(origin))
 
     def statement(self, ident: int) -> str:
         """The right-hand side of entity ``ident``."""
@@ -328,10 +331,10 @@ def _assembly_statements(asm: Assembly, names: UniqueNames, root_name: str, soli
 
     reps: list[tuple[int, int, list[int]]] = []  # (index in ``out``, entity id, items)
     solids = {key: products.of_name[nm] for key, nm in solid_names.items()}
-    local: dict[int, list[tuple[Any, np.ndarray]]] = {}  # per part: its bodies' prototypes and local matrices
+    local: dict[int, list[tuple[Any, np.ndarray, str]]] = {}  # per part: its bodies' prototype, matrix, name
     frames: dict[int, np.ndarray] = {}
 
-    def bodies_of(part: Any) -> list[tuple[Any, np.ndarray]]:
+    def bodies_of(part: Any) -> list[tuple[Any, np.ndarray, str]]:
         hit = local.get(id(part))
         if hit is None:
             hit = []
@@ -537,7 +540,7 @@ def export_step(obj: Any, path: "str | os.PathLike[str]", schema: Schema = "AP21
     asm = resolve(obj)
     protos = collect(asm)
     if not protos.solids:
-        raise ExportError(f"cannot write {dest}: {asm.name!r} has no solids")
+        raise ExportError(f"cannot write {dest}: {asm.name!r} places no solids (nothing to write; add a part with bodies)")
     names = UniqueNames()
     root_name = names(asm.name)
     try:
@@ -579,9 +582,8 @@ def _complete(tmp: Path, asm: Assembly, names: UniqueNames, root_name: str,
     text = tmp.read_text(encoding="latin-1")
     if text.rfind("DATA;", 0, max(text.rfind("ENDSEC;"), 0)) < 0:
         raise ExportError(f"OCCT wrote no DATA section to {tmp}")
-    # the canonical order of OCCT's part (its colour blocks); what is added after it refers only to
-    # entities that order does not renumber (products, representations, contexts), so the whole file
-    # is canonical as written
+    # OCCT's part in canonical order (its colour blocks); what follows is numbered on from it in the
+    # (deterministic) order of the assembly and refers to no colour block, so the file stays canonical
     text = canonical_step(text)
     end = text.rfind("ENDSEC;")
     products = _Products(text)
