@@ -89,55 +89,33 @@ def _xde_floor(asm: Any, path: Path) -> None:
 
 def _xde_document(asm: Any):
     """The XCAF document of the whole assembly (what evocad's STEP export built before it wrote the
-    assembly structure itself): one product per distinct solid, one assembly product per placed part or
-    sub-assembly, a component per placement, the same names."""
-    from OCP.TCollection import TCollection_HAsciiString
+    assembly structure itself): the export's prototype document (one product per distinct solid, with
+    colour and material) plus one assembly label per placed part or sub-assembly and a component per
+    placement, the same names."""
+    from OCP.TDF import TDF_Label
     from OCP.TopLoc import TopLoc_Location
-    from OCP.XCAFDoc import XCAFDoc_ColorType, XCAFDoc_DocumentTool
+    from OCP.XCAFDoc import XCAFDoc_DocumentTool
 
-    from evocad.export._common import UniqueNames, collect, materials_of, solid_key
-    from evocad.export.step import _DENSITY_NAME, _DENSITY_TYPE, _get_name, _new_document, _set_name, _srgb_color
+    from evocad.export._common import UniqueNames, collect, solid_key
+    from evocad.export.step import _get_name, _prototype_document, _set_name
     from evocad.model import Assembly
 
-    mats = materials_of(asm)
     protos = collect(asm)
-    doc = _new_document()
-    main = doc.Main()
-    st = XCAFDoc_DocumentTool.ShapeTool_s(main)
-    ct = XCAFDoc_DocumentTool.ColorTool_s(main)
-    mt = XCAFDoc_DocumentTool.MaterialTool_s(main)
     names = UniqueNames()
-
-    mat_labels = {}
-    colors = {}
-    for key, m in mats.items():
-        mat_labels[key] = mt.AddMaterial(
-            TCollection_HAsciiString(m.key), TCollection_HAsciiString(m.printer_material), float(m.density),
-            TCollection_HAsciiString(_DENSITY_NAME), TCollection_HAsciiString(_DENSITY_TYPE),
-        )
-        colors[key] = _srgb_color(m.color)
-
-    root = st.NewShape()
-    _set_name(root, names(asm.name))
-    designations: dict[str, str] = {}
+    root_name = names(asm.name)
+    doc, _, designations = _prototype_document(asm, protos, names)
+    st = XCAFDoc_DocumentTool.ShapeTool_s(doc.Main())
     solid_labels = {}
     for key, body in protos.solids.items():
-        shape = body.solid.wrapped
-        bare = shape.Located(TopLoc_Location()) if not shape.Location().IsIdentity() else shape
-        lab = st.AddShape(bare, False, False)
-        solid_name = names(body.name)
-        designations[solid_name] = body.material
-        _set_name(lab, solid_name)
-        ct.SetColor(lab, colors[body.material], XCAFDoc_ColorType.XCAFDoc_ColorSurf)
-        mt.SetMaterial(lab, mat_labels[body.material])
+        lab = TDF_Label()
+        st.FindShape(body.solid.wrapped.Located(TopLoc_Location()), lab)
         solid_labels[key] = lab
+    root = st.NewShape()
+    _set_name(root, root_name)
 
     def place(parent: Any, a: Assembly, world: Any) -> None:
-        # Each placed part / sub-assembly gets its own product, at identity, and every body component
-        # carries its location relative to the root: OCCT's writer maps located shapes to occurrences, so
-        # a solid at the same local location in two products would lose one occurrence name.
         for inst in a.instances:
-            lab = st.NewShape()  # one product per placement: readers key sub-assemblies on product names
+            lab = st.NewShape()
             _set_name(lab, names(inst.name))
             wl = world.Multiplied(inst.location.wrapped)
             if isinstance(inst.item, Assembly):
