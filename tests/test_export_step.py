@@ -143,6 +143,17 @@ def test_schema_written(schema: str, expected: str, tmp_path: Path) -> None:
     assert len(read_step(out)) == 6
 
 
+def test_ap242_reads_back_as_ap214_does(tmp_path: Path) -> None:
+    """The assembly structure evocad writes takes the schema's own statement forms: an AP242 file of a
+    nested assembly reads back with the same solids, names, materials, colours and placements."""
+    asm = hand_assembly()
+    a = read_step(export_step(asm, tmp_path / "a.step"))
+    b = read_step(export_step(asm, tmp_path / "b.step", schema="AP242"))
+    key = lambda d: (d["path"], d["product"], d["material"], d["color"], round(d["volume"], 6))  # noqa: E731
+    assert [key(d) for d in a] == [key(d) for d in b] and len(a) == len(list(asm.placements()))
+    assert all(np.allclose(x["matrix"], y["matrix"], atol=1e-12) for x, y in zip(a, b))
+
+
 def test_schema_is_set_on_every_call(tmp_path: Path) -> None:
     j = FoldJoint.for_angle(109)
     a = export_step(j, tmp_path / "a.step", schema="AP242")
