@@ -263,3 +263,22 @@ def test_line_search_in_the_merits_round_off_stops_as_a_stall_when_the_gradient_
     assert not accepted
     # it stops once the decrease still possible is below the merit's round-off (12 dampings x 40 halvings before)
     assert len(trials) < 40, f"{len(trials)} trial evaluations: the line search crept on"
+
+
+def test_contact_tolerance_stops_at_what_the_gradient_resolves(saddle):
+    """A contact tolerance finer than the inner solve can resolve (1e-14 rad here; through the penalty a
+    gap g shows in the gradient as rho g) no longer keeps the multiplier loop shifting multipliers the
+    poses never answer: the solve converges in a few outer updates, with every penetration within
+    2 tol_g / rho of its stop, and lands where the default tolerance does (to the gradient's accuracy)."""
+    m = MechanicsModel(saddle)
+    st = m.state(1.0)
+    rho = 1e4 * st.k_hinge
+    ref = equilibrium(saddle, 1.0)
+    tight = equilibrium(saddle, 1.0, tol_contact=1e-14)
+    assert tight.converged and tight.info.outer <= 10, tight.info.to_dict()
+    ev = S.evaluate(m, st, tight.poses[:, :3, :3], tight.poses[:, :3, 3], tight.lam, rho, derivatives=True)
+    floor = S._contact_tolerance(ev, 1e-12, 1e-6, 1e-14, rho)
+    assert np.all(floor >= 1e-14) and np.all(floor == np.maximum(1e-14, 2 * S._tolerance(ev, 1e-12, 1e-6) / rho))
+    assert float(np.maximum(0.0, -ev.gap).max()) <= 2 * float(floor.max())
+    pts = lambda eq: saddle.points({b.id: eq.poses[i] for i, b in enumerate(saddle.bodies)})  # noqa: E731
+    assert np.abs(pts(tight) - pts(ref)).max() < 1e-3
