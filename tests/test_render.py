@@ -196,6 +196,22 @@ def test_render_gif_grid(grid, tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["grid.gif"]
 
 
+def test_render_gif_final_frame_shows_its_distances(tmp_path):
+    """The GIF's one colour scale is logarithmic (three decades down from the film's largest distance):
+    the printed part's millimetres do not leave the final state's hundredths all one colour (a linear
+    scale left most of them the bottom purple).  Viridis' green channel rises from about 0 at the bottom
+    of the scale: most of the final frame's structure must be above it."""
+    from evocad.simulation import simulate
+
+    traj = simulate(solve_layout(load_design(GRID)), frames=6)
+    err = [float(np.abs(traj.registered_positions(k) - traj.target).max()) for k in (0, -1)]
+    assert err[1] < err[0] / 20  # a film whose last frame is far closer to the target than its first
+    frames = iio.imread(render_gif(traj, tmp_path / "grid.gif", frames=4, size=(400, 300)), index=None)
+    green = frames[-1][..., 1][_coloured(frames[-1])].astype(float)
+    assert green.size > 500
+    assert np.mean(green < 10) < 0.5, np.percentile(green, [5, 50, 95])  # linear scale: median green 1
+
+
 def test_sample_frames(curve):
     _, traj = curve
     F = traj.frames

@@ -88,7 +88,7 @@ class _Drawing:
     """A pyvista plotter holding the scene; :meth:`update` redraws the structure for another frame."""
 
     def __init__(self, scene: _Scene, size: tuple[int, int], clim: tuple[float, float], anti_alias: bool,
-                 title_lines: int = 1, title_chars: int = 60):
+                 title_lines: int = 1, title_chars: int = 60, log: bool = False):
         pv, _ = _pyvista()
         self.pv = pv
         self.scene = scene
@@ -111,6 +111,7 @@ class _Drawing:
         self.disk = _disk_template(pv, scene.marker_radius, scene.marker_thickness, 16 if anti_alias else 10)
         lo, hi = float(clim[0]), float(clim[1])
         self.clim = (lo, hi if hi > lo else lo + 1e-3)
+        self.log = bool(log)  # a logarithmic colour scale (``clim[0] > 0``; smaller distances take its bottom colour)
         # text sizes in pixels: the title as large as its longest line allows (Arial: ~0.52 em a character)
         font = int(max(10, min(round(h / (30 if anti_alias else 26)), 0.94 * w / (0.52 * max(title_chars, 10)))))
         self.font = font
@@ -154,9 +155,11 @@ class _Drawing:
         self.anchors = _spheres(pv, self.sphere_anchor, g["anchors"], g["anchor_values"])
         self.marks = _disks(pv, self.disk, g["markers"][g["fold"]])
         self.stretch = _disks(pv, self.disk, g["markers"][~g["fold"]])
-        look = dict(cmap=_CMAP, clim=self.clim, smooth_shading=True, ambient=0.25, diffuse=0.8, specular=0.15)
+        look = dict(cmap=_CMAP, clim=self.clim, smooth_shading=True, ambient=0.25, diffuse=0.8, specular=0.15,
+                    log_scale=self.log)
         bar = dict(title=DISTANCE_TITLE, vertical=False, position_x=0.25, position_y=0.012, width=0.5,
-                   height=0.08, title_font_size=font, label_font_size=font, fmt=_label_format(self.clim),
+                   height=0.08, title_font_size=font, label_font_size=font,
+                   fmt="%.3g" if self.log else _label_format(self.clim),
                    color="black", n_labels=5, font_family="arial")
         pl.add_mesh(self.tubes, scalars="distance", scalar_bar_args=bar, show_scalar_bar=True, **look)
         for mesh in (self.nodes, self.anchors):

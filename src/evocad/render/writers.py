@@ -15,6 +15,9 @@ from ..errors import EvocadError, ExportError
 from ..export._atomic import atomic_output
 from .drawing import _Drawing
 from .frames import _GIF_FRAMES, final_metrics, sample_frames
+
+#: decades of the GIF's logarithmic colour scale, down from the film's largest distance to the target
+GIF_DECADES = 3
 from .scene import _pyvista, _Scene
 
 __all__ = ["render_final", "render_gif"]
@@ -22,14 +25,15 @@ __all__ = ["render_final", "render_gif"]
 
 @contextmanager
 def _drawing(path: "str | os.PathLike[str]", scene: _Scene, size: tuple[int, int], hi: float, *, anti_alias: bool,
-             titles: Sequence[str]) -> Iterator[_Drawing]:
-    """An off-screen drawing of ``scene`` (colour scale 0..``hi`` mm, room for the longest of ``titles``),
-    closed afterwards; a failure inside (other than an EvocadError) becomes an ExportError naming ``path``."""
+             titles: Sequence[str], lo: float = 0.0) -> Iterator[_Drawing]:
+    """An off-screen drawing of ``scene`` (colour scale 0..``hi`` mm, or ``lo``..``hi`` logarithmic when
+    ``lo > 0``; room for the longest of ``titles``), closed afterwards; a failure inside (other than an
+    EvocadError) becomes an ExportError naming ``path``."""
     drawing = None
     try:
-        drawing = _Drawing(scene, size, (0.0, hi), anti_alias=anti_alias,
+        drawing = _Drawing(scene, size, (lo, hi), anti_alias=anti_alias,
                            title_lines=max(t.count("\n") + 1 for t in titles),
-                           title_chars=max(len(x) for t in titles for x in t.splitlines()))
+                           title_chars=max(len(x) for t in titles for x in t.splitlines()), log=lo > 0.0)
         yield drawing
     except EvocadError:
         raise
@@ -89,8 +93,9 @@ def render_gif(traj: Any, path: "str | os.PathLike[str]", *, frames: "int | Sequ
     the trajectory frame indices to show.  Every frame is rendered off-screen with one fixed camera that
     frames the whole motion and the target (drawn as in :func:`render_final`); the structure is fitted
     onto the target frame by frame (see :func:`frame_registrations`; the last frame uses
-    ``traj.registration``), coloured by its distance to the target on one colour scale for the whole film,
-    and titled with the time in water (min) and the activation (%).  The last frame (the final state) is
+    ``traj.registration``), coloured by its distance to the target on one logarithmic colour scale for the
+    whole film (:data:`GIF_DECADES` decades down from its largest distance; smaller ones take the bottom
+    colour), and titled with the time in water (min) and the activation (%).  The last frame (the final state) is
     held ``hold`` seconds; the GIF loops.  Returns the path written; raises
     :class:`~evocad.errors.ExportError` on failure (nothing written).
     """
@@ -100,11 +105,15 @@ def render_gif(traj: Any, path: "str | os.PathLike[str]", *, frames: "int | Sequ
     idx = sample_frames(traj, _GIF_FRAMES if frames is None else frames)
     scene.follow(idx)
     hi = max(max(float(scene.errors(f).max()) if len(scene.target) else 0.0 for f in idx), 1e-3)
+    # one logarithmic scale for the film, three decades down from its largest distance: the printed part's
+    # millimetres and the final state's tenths or hundredths both stay readable (a linear scale set by the
+    # flat first frame left the final frames one colour)
+    lo = hi / 10 ** GIF_DECADES
     times = np.asarray(traj.times, float)
     fracs = np.asarray(traj.fractions, float)
     images: list[np.ndarray] = []
     titles = [f"{scene.name}   t = {times[f]:.1f} min   activation {100 * fracs[f]:.0f} %" for f in idx]
-    with _drawing(path, scene, size, hi, anti_alias=False, titles=titles) as drawing:
+    with _drawing(path, scene, size, hi, anti_alias=False, titles=titles, lo=lo) as drawing:
         drawing.frame_camera(scene.structure_points(idx))
         for f, title in zip(idx, titles):
             drawing.update(f, title)
