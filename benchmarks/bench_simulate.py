@@ -170,7 +170,7 @@ def main(sizes=(10, 20, 40), frames: int = 25, json_path: str | None = None,
     exps = {}
     if len(sims) >= 2:
         exps["simulate"] = exponent(sims)
-        print(f"growth exponent (cpu ~ elements^p): p = {exps['simulate']:.2f}  (goal <= 1.27, issue 8)")
+        print(f"growth exponent (cpu ~ elements^p): p = {exps['simulate']:.2f}  (goals: <= 1.27, issue 8; <= 1.15, issue 13)")
         print("  targets (CPU, issue 8): 10x10 < 5 s; 40x40 < 60 s")
     if json_path:
         floors = {f"{r['size']} {k}": v for r in rows if "floor" in r for k, v in r["floor"].items()}
