@@ -24,7 +24,7 @@ import numpy as np
 from evocad import solve_layout
 from evocad.simulation.mechanics import equilibrium, simulate_mechanics
 
-from bench_simulate import design, exponent, factorization_floor, timed, write_json  # the same grids
+from bench_simulate import design, exponent, factorization_floor, floor_text, timed, write_json  # the same grids
 
 PATHS = {"old": {"newton": False}, "plain": {"refactor_every": 1, "secant_keep": 0}, "new": {}}
 
@@ -72,8 +72,7 @@ def main(sizes=(10, 20, 40), frames: int = 25, sim_max: int | None = None, paths
                       f"{diff:10.2e} {stops:>9s} {os.getloadavg()[0]:5.2f}")
                 sys.stdout.flush()
         fl = floors.get(f"{n}x{n}", {})
-        print(f"{'':7s} floor, one factorization / solve of the final Hessian (CPU ms): "
-              + ("; ".join(f"{k} {v['factor_ms']:.1f} / {v['solve_ms']:.2f}" for k, v in fl.items()) or "-"))
+        print(f"{'':7s} floor, one factorization / solve of the final Hessian (CPU ms): {floor_text(fl)}")
     exps = {}
     for r0 in {r["stage"] for r in rows}:
         pts = [(r["elements"], r["cpu_s"]) for r in rows if r["stage"] == r0]

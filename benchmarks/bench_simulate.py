@@ -142,6 +142,11 @@ def factorization_floor(layout: Any, poses: np.ndarray, moments: dict[str, float
     return out
 
 
+def floor_text(floor: dict[str, dict[str, float]]) -> str:
+    """:func:`factorization_floor`'s result as ``backend factor_ms / solve_ms; ...`` (``-`` when empty)."""
+    return "; ".join(f"{k} {v['factor_ms']:.1f} / {v['solve_ms']:.2f}" for k, v in floor.items()) or "-"
+
+
 def main(sizes=(10, 20, 40), frames: int = 25, json_path: str | None = None,
          amplitudes: tuple[float, ...] = (0.14,)) -> None:
     from evocad.simulation import simulate
@@ -157,8 +162,7 @@ def main(sizes=(10, 20, 40), frames: int = 25, json_path: str | None = None,
             variants.append(row)
         fl = variants[0]["floor"]
         if fl:
-            print(f"  {n}x{n} floor, one factorization / solve (CPU ms): "
-                  + "; ".join(f"{k} {v['factor_ms']:.1f} / {v['solve_ms']:.2f}" for k, v in fl.items()))
+            print(f"  {n}x{n} floor, one factorization / solve (CPU ms): {floor_text(fl)}")
         if len(variants) > 1:
             cpu = sorted(r["cpu_s"] for r in variants)
             its = sorted(r["iterations"] for r in variants)

@@ -337,8 +337,8 @@ def test_material_designations_follow_the_written_products():
         "#13 = MATERIAL_DESIGNATION('st\\X2\\00E4\\X0\\rke',#11);"]
 
 
-def test_material_designations_of_occt_spaced_text_need_no_fallback(monkeypatch):
+def test_material_designations_of_a_bare_statement_list():
+    """OCCT's spacing without a DATA section around it: the one product table reads it too."""
     text = ("#1 = PRODUCT_DEFINITION('design','',#2,#9);\n#2 = PRODUCT_DEFINITION_FORMATION('','',#3);\n"
             "#3 = PRODUCT('bar_1','bar_1','',(#8));\n")
-    monkeypatch.setitem(step_module._PATTERNS, "any", [re.compile("(x)(y)")] * 3)  # would find nothing
     assert step_module._designations(text, {"bar_1": "rigid"}, 9) == ["#10 = MATERIAL_DESIGNATION('rigid',#1);"]

@@ -206,12 +206,14 @@ def _real_exponent(t: str) -> str:
 
 
 class _Products:
-    """What the assembly statements refer to in the prototypes' STEP text (as OCCT wrote it): per solid
-    product its product definition, its shape representation and that representation's origin placement
-    (the item a component's transformation maps from), and the statement forms and contexts to share."""
+    """What is read back of the prototypes' STEP text (as OCCT wrote it, in any Part 21 spacing): every
+    product definition with its product's name (for the material designations), and per solid product
+    its product definition, its shape representation and that representation's origin placement (the
+    item a component's transformation maps from), and the statement forms and contexts to share."""
 
     def __init__(self, text: str) -> None:
-        flat = re.sub(r"\n[ \t]*", "", text[text.index("\nDATA;\n"):text.rfind("ENDSEC;")])
+        start, end = text.find("DATA;"), text.rfind("ENDSEC;")
+        flat = re.sub(r"\n[ \t]*", "", text[max(start, 0):end if end > start else len(text)])
         self._flat = flat
         # one pass over the statements of the kinds needed, each to {id: what is read of it}
         names: dict[str, str] = {}  # product -> its name
@@ -235,12 +237,16 @@ class _Products:
         def_shape = refs["def_shape"]
         rep_of = {def_shape[r[0]][0]: r[1] for r in refs["sdr"].values() if len(r) == 2 and def_shape.get(r[0])}
         self.of_name: dict[str, tuple[int, int, int]] = {}
+        self.definitions: list[tuple[int, str]] = []  # (product definition, its product's name), every one
         checked: set[str] = set()
         for pd, (pdf, *_rest) in ((k, v) for k, v in refs["definition"].items() if v):
             of = refs["formation"].get(pdf)
             name = names.get(of[0]) if of else None
+            if name is None:
+                continue
+            self.definitions.append((int(pd), name))
             rep = rep_of.get(pd)
-            if name is None or rep not in first_item:
+            if rep not in first_item:
                 continue
             origin = first_item[rep]
             if origin not in checked:
@@ -383,48 +389,17 @@ _FORMATION_NAME = r"PRODUCT_DEFINITION_FORMATION(?:_WITH_SPECIFIED_SOURCE)?"
 #: the statements :class:`_Products` reads: id, entity name, the arguments up to the first nested list
 _NEEDED = re.compile(r"#(\d+)\s*=\s*(PRODUCT|" + _FORMATION_NAME + r"|PRODUCT_DEFINITION|PRODUCT_DEFINITION_SHAPE|"
                      r"SHAPE_DEFINITION_REPRESENTATION|[A-Z_]*SHAPE_REPRESENTATION)\s*\(((?:[^';()]|'(?:[^']|'')*')*)")
-#: the three statements as OCCT writes them (``#id = NAME(``: a literal to search for, fast) and in any
-#: Part 21 spacing (the fallback when the first finds fewer than expected)
-_PATTERNS = {
-    "occt": [re.compile(r" = PRODUCT\((" + _Q + ")"),
-             re.compile(r" = " + _FORMATION_NAME + r"\(" + _Q + "," + _Q + r",#(\d+)"),
-             re.compile(r" = PRODUCT_DEFINITION\(" + _Q + "," + _Q + r",#(\d+)")],
-    "any": [re.compile(r"#(\d+)\s*=\s*PRODUCT\s*\(\s*(" + _Q + ")"),
-            re.compile(r"#(\d+)\s*=\s*" + _FORMATION_NAME + r"\s*\(\s*" + _Q + r"\s*,\s*" + _Q + r"\s*,\s*#(\d+)"),
-            re.compile(r"#(\d+)\s*=\s*PRODUCT_DEFINITION\s*\(\s*" + _Q + r"\s*,\s*" + _Q + r"\s*,\s*#(\d+)")],
-}
-
-
-def _statements_of(text: str, pattern: "re.Pattern[str]", spaced: bool) -> "Iterator[tuple[str, str]]":
-    """(entity id, first group) of every match of ``pattern``; ``spaced`` patterns carry the id as their
-    first group, the others start at `` = `` after it."""
-    for m in pattern.finditer(text):
-        if spaced:
-            yield m.group(1), m.group(2)
-            continue
-        h = text.rfind("#", 0, m.start())
-        ident = text[h + 1:m.start()]
-        if h < 0 or not ident.isdigit():
-            continue
-        yield ident, m.group(1)
-
-
-def _designations(text: str, designations: "dict[str, str]", last: int) -> list[str]:
+def _designations(text: str, designations: "dict[str, str]", last: int, products: "_Products | None" = None) -> list[str]:
     """``MATERIAL_DESIGNATION(<material key>, <product definition>)`` statements for every solid product
     of the written file ``text`` (the form AP214/AP242 readers look for, beside OCCT's XCAF material
-    properties), in product definition order, numbered on from entity ``last``.
+    properties), in product definition order, numbered on from entity ``last``; ``products``: ``text``'s
+    :class:`_Products` when already read.
 
     They are added as text (the same statements ``AddWithRefs`` on the model wrote): through OCP each
     ``StepData_SelectType.SetValue`` and ``AddWithRefs`` cost about 1.5 ms, seconds on a large grid
     (issue 13)."""
-    for kind in ("occt", "any"):
-        product, formation, definition = (_statements_of(text, p, kind == "any") for p in _PATTERNS[kind])
-        names = {i: q[1:-1].replace("''", "'") for i, q in product}
-        of_product = {i: names.get(ref) for i, ref in formation}
-        found = sorted((int(i), designations[of_product[ref]]) for i, ref in definition
-                       if of_product.get(ref) in designations)
-        if len(found) >= len(designations):
-            break
+    table = products if products is not None else _Products(text)
+    found = sorted((pd, designations[name]) for pd, name in table.definitions if name in designations)
     return [f"#{last + i} = MATERIAL_DESIGNATION({_step_string(key)},#{num});" for i, (num, key) in enumerate(found, 1)]
 
 
@@ -591,7 +566,7 @@ def _complete(tmp: Path, asm: Assembly, names: UniqueNames, root_name: str,
     if missing:
         raise ExportError(f"OCCT's STEP text lacks the products of {len(missing)} solids (first: {missing[0]!r})")
     lines, count = _assembly_statements(asm, names, root_name, solid_names, products, last + 1)
-    extra = _designations(text, designations, last + count)
+    extra = _designations(text, designations, last + count, products)
     tmp.write_text(text[:end] + "".join(line + "\n" for line in lines + extra) + text[end:], encoding="latin-1")
 
 

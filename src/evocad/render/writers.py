@@ -15,12 +15,12 @@ from ..errors import EvocadError, ExportError
 from ..export._atomic import atomic_output
 from .drawing import _Drawing
 from .frames import _GIF_FRAMES, final_metrics, sample_frames
-
-#: decades of the GIF's logarithmic colour scale, down from the film's largest distance to the target
-GIF_DECADES = 3
 from .scene import _pyvista, _Scene
 
 __all__ = ["render_final", "render_gif"]
+
+#: decades of the GIF's logarithmic colour scale, down from the film's largest distance to the target
+GIF_DECADES = 3
 
 
 @contextmanager

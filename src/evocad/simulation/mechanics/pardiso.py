@@ -1,8 +1,9 @@
 """Sparse Cholesky factorizations through Intel oneMKL PARDISO (the ``mkl`` wheel on PyPI; optional).
 
-PARDISO is a supernodal direct solver: on the mechanics solver's Hessians it factorizes 2-2.6x faster than
-QDLDL and solves 2.6x faster (40x40 benchmark grid, 36,798 unknowns: 24 against 50 ms and 1.8 against
-4.5 ms; 20x20: 3.1 against 8.1 ms; measured by ``benchmarks/bench_factorization.py``).  The symbolic
+PARDISO is a supernodal direct solver: on the mechanics solver's Hessians it factorizes about 2.4-3.9x
+faster than QDLDL and solves as fast to 2x faster (``benchmarks/bench_simulate.py``'s per-backend floor, CPU:
+40x40 benchmark grid, 36,798 unknowns, 14.1 against 54.9 ms to factorize and 2.3 against 4.5 ms to
+solve; 20x20: 2.3 against 5.5 ms and 0.45 against 0.43 ms).  The symbolic
 analysis (a METIS nested-dissection ordering) is done once per sparsity pattern and kept; each
 :meth:`Cholesky.factor` redoes only the numeric factorization.  MKL runs with its *sequential* threading
 layer: one thread, so the same input gives bit-identical output (the mechanics tests demand it) and no
