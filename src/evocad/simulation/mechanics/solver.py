@@ -478,7 +478,7 @@ def _contact_direction(asm: _Assembler, ev: Evaluation, lam, rho, g, dx, lu, rou
     stop whose linearised gap ``g - dq.dx`` would close (``lam - rho g_lin >= 0``) gets its penalty term in
     the model, one predicted to open loses it; the changed terms are a low-rank update of the factorized
     Hessian (Woodbury: one triangular solve per changed stop, no refactorization).  Returns the model's
-    gradient and its inverse Hessian as a function ``(g_model, solve)`` (the step is ``-solve(g_model)``),
+    gradient, its inverse Hessian as a function and the model's step ``(g_model, solve, -solve(g_model))``,
     or None when the prediction keeps the current active set or changes more than ``max_rank`` stops.
     Each changed stop costs one solve with the factorization (2.3 ms at 40x40, about 1/20 of refactorizing):
     the solver's ``contact_rank`` sets ``max_rank``."""
@@ -527,8 +527,18 @@ def _contact_direction(asm: _Assembler, ev: Evaluation, lam, rho, g, dx, lu, rou
 
         g_model = g + U @ (sign * (lam - rho * ev.gap)[ch])
         dx = -model_solve(g_model)
-        out = (g_model, model_solve)
+        out = (g_model, model_solve, dx)
     return out
+
+
+def _candidates(g_model: np.ndarray, solve_: Any, pairs: list, dx_model: np.ndarray | None):
+    """The step directions to try before the plain one, best first: the secant-corrected one (with
+    ``pairs``), then the contact model's own step; each made only when the one before it is not a descent
+    direction (a secant direction costs two solves with the factorization)."""
+    if pairs:
+        yield secant_direction(g_model, solve_, pairs)
+    if dx_model is not None:
+        yield dx_model
 
 
 MERIT_NOISE = 1e-12  # relative round-off of the merit (observed ~2e-14 x its terms at 40x40; a 50x margin)
@@ -566,13 +576,8 @@ def _step(model, st, R, t, lam, rho, ev, g, asm, mu_damp: float, pairs: list, co
             mu_damp = max(mu_damp * 100, 1e-8) if fresh else mu_damp
             continue
         model_ = _contact_direction(asm, ev, lam, rho, g, dx, lu, max_rank=contact_rank) if contacts else None
-        g_model, solve_ = model_ if model_ is not None else (g, lu.solve)
-        cands = []
-        if pairs:
-            cands.append(secant_direction(g_model, solve_, pairs))
-        if model_ is not None:
-            cands.append(-solve_(g_model))
-        for dn in cands:
+        g_model, solve_, dx_model = model_ if model_ is not None else (g, lu.solve, None)
+        for dn in _candidates(g_model, solve_, pairs, dx_model):  # else the plain direction
             sn = float(dn @ g)
             if np.all(np.isfinite(dn)) and sn < 0:
                 dx, slope = dn, sn
