@@ -272,3 +272,78 @@ def test_unknown_layout_is_refused(tmp_path: Path) -> None:
     with pytest.raises(ParameterError, match="layout.*slicer, instanced"):
         export_3mf(FoldJoint.for_angle(109), tmp_path / "x.3mf", layout="flat")
     assert not (tmp_path / "x.3mf").exists()
+
+
+# --------------------------------------------------------------------------------------------------
+# The streamed slicer layout (evocad.export.threemf_stream)
+# --------------------------------------------------------------------------------------------------
+
+
+def test_fixed_point_formatting_is_python_percent_f() -> None:
+    from evocad.export.threemf_stream import Fixed6, Int, format_rows
+
+    rng = np.random.default_rng(7)
+    x = np.concatenate([rng.uniform(-1000, 1000, 2000), rng.uniform(-1e-5, 1e-5, 200),
+                        [0.0078125, -0.0078125, 12.0078125, 2.5e-6, 0.5, 999999.9999995, 123456.7890625,
+                         4294967295.0, 1e-7, 0.0]])  # ties at six decimals, the largest integer parts
+    got = format_rows((b"<", Fixed6(), b">"), [x]).decode().split("><")
+    want = [("%.6f" % v).replace("-0.000000", "0.000000") for v in x]  # (no negative zero)
+    assert "<" + "><".join(want) + ">" == "<" + "><".join(got).strip("<>") + ">"
+    n = np.array([0, 7, 10, 999, 1000, 65535, 4294967295], np.uint32)
+    flag = np.array([True, False, True, False, True, False, True])
+    rows = format_rows((b"[", Int(), b" p=", Int(), b"]"), [n, n], flag, optional=(2, 3)).decode()
+    assert rows == "".join(f"[{v} p={v}]" if f else f"[{v}]" for v, f in zip(n.tolist(), flag))
+
+
+def test_slicer_vertices_are_the_world_positions_to_float32(tmp_path: Path) -> None:
+    asm = hand_assembly()
+    info = read_3mf(export_3mf(asm, tmp_path / "h.3mf"), geometry=True)
+    (obj,) = info["objects"].values()
+    v, _t = obj["mesh"]
+    pkg = threemf_module._build_slicer_model(asm, 0.01, 0.2)
+    true = np.concatenate([threemf_module.transform_points(m, pv) for pv, _pt, m, _k in pkg.placed])
+    true[:, 2] -= pkg.zmin
+    err = np.abs(v - true)
+    # six decimals (5e-7 mm), then lib3mf's float32: within one float32 step of each coordinate + 5e-7
+    assert np.all(err <= np.spacing(np.abs(true).astype(np.float32)) + 5e-7)
+
+
+def test_slicer_triangles_carry_their_body_material(tmp_path: Path) -> None:
+    import ctypes
+    import lib3mf
+
+    asm = hand_assembly()
+    path = export_3mf(asm, tmp_path / "h.3mf")
+    w = threemf_module._wrapper()
+    model = w.CreateModel()
+    model.QueryReader("3mf").ReadFromFile(str(path))
+    it = model.GetMeshObjects()
+    assert it.MoveNext()
+    mo = it.GetCurrentMeshObject()
+    n = mo.GetTriangleCount()
+    props = np.zeros((n, 4), np.uint32)
+    need = ctypes.c_uint64(0)
+    w.checkError(mo, w.lib.lib3mf_meshobject_getalltriangleproperties(
+        mo._handle, ctypes.c_uint64(n), ctypes.byref(need), props.ctypes.data_as(ctypes.POINTER(lib3mf.TriangleProperties))))
+    (group,), names = threemf_module._read_material_groups(model)  # one group: property id -> material
+    by_pid = {pid: name for (_gid, pid), name in names.items()}
+    assert len(set(props[:, 0].tolist())) == 1  # every triangle in that group
+    vols = read_volumes(path)["prusa"]
+    placements = list(asm.placements())  # the volumes' order
+    assert len(vols) == len(placements) and {pl.body.material for pl in placements} == {"rigid", "expanding"}
+    for vol, pl in zip(vols, placements):
+        rows = props[vol["first"]: vol["last"] + 1, 1:]
+        assert {by_pid[int(p)] for p in np.unique(rows)} == {pl.body.material}
+
+
+def test_a_failing_stream_leaves_no_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from evocad.export import threemf_stream
+
+    target = tmp_path / "x.3mf"
+    export_3mf(FoldJoint.for_angle(109), target)
+    before = target.read_bytes()
+    monkeypatch.setattr(threemf_stream, "MAX_COORDINATE_MM", 1.0)  # every real vertex now "too far"
+    with pytest.raises(ExportError, match="beyond 1 mm"):
+        export_3mf(hand_assembly(), target)
+    assert target.read_bytes() == before
+    assert [p.name for p in tmp_path.iterdir()] == ["x.3mf"]

@@ -1,4 +1,4 @@
-"""3MF export through lib3mf (one material per body), and read-back with lib3mf's strict reader.
+"""3MF export (one material per body), and read-back with lib3mf's strict reader.
 
 Two layouts (unit: millimetre), both with one ``<basematerials>`` group holding every material of the
 assembly's profile, named by key (``rigid``, ``expanding``) with ``displaycolor`` from the profile's sRGB
@@ -15,21 +15,27 @@ colour, and exactly one build item:
     PrusaSlicer 2.5 then loads one object with one part per body, in place, and slices each material
     with its own tool.  (FFF slicers ignore basematerials and turn every mesh object into an object of
     its own that they drop to the bed and arrange separately, so instancing cannot be used here.)
+    The package is streamed by evocad (:mod:`.threemf_stream`), a block of bodies at a time: its
+    memory does not grow with the grid (30x30: 5.4 million triangles, +115 MiB over the write's start
+    against +346 MiB when lib3mf held the whole mesh), and coordinates are exact to six decimals.
 
 ``layout="instanced"`` (for PolyJet-style tools that read the Materials extension)
     One mesh object per distinct body solid (the prototype, tessellated once, object-level material),
     one components object per distinct :class:`~evocad.model.Part`, one root components object with one
-    component per placed part.  The mesh data grows with the number of distinct solids only.
+    component per placed part.  The mesh data grows with the number of distinct solids only; lib3mf
+    writes it.
 
-The output is deterministic: the same assembly gives a byte-identical file (lib3mf writes no UUIDs and
-the zip entries carry fixed timestamps).
+The output is deterministic: the same assembly gives a byte-identical file (the production-extension
+UUIDs are name-based, from a digest of the content, and the zip entries carry fixed timestamps).
 """
 
 from __future__ import annotations
 
 import ctypes
+import hashlib
 import os
 import threading
+import uuid
 from pathlib import Path
 from typing import Any
 
@@ -41,6 +47,7 @@ from ._atomic import atomic_output, check_destination
 from ._common import UniqueNames, collect, materials_of, part_instances, resolve, solid_key
 from .mesh import mesh_solid, transform_points
 from .slicer_config import BAMBU_CONFIG, PRUSA_CONFIG, Volume, bambu_config, prusa_config
+from .threemf_stream import SlicerPackage, write_package
 
 LAYOUTS = ("slicer", "instanced")
 
@@ -134,16 +141,6 @@ def _rgba(hex_color: str) -> tuple[int, int, int, int]:
     return int(s[0:2], 16), int(s[2:4], 16), int(s[4:6], 16), 255
 
 
-def _set_triangle_materials(mesh_object: Any, props: np.ndarray) -> None:
-    """Per-triangle materials in one C call: ``props`` (n, 4) uint32 rows ``(group id, p1, p2, p3)``, the
-    layout of lib3mf's ``TriangleProperties``."""
-    lib3mf = _lib3mf()
-    props = np.ascontiguousarray(props, dtype=np.uint32)
-    w = mesh_object._wrapper
-    w.checkError(mesh_object, w.lib.lib3mf_meshobject_setalltriangleproperties(
-        mesh_object._handle, ctypes.c_uint64(len(props)), props.ctypes.data_as(ctypes.POINTER(lib3mf.TriangleProperties))))
-
-
 def _new_model(asm: Assembly):
     """A lib3mf model with unit, metadata and the basematerials group; returns (model, gid, pindex by key)."""
     from .. import __version__
@@ -161,71 +158,49 @@ def _new_model(asm: Assembly):
     return model, group.GetUniqueResourceID(), pids
 
 
-def _build_slicer_model(asm: Assembly, tolerance: float, angular_tolerance: float):
-    """The ``slicer`` layout: one mesh object, one shell per placed body, slicer volume metadata."""
-    lib3mf = _lib3mf()
+def _build_slicer_model(asm: Assembly, tolerance: float, angular_tolerance: float) -> SlicerPackage:
+    """The ``slicer`` layout: one mesh object, one shell per placed body, slicer volume metadata; streamed
+    by :func:`_write_file` (:mod:`.threemf_stream`: bounded memory whatever the grid size)."""
+    from .. import __version__
+
     mats = materials_of(asm)
+    index = {key: i for i, key in enumerate(mats)}
     protos = collect(asm)
     meshes = {key: mesh_solid(b.solid, tolerance, angular_tolerance) for key, b in protos.solids.items()}
     names = UniqueNames()
-    placed, volumes = [], []  # (prototype mesh, world matrix, first vertex, first triangle, material) per body
-    nv = nt = 0
+    placed, volumes = [], []  # (prototype vertices, triangles, world matrix, material index) per body
+    nt = 0
     zmin = np.inf
+    digest = hashlib.sha256(asm.name.encode("utf-8"))  # the content: prototype meshes, placements, materials
+    order = {key: i for i, key in enumerate(meshes)}
+    for key, (v, t) in meshes.items():
+        digest.update(np.ascontiguousarray(v, np.float64).data)
+        digest.update(np.ascontiguousarray(t, np.int64).data)
     for part, world, path in part_instances(asm):
         for b in part.bodies:
-            v, t = meshes[solid_key(b)]
+            key = solid_key(b)
+            v, t = meshes[key]
             m = world @ location_matrix(b.location)
             zmin = min(zmin, float((v @ m[2, :3] + m[2, 3]).min(initial=np.inf)))
-            placed.append((v, t, m, nv, nt, b.material))
+            placed.append((v, t, m, index[b.material]))
+            digest.update(np.array([order[key], index[b.material]], np.int64).data)
+            digest.update(np.ascontiguousarray(m, np.float64).data)
             volumes.append(Volume(names("_".join(path[1:] + (b.name,))), b.material, mats[b.material].extruder,
                                   nt, nt + len(t) - 1))
-            nv += len(v)
             nt += len(t)
     if not volumes:
         raise ExportError(f"cannot export {asm.name!r}: the assembly places no parts")
-    # the whole mesh filled in place, in the types lib3mf takes: no per-body copies to concatenate, and
-    # the part lies on the bed as printed (z - zmin in float64, then float32, body by body)
-    vertices = np.empty((nv, 3), dtype=np.float32)
-    triangles = np.empty((nt, 3), dtype=np.uint32)
-    model, gid, pids = _new_model(asm)
-    props = np.empty((nt, 4), dtype=np.uint32)  # per triangle: (material group, its body's material x 3)
-    props[:, 0] = gid
-    for v, t, m, v0, t0, material in placed:
-        w = transform_points(m, v)
-        w[:, 2] -= zmin
-        vertices[v0:v0 + len(v)] = w
-        np.add(t, v0, out=triangles[t0:t0 + len(t)], casting="unsafe")
-        props[t0:t0 + len(t), 1:] = pids[material]
-    del placed
-    mo = model.AddMeshObject()
-    mo.SetName(asm.name)
-    mo.SetType(lib3mf.ObjectType.Model)
-    _set_geometry(mo, vertices, triangles)
-    seed = _content_seed(asm, {0: (vertices, triangles)})
-    del vertices, triangles  # lib3mf holds its own copy
-    mo.SetObjectLevelProperty(gid, pids[volumes[0].material])
-    _set_triangle_materials(mo, props)
-    del props
-    model.AddBuildItem(mo, _wrapper().GetIdentityTransform())
-    _stable_uuids(model, seed)
-    oid = mo.GetResourceID()
-    for uri, data in ((PRUSA_CONFIG, prusa_config(oid, asm.name, volumes)),
-                      (BAMBU_CONFIG, bambu_config(oid, asm.name, volumes))):
-        att = model.AddAttachment("/" + uri, "http://schemas.evocad.org/3mf/slicer-config")
-        _attach_bytes(att, data)
-    return model
-
-
-def _attach_bytes(attachment: Any, data: bytes) -> None:
-    """``attachment.ReadFromBuffer(data)`` in one C call (the binding builds its ctypes array element by
-    element from a Python list: seconds for the megabytes of a large grid's slicer config)."""
-    w = attachment._wrapper
-    fn = getattr(w.lib, "lib3mf_attachment_readfrombuffer", None)
-    if fn is None:  # pragma: no cover - other binding versions: slow but correct
-        attachment.ReadFromBuffer(data)
-        return
-    buf = (ctypes.c_uint8 * len(data)).from_buffer_copy(data)
-    w.checkError(attachment, fn(attachment._handle, ctypes.c_uint64(len(data)), buf))
+    ns = uuid.uuid5(uuid.NAMESPACE_URL, "https://evocad.invalid/3mf/" + digest.hexdigest())
+    oid = 2
+    return SlicerPackage(
+        name=asm.name, application=f"evocad {__version__}",
+        materials=[(m.key, "#%02X%02X%02X%02X" % _rgba(m.color)) for m in mats.values()],
+        object_material=index[volumes[0].material], placed=placed, zmin=zmin,
+        uuids={"object": str(uuid.uuid5(ns, f"object/{oid}")), "build": str(uuid.uuid5(ns, "build")),
+               "item": str(uuid.uuid5(ns, "item/0"))},
+        attachments=[(PRUSA_CONFIG, prusa_config(oid, asm.name, volumes)),
+                     (BAMBU_CONFIG, bambu_config(oid, asm.name, volumes))],
+        object_id=oid)
 
 
 def _build_model(asm: Assembly, tolerance: float, angular_tolerance: float):
@@ -270,8 +245,6 @@ def _build_model(asm: Assembly, tolerance: float, angular_tolerance: float):
 def _stable_uuids(model: Any, seed: str) -> None:
     """Replace lib3mf's random production UUIDs by name-based ones (RFC 4122 version 5) derived from
     ``seed`` (a digest of the content), so that the same input gives a byte-identical file."""
-    import uuid
-
     ns = uuid.uuid5(uuid.NAMESPACE_URL, "https://evocad.invalid/3mf/" + seed)
     model.SetBuildUUID(str(uuid.uuid5(ns, "build")))
     it = model.GetObjects()
@@ -291,8 +264,6 @@ def _stable_uuids(model: Any, seed: str) -> None:
 
 
 def _content_seed(asm: Assembly, meshes: "dict[Any, Any]") -> str:
-    import hashlib
-
     h = hashlib.sha256(asm.name.encode("utf-8"))
     for v, t in meshes.values():  # (the arrays' buffers: no bytes copies of a large grid's mesh)
         h.update(np.ascontiguousarray(v, dtype=np.float32).data)
@@ -301,7 +272,11 @@ def _content_seed(asm: Assembly, meshes: "dict[Any, Any]") -> str:
 
 
 def _write_file(model: Any, tmp: Path) -> None:
-    """Write the model to ``tmp`` (separate so tests can inject a failure)."""
+    """Write the model (a lib3mf model, or a :class:`SlicerPackage` to stream) to ``tmp`` (separate so
+    tests can inject a failure)."""
+    if isinstance(model, SlicerPackage):
+        write_package(model, tmp)
+        return
     writer = model.QueryWriter("3mf")
     writer.WriteToFile(os.fspath(tmp))
 
