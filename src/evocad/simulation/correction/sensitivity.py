@@ -21,11 +21,10 @@ from typing import Any, Callable
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.linalg import splu
 
 from ...metrics import rigid_register
 from ..mechanics.model import MechanicsModel
-from ..mechanics.solver import _Assembler, evaluate
+from ..mechanics.solver import _Assembler, _factorize, evaluate
 from .moves import Move, apply_moves, joints_by_body, shifted_poses
 
 __all__ = ["Linearization", "linearize", "registered_residual", "carried_multipliers"]
@@ -142,8 +141,9 @@ def linearize(layout: Any, eq: Any, moves: list[Move], *, seed: int = 0) -> Line
     rho = 1e4 * st.k_hinge
     ev = evaluate(model, st, R, t, eq.lam, rho, derivatives=True)
     H = asm.hessian(ev.hess_blocks)
-    H = H + sp.diags(1e-12 * np.maximum(H.diagonal(), 1e-12), format="csc")
-    lu = splu(H.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options=dict(SymmetricMode=True))
+    diag = H.data[asm.diag_pos]
+    H.data[asm.diag_pos] = diag + 1e-12 * np.maximum(diag, 1e-12)
+    fac = _factorize(asm, H)  # the solver's sparse Cholesky (PARDISO where installed)
     q, Rg, _ = registered_residual(layout, eq.poses)
     r = (q - layout.target_points).ravel()
     Q = _rigid_basis(q)
@@ -161,7 +161,7 @@ def linearize(layout: Any, eq: Any, moves: list[Move], *, seed: int = 0) -> Line
         S = np.hstack([rhat[:, None], Z * np.sqrt((nr - 1) / (SKETCH - 1))])
     B, valid = _move_columns(layout, eq, moves, model, asm, ev.grad_blocks)
     keep = np.flatnonzero(valid)
-    J = _sensitivities(lambda W: lu.solve(W), _points_adjoint(layout, eq.poses, Rg, asm),
+    J = _sensitivities(lambda W: fac.solve(W), _points_adjoint(layout, eq.poses, Rg, asm),
                        S - Q @ (Q.T @ S), B[:, keep].tocsc())
     return Linearization(S.T @ r, J, [moves[i] for i in keep], int(S.shape[1]), exact, model.fold_ids.copy())
 
