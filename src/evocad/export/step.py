@@ -567,7 +567,13 @@ def _complete(tmp: Path, asm: Assembly, names: UniqueNames, root_name: str,
         raise ExportError(f"OCCT's STEP text lacks the products of {len(missing)} solids (first: {missing[0]!r})")
     lines, count = _assembly_statements(asm, names, root_name, solid_names, products, last + 1)
     extra = _designations(text, designations, last + count, products)
-    tmp.write_text(text[:end] + "".join(line + "\n" for line in lines + extra) + text[end:], encoding="latin-1")
+    with open(tmp, "w", encoding="latin-1", newline="\n") as fh:  # in pieces: no second copy of the file
+        fh.write(text[:end])
+        for block in (lines, extra):
+            for line in block:
+                fh.write(line)
+                fh.write("\n")
+        fh.write(text[end:])
 
 
 # --------------------------------------------------------------------------------------------------
