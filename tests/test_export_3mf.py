@@ -293,6 +293,9 @@ def test_fixed_point_formatting_is_python_percent_f() -> None:
     flag = np.array([True, False, True, False, True, False, True])
     rows = format_rows((b"[", Int(), b" p=", Int(), b"]"), [n, n], flag, optional=(2, 3)).decode()
     assert rows == "".join(f"[{v} p={v}]" if f else f"[{v}]" for v, f in zip(n.tolist(), flag))
+    y = np.array([-1.5, 2.25, 0.0, -3.0, 7.125, 8.0, -9.5])
+    rows = format_rows((b"[", Int(), b" y=", Fixed6(), b"]"), [n, y], flag, optional=(2, 3)).decode()
+    assert rows == "".join(f"[{v} y={w:.6f}]" if f else f"[{v}]" for v, w, f in zip(n.tolist(), y, flag))
 
 
 def test_slicer_vertices_are_the_world_positions_to_float32(tmp_path: Path) -> None:
@@ -343,7 +346,8 @@ def test_a_failing_stream_leaves_no_file(tmp_path: Path, monkeypatch: pytest.Mon
     export_3mf(FoldJoint.for_angle(109), target)
     before = target.read_bytes()
     monkeypatch.setattr(threemf_stream, "MAX_COORDINATE_MM", 1.0)  # every real vertex now "too far"
-    with pytest.raises(ExportError, match="beyond 1 mm"):
+    with pytest.raises(ExportError, match="beyond 1 mm") as exc:
         export_3mf(hand_assembly(), target)
+    assert str(target) in str(exc.value)
     assert target.read_bytes() == before
     assert [p.name for p in tmp_path.iterdir()] == ["x.3mf"]

@@ -25,7 +25,6 @@ from xml.sax.saxutils import escape, quoteattr
 
 import numpy as np
 
-from ..errors import ExportError
 from .mesh import transform_points
 
 __all__ = ["SlicerPackage", "write_package", "format_rows", "Int", "Fixed6"]
@@ -66,8 +65,7 @@ class Fixed6:
 
 def _digits(a: np.ndarray, width: int = 10) -> tuple[np.ndarray, np.ndarray]:
     """(n, ``width``) ASCII digits of the non-negative int64 ``a`` (below 10**width), zero-padded, and the
-    mask of the significant ones (at least one digit).  Three digits at a time from a table: divisions by
-    a scalar, which NumPy does without a hardware divide."""
+    mask of the significant ones (at least one digit).  Three digits at a time, from a table."""
     groups, rest = [], a
     for _ in range((width + 2) // 3):
         groups.append(rest % 1000)
@@ -125,8 +123,8 @@ def format_rows(template: Sequence[Any], columns: Sequence[np.ndarray], present:
             ip, ip_mask = _digits(ip, _width(ip))
             fp, _ = _digits(a % 1_000_000, 6)
             sign = np.full((n, 1), ord("-"), np.uint8)
-            pieces += [(sign, (q < 0)[:, None]), (ip, ip_mask), (np.full((n, 1), ord("."), np.uint8), None),
-                       (fp, None)]
+            parts = [(sign, (q < 0)[:, None]), (ip, ip_mask), (np.full((n, 1), ord("."), np.uint8), None), (fp, None)]
+            pieces += [(p, m if row_mask is None else (row_mask if m is None else m & row_mask)) for p, m in parts]
         else:
             raise TypeError(f"template piece {item!r}: expected bytes, Int() or Fixed6()")
     width = sum(p.shape[1] for p, _ in pieces)
@@ -204,7 +202,9 @@ def _model_chunks(pkg: SlicerPackage) -> Iterator[bytes]:
         w = np.concatenate([transform_points(m, v) for v, _t, m, _k in block])
         w[:, 2] -= pkg.zmin
         if not np.all(np.isfinite(w)) or np.abs(w).max(initial=0.0) >= MAX_COORDINATE_MM:
-            raise ExportError(f"cannot write {pkg.name!r}: a vertex is not finite or beyond {MAX_COORDINATE_MM:g} mm")
+            # (a plain error: the atomic writer names the destination and removes the partial file)
+            raise ValueError(f"a vertex of {pkg.name!r} is not finite or lies beyond {MAX_COORDINATE_MM:g} mm "
+                             "of the origin")
         yield format_rows(VERTEX_ROW, [w[:, 0], w[:, 1], w[:, 2]])
     yield b"\t\t\t\t</vertices>\n\t\t\t\t<triangles>\n"
     row = _triangle_row(pkg.group_id)
