@@ -279,23 +279,25 @@ def test_unknown_layout_is_refused(tmp_path: Path) -> None:
 # --------------------------------------------------------------------------------------------------
 
 
-def test_fixed_point_formatting_is_python_percent_f() -> None:
-    from evocad.export.threemf_stream import Fixed6, Int, format_rows
+def test_slicer_xml_rows_are_percent_formatted_world_positions(tmp_path: Path) -> None:
+    import zipfile
 
-    rng = np.random.default_rng(7)
-    x = np.concatenate([rng.uniform(-1000, 1000, 2000), rng.uniform(-1e-5, 1e-5, 200),
-                        [0.0078125, -0.0078125, 12.0078125, 2.5e-6, 0.5, 999999.9999995, 123456.7890625,
-                         4294967295.0, 1e-7, 0.0]])  # ties at six decimals, the largest integer parts
-    got = format_rows((b"<", Fixed6(), b">"), [x]).decode().split("><")
-    want = [("%.6f" % v).replace("-0.000000", "0.000000") for v in x]  # (no negative zero)
-    assert "<" + "><".join(want) + ">" == "<" + "><".join(got).strip("<>") + ">"
-    n = np.array([0, 7, 10, 999, 1000, 65535, 4294967295], np.uint32)
-    flag = np.array([True, False, True, False, True, False, True])
-    rows = format_rows((b"[", Int(), b" p=", Int(), b"]"), [n, n], flag, optional=(2, 3)).decode()
-    assert rows == "".join(f"[{v} p={v}]" if f else f"[{v}]" for v, f in zip(n.tolist(), flag))
-    y = np.array([-1.5, 2.25, 0.0, -3.0, 7.125, 8.0, -9.5])
-    rows = format_rows((b"[", Int(), b" y=", Fixed6(), b"]"), [n, y], flag, optional=(2, 3)).decode()
-    assert rows == "".join(f"[{v} y={w:.6f}]" if f else f"[{v}]" for v, w, f in zip(n.tolist(), y, flag))
+    asm = hand_assembly()
+    path = export_3mf(asm, tmp_path / "h.3mf")
+    xml = zipfile.ZipFile(path).read("3D/3dmodel.model").decode()
+    pkg = threemf_module._build_slicer_model(asm, 0.01, 0.2)
+    true = np.concatenate([threemf_module.transform_points(m, pv) for pv, _pt, m, _k in pkg.placed])
+    true[:, 2] -= pkg.zmin
+    got = re.findall(r'<vertex x="([^"]+)" y="([^"]+)" z="([^"]+)" />', xml)
+    assert got == [tuple(f"{c:.6f}" for c in p) for p in true.tolist()]  # exact to six decimals
+    tris = re.findall(r'<triangle v1="(\d+)" v2="(\d+)" v3="(\d+)"( pid="\d+" p1="\d+")? />', xml)
+    offsets = np.cumsum([0] + [len(pv) for pv, _pt, _m, _k in pkg.placed])
+    want = np.concatenate([pt + o for (_pv, pt, _m, _k), o in zip(pkg.placed, offsets)])
+    np.testing.assert_array_equal(np.array([t[:3] for t in tris], int), want)
+    # a triangle names its material only where it is not the object's (pindex)
+    obj = re.search(r'<object [^>]*pindex="(\d+)"', xml).group(1)
+    kinds = np.concatenate([np.full(len(pt), k) for _pv, pt, _m, k in pkg.placed])
+    assert [t[3] for t in tris] == [("" if k == int(obj) else f' pid="1" p1="{k}"') for k in kinds]
 
 
 def test_slicer_vertices_are_the_world_positions_to_float32(tmp_path: Path) -> None:

@@ -10,9 +10,10 @@ group, per-triangle ``pid``/``p1`` where a triangle's material is not the object
 production-extension UUIDs), with two differences: coordinates are the exact decimal rounding to six
 places of the double-precision world position (lib3mf formats the float32 value with its own float
 arithmetic, off by up to 1e-4 mm at 1000 mm), and the namespaces of extensions the file does not use are
-not declared.  Numbers are formatted by :func:`format_rows` in NumPy (digits and a mask of the
-significant ones per row), not one Python string per number.  The zip entries carry fixed time stamps
-and deflate at level 1 (lib3mf's level), so the same input gives a byte-identical file.
+not declared.  A block's rows are formatted by one bytes ``%`` operation (C-level ``%d`` and ``%.6f``,
+the latter the exact decimal value rounded half to even), not one Python string per number.  The zip
+entries carry fixed time stamps and deflate at level 1 (lib3mf's level), so the same input gives a
+byte-identical file.
 """
 
 from __future__ import annotations
@@ -20,14 +21,14 @@ from __future__ import annotations
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterator, Sequence
+from typing import Iterator
 from xml.sax.saxutils import escape, quoteattr
 
 import numpy as np
 
 from .mesh import transform_points
 
-__all__ = ["SlicerPackage", "write_package", "format_rows", "Int", "Fixed6"]
+__all__ = ["SlicerPackage", "write_package"]
 
 MODEL_PATH = "3D/3dmodel.model"
 CORE_NS = "http://schemas.microsoft.com/3dmanufacturing/core/2015/02"
@@ -45,109 +46,18 @@ CONTENT_TYPES = (
     '\t<Default Extension="config" ContentType="application/xml"/>\n'
     '</Types>\n')
 
-#: rows formatted at a time (about 10 MB of XML and 30 MB of scratch arrays per block)
+#: rows formatted at a time (about 8 MB of XML, and the Python numbers that fill it, per block)
 BLOCK_ROWS = 1 << 17
-#: the largest coordinate the fixed-point formatter takes (mm); 3MF tools place nothing near it
+#: the largest coordinate written (mm); 3MF tools place nothing near it
 MAX_COORDINATE_MM = 1e9
-_TRIPLES = np.array([[ord(c) for c in f"{i:03d}"] for i in range(1000)], np.uint8)  # 0..999 as 3 digits
+
+VERTEX_ROW = b'\t\t\t\t\t<vertex x="%.6f" y="%.6f" z="%.6f" />\n'
 
 
-@dataclass(frozen=True)
-class Int:
-    """A non-negative integer field (below 10^10), written without leading zeros."""
-
-
-@dataclass(frozen=True)
-class Fixed6:
-    """A real field written with exactly six decimals: Python's ``%.6f`` (the exact decimal value rounded
-    half to even), except that a value that rounds to zero is ``0.000000``, never ``-0.000000``."""
-
-
-def _digits(a: np.ndarray, width: int = 10) -> tuple[np.ndarray, np.ndarray]:
-    """(n, ``width``) ASCII digits of the non-negative int64 ``a`` (below 10**width), zero-padded, and the
-    mask of the significant ones (at least one digit).  Three digits at a time, from a table."""
-    groups, rest = [], a
-    for _ in range((width + 2) // 3):
-        groups.append(rest % 1000)
-        rest = rest // 1000
-    d = np.concatenate([_TRIPLES[g] for g in reversed(groups)], axis=1)[:, -width:]
-    n = np.searchsorted(10 ** np.arange(width, dtype=np.int64), a, side="right")  # 10^k <= a: digits
-    return d, np.arange(width) >= width - np.maximum(n, 1)[:, None]
-
-
-def _micro_units(x: np.ndarray) -> np.ndarray:
-    """``x * 10^6`` rounded to the nearest integer, half to even, exactly (int64; what ``%.6f`` rounds):
-    the product rounded to double, ``p``, can only mislead at an exact half, where the sign of the
-    product's rounding error (Dekker's two-product, exact without FMA: 10^6 has 14 significant bits)
-    decides."""
-    p = x * 1e6
-    c = 134217729.0 * x  # Veltkamp split of x into 26 + 27 significant bits
-    hi = c - (c - x)
-    err = (hi * 1e6 - p) + (x - hi) * 1e6  # x * 10^6 = p + err exactly
-    q = np.rint(p)
-    f = np.floor(p)
-    tie = (p - f) == 0.5
-    q[tie & (err > 0)] = f[tie & (err > 0)] + 1
-    q[tie & (err < 0)] = f[tie & (err < 0)]
-    return q.astype(np.int64)
-
-
-def _width(a: np.ndarray) -> int:
-    """Digits of the largest of the non-negative ``a`` (at least 1)."""
-    return len(str(int(a.max()))) if a.size else 1
-
-
-def format_rows(template: Sequence[Any], columns: Sequence[np.ndarray], present: np.ndarray | None = None,
-                optional: Sequence[int] = ()) -> bytes:
-    """The rows of ``template`` (byte strings, and :class:`Int` / :class:`Fixed6` fields that take the next
-    of ``columns``, each (n,)) for n rows, concatenated.  ``optional``: indices into ``template`` of the
-    pieces (text or fields) written only where ``present`` (n,) bool is set."""
-    n = len(columns[0]) if columns else 0
-    pieces: list[tuple[np.ndarray, np.ndarray | None]] = []  # (n, w) uint8 and its (n, w) mask (None: all)
-    col = iter(columns)
-    for k, item in enumerate(template):
-        row_mask = present[:, None] if k in optional else None
-        if isinstance(item, bytes):
-            b = np.frombuffer(item, np.uint8)
-            pieces.append((np.broadcast_to(b, (n, len(b))), None if row_mask is None else np.broadcast_to(row_mask, (n, len(b)))))
-            continue
-        x = np.asarray(next(col))
-        if isinstance(item, Int):
-            a = x.astype(np.int64)
-            d, m = _digits(a, _width(a))
-            pieces.append((d, m if row_mask is None else m & row_mask))
-        elif isinstance(item, Fixed6):
-            q = _micro_units(np.asarray(x, np.float64))
-            a = np.abs(q)
-            ip = a // 1_000_000
-            ip, ip_mask = _digits(ip, _width(ip))
-            fp, _ = _digits(a % 1_000_000, 6)
-            sign = np.full((n, 1), ord("-"), np.uint8)
-            parts = [(sign, (q < 0)[:, None]), (ip, ip_mask), (np.full((n, 1), ord("."), np.uint8), None), (fp, None)]
-            pieces += [(p, m if row_mask is None else (row_mask if m is None else m & row_mask)) for p, m in parts]
-        else:
-            raise TypeError(f"template piece {item!r}: expected bytes, Int() or Fixed6()")
-    width = sum(p.shape[1] for p, _ in pieces)
-    buf = np.empty((n, width), np.uint8)
-    keep = np.ones((n, width), bool)
-    c = 0
-    for p, m in pieces:
-        w = p.shape[1]
-        buf[:, c:c + w] = p
-        if m is not None:
-            keep[:, c:c + w] = m
-        c += w
-    return buf[keep].tobytes()
-
-
-VERTEX_ROW = (b'\t\t\t\t\t<vertex x="', Fixed6(), b'" y="', Fixed6(), b'" z="', Fixed6(), b'" />\n')
-
-
-def _triangle_row(group_id: int) -> tuple:
-    """A triangle's row; its ``pid``/``p1`` (template pieces 7-9) only where its material is not the
-    object's."""
-    return (b'\t\t\t\t\t<triangle v1="', Int(), b'" v2="', Int(), b'" v3="', Int(), b'"',
-            f' pid="{group_id}" p1="'.encode(), Int(), b'"', b' />\n')
+def _triangle_row(group_id: int, material: int | None) -> bytes:
+    """A triangle's row; with ``material`` (a material index that is not the object's) its ``pid``/``p1``."""
+    extra = f' pid="{group_id}" p1="{material}"' if material is not None else ""
+    return f'\t\t\t\t\t<triangle v1="%d" v2="%d" v3="%d"{extra} />\n'.encode()
 
 
 @dataclass
@@ -205,18 +115,18 @@ def _model_chunks(pkg: SlicerPackage) -> Iterator[bytes]:
             # (a plain error: the atomic writer names the destination and removes the partial file)
             raise ValueError(f"a vertex of {pkg.name!r} is not finite or lies beyond {MAX_COORDINATE_MM:g} mm "
                              "of the origin")
-        yield format_rows(VERTEX_ROW, [w[:, 0], w[:, 1], w[:, 2]])
+        yield (VERTEX_ROW * len(w)) % tuple(w.ravel().tolist())  # C-level %.6f: exact decimal rounding
     yield b"\t\t\t\t</vertices>\n\t\t\t\t<triangles>\n"
-    row = _triangle_row(pkg.group_id)
+    rows = {k: _triangle_row(pkg.group_id, None if k == pkg.object_material else k)
+            for k in range(len(pkg.materials))}
     v0 = 0
     for block in _blocks(pkg.placed, 1):
-        tri, mat = [], []
+        fmt, tri = [], []
         for v, t, _m, k in block:
+            fmt.append(rows[k] * len(t))
             tri.append(t.astype(np.int64) + v0)
-            mat.append(np.full(len(t), k, np.int64))
             v0 += len(v)
-        t, k = np.concatenate(tri), np.concatenate(mat)
-        yield format_rows(row, [t[:, 0], t[:, 1], t[:, 2], k], k != pkg.object_material, optional=(7, 8, 9))
+        yield b"".join(fmt) % tuple(np.concatenate(tri).ravel().tolist())
     yield (f'\t\t\t\t</triangles>\n\t\t\t</mesh>\n\t\t</object>\n\t</resources>\n'
            f'\t<build p:UUID="{pkg.uuids["build"]}">\n'
            f'\t\t<item objectid="{pkg.object_id}" p:UUID="{pkg.uuids["item"]}"/>\n'
