@@ -16,7 +16,7 @@ colour, and exactly one build item:
     with its own tool.  (FFF slicers ignore basematerials and turn every mesh object into an object of
     its own that they drop to the bed and arrange separately, so instancing cannot be used here.)
     The package is streamed by evocad (:mod:`.threemf_stream`), a block of bodies at a time: its
-    memory does not grow with the grid (30x30: 5.4 million triangles, +115 MiB over the write's start
+    memory does not grow with the grid (30x30: 5.4 million triangles, +99 MiB over the write's start
     against +346 MiB when lib3mf held the whole mesh), and coordinates are exact to six decimals.
 
 ``layout="instanced"`` (for PolyJet-style tools that read the Materials extension)
