@@ -196,6 +196,35 @@ def test_render_gif_grid(grid, tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["grid.gif"]
 
 
+def test_render_gif_computes_no_normals_per_frame(grid, tmp_path, monkeypatch):
+    """The structure's meshes carry their own normals (the tube filter's, the moved templates'), so the
+    renderer computes none per frame; only the target surface, drawn once, gets them computed."""
+    import pyvista as pv
+
+    from evocad.render import drawing
+
+    calls = []
+    orig = pv.PolyData.compute_normals
+
+    def counting(self, *a, **k):
+        calls.append(self.n_points)
+        return orig(self, *a, **k)
+
+    monkeypatch.setattr(pv.PolyData, "compute_normals", counting)
+    d, traj = grid
+    render_gif(traj, tmp_path / "grid.gif", frames=6, size=(400, 300))
+    assert len(calls) <= 2, calls  # the target surface (its mesh and its first render), not 6 frames x 5 meshes
+    tpl = drawing._sphere_template(pv, 2.0, 8)
+    mesh = drawing._spheres(pv, tpl, np.array([[1.0, 2.0, 3.0], [-4.0, 0.0, 1.0]]))
+    radial = (np.asarray(mesh.points) - np.repeat([[1.0, 2.0, 3.0], [-4.0, 0.0, 1.0]], len(tpl[0]), axis=0)) / 2.0
+    np.testing.assert_allclose(mesh.point_data.active_normals, radial, atol=1e-6)
+    disk = drawing._disks(pv, drawing._disk_template(pv, 3.0, 1.0, 10), np.array([[[0.0, 0.0, 0.0], [0.0, 0.0, 5.0]]]))
+    n = np.asarray(disk.point_data.active_normals)
+    np.testing.assert_allclose(np.linalg.norm(n, axis=1), 1.0, atol=1e-6)
+    caps = np.abs(n[:, 2]) > 0.5  # the caps face along the span (z), the rim across it
+    assert caps.any() and (~caps).any() and np.allclose(np.abs(n[caps, 2]), 1.0) and np.allclose(n[~caps, 2], 0.0)
+
+
 def test_render_gif_final_frame_shows_its_distances(tmp_path):
     """The GIF's one colour scale is logarithmic (three decades down from the film's largest distance):
     the printed part's millimetres do not leave the final state's hundredths all one colour (a linear

@@ -22,32 +22,45 @@ _JOINT_COLOR = "#3a3a3a"
 _STRETCH_COLOR = "#8a2be2"
 
 
-def _sphere_template(pv: Any, radius: float, res: int = 10) -> tuple[np.ndarray, np.ndarray]:
+def _sphere_template(pv: Any, radius: float, res: int = 10) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(points, triangles, unit point normals) of a sphere about the origin."""
     s = pv.Sphere(radius=radius, theta_resolution=res, phi_resolution=max(4, res - 2))
-    return np.asarray(s.points, float), np.asarray(s.regular_faces, int)
+    return np.asarray(s.points, float), np.asarray(s.regular_faces, int), np.asarray(s.point_data["Normals"], float)
 
 
-def _spheres(pv: Any, template: tuple[np.ndarray, np.ndarray], centres: np.ndarray, values: np.ndarray | None = None):
-    v0, f0 = template
+def _with_normals(mesh: Any, normals: np.ndarray) -> Any:
+    """``mesh`` with its smooth-shading point ``normals`` (the moved templates' own: the renderer then has
+    none to compute per frame; measured 3 s of 15 s for the 40x40 benchmark grid's GIF)."""
+    mesh.point_data["Normals"] = normals
+    mesh.point_data.active_normals_name = "Normals"
+    return mesh
+
+
+def _spheres(pv: Any, template: tuple[np.ndarray, np.ndarray, np.ndarray], centres: np.ndarray,
+             values: np.ndarray | None = None):
+    v0, f0, n0 = template
     c = np.asarray(centres, float).reshape(-1, 3)
     n = len(c)
+    if not n:
+        return pv.PolyData()
     pts = (v0[None] + c[:, None]).reshape(-1, 3)
     faces = (f0[None] + (np.arange(n) * len(v0))[:, None, None]).reshape(-1, f0.shape[1])
-    mesh = pv.PolyData.from_regular_faces(pts, faces) if n else pv.PolyData()
-    if values is not None and n:
+    mesh = _with_normals(pv.PolyData.from_regular_faces(pts, faces), np.tile(n0, (n, 1)))
+    if values is not None:
         mesh.point_data["distance"] = np.repeat(np.asarray(values, float), len(v0))
     return mesh
 
 
-def _disk_template(pv: Any, radius: float, thickness: float, res: int) -> tuple[np.ndarray, np.ndarray]:
+def _disk_template(pv: Any, radius: float, thickness: float, res: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(points, triangles, point normals) of a disk about the origin, axis x (rim and caps apart)."""
     c = pv.Cylinder(center=(0, 0, 0), direction=(1, 0, 0), radius=radius, height=thickness, resolution=res,
                     capping=True).triangulate()
-    return np.asarray(c.points, float), np.asarray(c.regular_faces, int)
+    return np.asarray(c.points, float), np.asarray(c.regular_faces, int), np.asarray(c.point_data["Normals"], float)
 
 
-def _disks(pv: Any, template: tuple[np.ndarray, np.ndarray], spans: np.ndarray):
+def _disks(pv: Any, template: tuple[np.ndarray, np.ndarray, np.ndarray], spans: np.ndarray):
     """A disk (axis along the span) in the middle of each (2, 3) span."""
-    v0, f0 = template
+    v0, f0, n0 = template
     s = np.asarray(spans, float).reshape(-1, 2, 3)
     n = len(s)
     if not n:
@@ -60,9 +73,10 @@ def _disks(pv: Any, template: tuple[np.ndarray, np.ndarray], spans: np.ndarray):
     y /= np.linalg.norm(y, axis=1, keepdims=True)
     z = np.cross(x, y)
     rot = np.stack([x, y, z], axis=2)  # columns: local axes
-    pts = np.einsum("nij,vj->nvi", rot, v0) + s.mean(axis=1)[:, None]
+    rt = np.transpose(rot, (0, 2, 1))  # template rows times R^T: one batched matmul (einsum: 4x slower)
+    pts = v0[None] @ rt + s.mean(axis=1)[:, None]
     faces = (f0[None] + (np.arange(n) * len(v0))[:, None, None]).reshape(-1, f0.shape[1])
-    return pv.PolyData.from_regular_faces(pts.reshape(-1, 3), faces)
+    return _with_normals(pv.PolyData.from_regular_faces(pts.reshape(-1, 3), faces), (n0[None] @ rt).reshape(-1, 3))
 
 
 def _label_format(clim) -> str:
@@ -155,7 +169,9 @@ class _Drawing:
         self.anchors = _spheres(pv, self.sphere_anchor, g["anchors"], g["anchor_values"])
         self.marks = _disks(pv, self.disk, g["markers"][g["fold"]])
         self.stretch = _disks(pv, self.disk, g["markers"][~g["fold"]])
-        look = dict(cmap=_CMAP, clim=self.clim, smooth_shading=True, ambient=0.25, diffuse=0.8, specular=0.15,
+        # Phong shading on the meshes' own normals (the tube filter's, the templates'): smooth_shading would
+        # recompute them in the pipeline at every frame
+        look = dict(cmap=_CMAP, clim=self.clim, interpolation="phong", ambient=0.25, diffuse=0.8, specular=0.15,
                     log_scale=self.log)
         bar = dict(title=DISTANCE_TITLE, vertical=False, position_x=0.25, position_y=0.012, width=0.5,
                    height=0.08, title_font_size=font, label_font_size=font,
@@ -166,9 +182,9 @@ class _Drawing:
             if mesh.n_points:
                 pl.add_mesh(mesh, scalars="distance", show_scalar_bar=False, **look)
         if self.marks.n_points:
-            pl.add_mesh(self.marks, color=_JOINT_COLOR, smooth_shading=True, specular=0.2)
+            pl.add_mesh(self.marks, color=_JOINT_COLOR, interpolation="phong", specular=0.2)
         if self.stretch.n_points:
-            pl.add_mesh(self.stretch, color=_STRETCH_COLOR, smooth_shading=True, specular=0.2)
+            pl.add_mesh(self.stretch, color=_STRETCH_COLOR, interpolation="phong", specular=0.2)
 
     def _add_colour_bar(self) -> None:
         """The colour bar: labels below it, its title as a text of its own above it (VTK's scalar bar
