@@ -190,7 +190,7 @@ def _build_slicer_model(asm: Assembly, tolerance: float, angular_tolerance: floa
             nt += len(t)
     if not volumes:
         raise ExportError(f"cannot export {asm.name!r}: the assembly places no parts")
-    ns = uuid.uuid5(uuid.NAMESPACE_URL, "https://evocad.invalid/3mf/" + digest.hexdigest())
+    ns = _uuid_namespace(digest.hexdigest())
     oid = 2
     return SlicerPackage(
         name=asm.name, application=f"evocad {__version__}",
@@ -242,10 +242,15 @@ def _build_model(asm: Assembly, tolerance: float, angular_tolerance: float):
     return model
 
 
+def _uuid_namespace(seed: str) -> uuid.UUID:
+    """The namespace of a file's name-based (RFC 4122 version 5) UUIDs, from ``seed`` (a content digest)."""
+    return uuid.uuid5(uuid.NAMESPACE_URL, "https://evocad.invalid/3mf/" + seed)
+
+
 def _stable_uuids(model: Any, seed: str) -> None:
     """Replace lib3mf's random production UUIDs by name-based ones (RFC 4122 version 5) derived from
     ``seed`` (a digest of the content), so that the same input gives a byte-identical file."""
-    ns = uuid.uuid5(uuid.NAMESPACE_URL, "https://evocad.invalid/3mf/" + seed)
+    ns = _uuid_namespace(seed)
     model.SetBuildUUID(str(uuid.uuid5(ns, "build")))
     it = model.GetObjects()
     while it.MoveNext():
