@@ -264,6 +264,10 @@ def test_same_input_gives_byte_identical_files(layout: str, tmp_path: Path) -> N
     clear_mesh_cache()
     b = export_3mf(hand_assembly(), tmp_path / "b.3mf", layout=layout)
     assert a.read_bytes() == b.read_bytes()
+    if layout == "slicer":  # evocad's own package: no clock in it (writes a second apart would differ)
+        import zipfile
+
+        assert {i.date_time for i in zipfile.ZipFile(a).infolist()} == {(1980, 1, 1, 0, 0, 0)}
     c = export_3mf(RingStretch.for_extension(8), tmp_path / "c.3mf", layout=layout)
     assert c.read_bytes() != a.read_bytes()
 
