@@ -225,6 +225,33 @@ def test_render_gif_computes_no_normals_per_frame(grid, tmp_path, monkeypatch):
     assert caps.any() and (~caps).any() and np.allclose(np.abs(n[caps, 2]), 1.0) and np.allclose(n[~caps, 2], 0.0)
 
 
+def test_round_things_get_the_sides_their_size_on_screen_shows(grid):
+    """Level of detail: a polygon within half a pixel of its circle, between the given bounds, drawn at the
+    radius that keeps the close view's mean width; a small picture of a grid draws fewer sides."""
+    import math
+
+    from evocad.render import drawing
+    from evocad.render.scene import _Scene
+
+    assert drawing._sides(0.3, 4, 8) == 4 and drawing._sides(1000.0, 4, 8) == 8
+    for r in (0.8, 1.3, 2.0, 3.5, 6.0, 12.0):
+        n = drawing._sides(r, 3, 64)
+        assert r * (1 - math.cos(math.pi / n)) <= drawing.SAGITTA_PX + 1e-12  # within half a pixel
+        assert n == 3 or r * (1 - math.cos(math.pi / (n - 1))) > drawing.SAGITTA_PX  # and no more sides than that
+        n, radius = drawing._lod(1.0, r, 4, 12)
+        assert n * math.sin(math.pi / n) * radius == pytest.approx(12 * math.sin(math.pi / 12))
+    d, traj = grid
+    scene = _Scene(traj, d)
+    small = drawing._Drawing(scene, (160, 120), (0.0, 1.0), anti_alias=False)
+    large = drawing._Drawing(scene, (3200, 2400), (0.0, 1.0), anti_alias=False)
+    try:
+        assert small.sides < large.sides == 8
+        assert len(small.disk[0]) < len(large.disk[0]) and len(small.sphere_node[0]) < len(large.sphere_node[0])
+    finally:
+        small.close()
+        large.close()
+
+
 def test_render_gif_final_frame_shows_its_distances(tmp_path):
     """The GIF's one colour scale is logarithmic (three decades down from the film's largest distance):
     the printed part's millimetres do not leave the final state's hundredths all one colour (a linear

@@ -98,6 +98,38 @@ def _tubes(pv: Any, segments: np.ndarray, values: np.ndarray | None, radius: flo
     return poly.tube(radius=radius, n_sides=sides, capping=True)
 
 
+#: how far (pixels) a round thing's polygon outline may stay inside its circle
+SAGITTA_PX = 0.5
+
+
+def _pixels_per_mm(scene: _Scene, w: int, h: int) -> float:
+    """About how many pixels a millimetre takes at most in the picture (the target's extent across the
+    larger side of the image: the camera frames the target and the structure in less than that)."""
+    t = scene.target
+    span = float(np.ptp(t, axis=0).max()) if len(t) > 1 else 0.0
+    return max(w, h) / max(span, 1e-9)
+
+
+def _sides(radius_px: float, lo: int, hi: int) -> int:
+    """Sides of a polygon within :data:`SAGITTA_PX` of a circle of ``radius_px`` pixels, between ``lo`` and
+    ``hi``: ``r (1 - cos(pi / n)) <= SAGITTA_PX``."""
+    if radius_px <= SAGITTA_PX:
+        return lo
+    return int(min(hi, max(lo, math.ceil(math.pi / math.acos(1.0 - SAGITTA_PX / radius_px)))))
+
+
+def _lod(radius: float, px_per_mm: float, lo: int, hi: int) -> tuple[int, float]:
+    """(sides, drawn radius mm) of a round thing of ``radius`` mm: :func:`_sides` and the radius that keeps
+    the polygon's mean width that of the ``hi``-gon (a regular n-gon of circumradius R is on average
+    ``2 R n sin(pi / n) / pi`` wide: a square drawn at the circle's radius looks a tenth thinner)."""
+    n = _sides(radius * px_per_mm, lo, hi)
+
+    def width(k: int) -> float:
+        return k * math.sin(math.pi / k)
+
+    return n, radius * width(hi) / width(n)
+
+
 class _Drawing:
     """A pyvista plotter holding the scene; :meth:`update` redraws the structure for another frame."""
 
@@ -119,10 +151,15 @@ class _Drawing:
         with pv.vtk_verbosity("off"):
             self.pl = pv.Plotter(off_screen=True, window_size=(w, h), theme=theme)
         pl = self.pl
-        self.sides = 12 if anti_alias else 8
-        self.sphere_node = _sphere_template(pv, scene.node_radius, 10 if anti_alias else 8)
-        self.sphere_anchor = _sphere_template(pv, scene.bar_radius, 8 if anti_alias else 6)
-        self.disk = _disk_template(pv, scene.marker_radius, scene.marker_thickness, 16 if anti_alias else 10)
+        # level of detail: round things get as many sides as their size on screen shows (outlines within
+        # SAGITTA_PX of the circle), up to the resolution of a close view (the 40x40 benchmark grid's
+        # 1-pixel bars drew their 8 sides in 0.2 s a frame; a 10x10 grid keeps its full resolution)
+        px = _pixels_per_mm(scene, w, h)
+        self.sides, self.tube_radius = _lod(scene.bar_radius, px, 4, 12 if anti_alias else 8)
+        self.sphere_node = _sphere_template(pv, *_lod(scene.node_radius, px, 4, 10 if anti_alias else 8)[::-1])
+        self.sphere_anchor = _sphere_template(pv, *_lod(scene.bar_radius, px, 4, 8 if anti_alias else 6)[::-1])
+        n, r = _lod(scene.marker_radius, px, 6, 16 if anti_alias else 10)
+        self.disk = _disk_template(pv, r, scene.marker_thickness, n)
         lo, hi = float(clim[0]), float(clim[1])
         self.clim = (lo, hi if hi > lo else lo + 1e-3)
         self.log = bool(log)  # a logarithmic colour scale (``clim[0] > 0``; smaller distances take its bottom colour)
@@ -164,7 +201,7 @@ class _Drawing:
         """The structure's meshes (at the last frame; :meth:`update` refills them) with the colour bar."""
         pv, pl, scene, font = self.pv, self.pl, self.scene, self.font
         g = scene.geometry(len(scene.poses) - 1)
-        self.tubes = _tubes(pv, g["segments"], g["segment_values"], scene.bar_radius, self.sides)
+        self.tubes = _tubes(pv, g["segments"], g["segment_values"], self.tube_radius, self.sides)
         self.nodes = _spheres(pv, self.sphere_node, g["nodes"], g["node_values"])
         self.anchors = _spheres(pv, self.sphere_anchor, g["anchors"], g["anchor_values"])
         self.marks = _disks(pv, self.disk, g["markers"][g["fold"]])
@@ -261,7 +298,7 @@ class _Drawing:
 
     def update(self, frame: int, title: str) -> None:
         g = self.scene.geometry(frame)
-        self.tubes.copy_from(_tubes(self.pv, g["segments"], g["segment_values"], self.scene.bar_radius, self.sides))
+        self.tubes.copy_from(_tubes(self.pv, g["segments"], g["segment_values"], self.tube_radius, self.sides))
         for mesh, tpl, key in ((self.nodes, self.sphere_node, "nodes"), (self.anchors, self.sphere_anchor, "anchors")):
             if mesh.n_points:
                 mesh.copy_from(_spheres(self.pv, tpl, g[key], g[key[:-1] + "_values"]))
