@@ -4,7 +4,10 @@ The grids are the same double-curvature shape at a fixed cell size (15 mm), so t
 grows with the square of the cell count.  Prints one row per grid (wall and CPU seconds,
 ``time.process_time``; Gauss-Newton iterations and Hessian factorizations over the 25 frames) and the exponent of CPU
 time ~ elements^p fitted by least squares in log-log.
-Run: ``make bench`` or ``.venv/bin/python benchmarks/bench_simulate.py [--json PATH] [--amplitudes A,B,..] [sizes...]``.
+Run: ``make bench`` or ``.venv/bin/python benchmarks/bench_simulate.py [--json PATH] [--render] [--amplitudes A,B,..] [sizes...]``.
+
+``--render``: also time the simulate job's pictures of the main variant (its GIF and final PNG, CPU s;
+rows ``render_gif`` and ``render_png``).
 
 ``--amplitudes``: also run variants of the surface with other bump heights (default only 0.14, as a
 fraction of the grid width) and print, per size, the spread of CPU time and iterations over them.  The
@@ -59,8 +62,22 @@ def write_json(path: str, doc: dict[str, Any]) -> None:
     os.replace(tmp, path)
 
 
+def _render(tr: Any, d: Any, n: int, rows: list[dict[str, Any]]) -> None:
+    """Time the simulate job's pictures of ``tr`` (its GIF and final PNG, as ``evocad simulate`` writes them)
+    and append their rows (stages ``render_gif``, ``render_png``)."""
+    from evocad.render import render_final, render_gif
+
+    with tempfile.TemporaryDirectory() as td:
+        (_g, gw, gc) = timed(lambda: render_gif(tr, os.path.join(td, "a.gif"), design=d))
+        (_p, pw, pc) = timed(lambda: render_final(tr, os.path.join(td, "a.png"), design=d))
+        sizes = (os.path.getsize(os.path.join(td, "a.gif")), os.path.getsize(os.path.join(td, "a.png")))
+    rows += [{"stage": "render_gif", "size": f"{n}x{n}", "wall_s": gw, "cpu_s": gc, "bytes": sizes[0]},
+             {"stage": "render_png", "size": f"{n}x{n}", "wall_s": pw, "cpu_s": pc, "bytes": sizes[1]}]
+    print(f"  {n}x{n} pictures (CPU s): GIF {gc:.2f} (wall {gw:.2f}), final PNG {pc:.2f} (wall {pw:.2f})")
+
+
 def _run(n: int, amp: float, frames: int, simulate: Callable[..., Any], rows: list[dict[str, Any]],
-         main_row: bool) -> dict[str, Any]:
+         main_row: bool, render: bool = False) -> dict[str, Any]:
     """Solve and simulate the n x n grid of bump height ``amp``; append its rows (stages ``layout`` and
     ``simulate`` for the main variant, ``simulate_variant`` for the others), print its line, return the
     simulation row."""
@@ -85,6 +102,8 @@ def _run(n: int, amp: float, frames: int, simulate: Callable[..., Any], rows: li
     sim["factorization"] = _backend()
     if main_row:  # (the floor is the grid's, printed once per size)
         sim["floor"] = factorization_floor(L, tr.poses[-1], {c["joint"]: c["moment_Nmm"] for c in m.get("contacts", [])})
+        if render:
+            _render(tr, d, n, rows)
     return sim
 
 
@@ -148,7 +167,7 @@ def floor_text(floor: dict[str, dict[str, float]]) -> str:
 
 
 def main(sizes=(10, 20, 40), frames: int = 25, json_path: str | None = None,
-         amplitudes: tuple[float, ...] = (0.14,)) -> None:
+         amplitudes: tuple[float, ...] = (0.14,), render: bool = False) -> None:
     from evocad.simulation import simulate
 
     print(f"{'grid':>7s} {'bodies':>7s} {'joints':>7s} {'elements':>8s} {'layout s':>9s} {'simulate s':>11s} "
@@ -158,7 +177,7 @@ def main(sizes=(10, 20, 40), frames: int = 25, json_path: str | None = None,
     for n in sizes:
         variants = []
         for k, amp in enumerate(amplitudes):
-            row = _run(n, amp, frames, simulate, rows, main_row=k == 0)
+            row = _run(n, amp, frames, simulate, rows, main_row=k == 0, render=render)
             variants.append(row)
         fl = variants[0]["floor"]
         if fl:
@@ -205,4 +224,6 @@ if __name__ == "__main__":
         i = args.index("--amplitudes")
         amps = _amplitudes(args[i + 1])
         del args[i:i + 2]
-    main(tuple(int(a) for a in args) or (10, 20, 40), json_path=out, amplitudes=amps)
+    render = "--render" in args
+    args = [a for a in args if a != "--render"]
+    main(tuple(int(a) for a in args) or (10, 20, 40), json_path=out, amplitudes=amps, render=render)
