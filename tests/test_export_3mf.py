@@ -283,6 +283,15 @@ def test_unknown_layout_is_refused(tmp_path: Path) -> None:
 # --------------------------------------------------------------------------------------------------
 
 
+def _world_vertices(pkg) -> np.ndarray:
+    """The slicer package's vertices at their world positions on the bed (float64, mm), in file order."""
+    from evocad.export.mesh import transform_points
+
+    w = np.concatenate([transform_points(m, pv) for pv, _pt, m, _k in pkg.placed])
+    w[:, 2] -= pkg.zmin
+    return w
+
+
 def test_slicer_xml_rows_are_percent_formatted_world_positions(tmp_path: Path) -> None:
     import zipfile
 
@@ -290,8 +299,7 @@ def test_slicer_xml_rows_are_percent_formatted_world_positions(tmp_path: Path) -
     path = export_3mf(asm, tmp_path / "h.3mf")
     xml = zipfile.ZipFile(path).read("3D/3dmodel.model").decode()
     pkg = threemf_module._build_slicer_model(asm, 0.01, 0.2)
-    true = np.concatenate([threemf_module.transform_points(m, pv) for pv, _pt, m, _k in pkg.placed])
-    true[:, 2] -= pkg.zmin
+    true = _world_vertices(pkg)
     got = re.findall(r'<vertex x="([^"]+)" y="([^"]+)" z="([^"]+)" />', xml)
     assert got == [tuple(f"{c:.6f}" for c in p) for p in true.tolist()]  # exact to six decimals
     tris = re.findall(r'<triangle v1="(\d+)" v2="(\d+)" v3="(\d+)"( pid="\d+" p1="\d+")? />', xml)
@@ -310,8 +318,7 @@ def test_slicer_vertices_are_the_world_positions_to_float32(tmp_path: Path) -> N
     (obj,) = info["objects"].values()
     v, _t = obj["mesh"]
     pkg = threemf_module._build_slicer_model(asm, 0.01, 0.2)
-    true = np.concatenate([threemf_module.transform_points(m, pv) for pv, _pt, m, _k in pkg.placed])
-    true[:, 2] -= pkg.zmin
+    true = _world_vertices(pkg)
     err = np.abs(v - true)
     # six decimals (5e-7 mm), then lib3mf's float32: within one float32 step of each coordinate + 5e-7
     assert np.all(err <= np.spacing(np.abs(true).astype(np.float32)) + 5e-7)

@@ -290,8 +290,9 @@ def _assembly_statements(asm: Assembly, names: UniqueNames, root_name: str, soli
     sub-assembly (at identity in its parent), one component (``NEXT_ASSEMBLY_USAGE_OCCURRENCE`` with its
     placement) per body, placed relative to the root, referring to the solid products OCCT wrote.
     Returns the text pieces (one or more statements each, in order) and how many entities they hold."""
-    tpl = products.templates(next(iter(solid_names.values())))
-    origin = products.of_name[next(iter(solid_names.values()))][2]  # the assembly representations' origin item
+    some_solid = next(iter(solid_names.values()))
+    tpl = products.templates(some_solid)
+    origin = products.of_name[some_solid][2]  # the assembly representations' origin item
     out: list[str] = []  # the statements in file order, entity ids increasing from ``first``
     nauo = iter(range(1, 1 << 62))
     top = [first]  # the next entity id
@@ -389,6 +390,8 @@ _FORMATION_NAME = r"PRODUCT_DEFINITION_FORMATION(?:_WITH_SPECIFIED_SOURCE)?"
 #: the statements :class:`_Products` reads: id, entity name, the arguments up to the first nested list
 _NEEDED = re.compile(r"#(\d+)\s*=\s*(PRODUCT|" + _FORMATION_NAME + r"|PRODUCT_DEFINITION|PRODUCT_DEFINITION_SHAPE|"
                      r"SHAPE_DEFINITION_REPRESENTATION|[A-Z_]*SHAPE_REPRESENTATION)\s*\(((?:[^';()]|'(?:[^']|'')*')*)")
+
+
 def _designations(text: str, designations: "dict[str, str]", last: int, products: "_Products | None" = None) -> list[str]:
     """``MATERIAL_DESIGNATION(<material key>, <product definition>)`` statements for every solid product
     of the written file ``text`` (the form AP214/AP242 readers look for, beside OCCT's XCAF material

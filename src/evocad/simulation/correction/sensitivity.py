@@ -24,7 +24,7 @@ import scipy.sparse as sp
 
 from ...metrics import rigid_register
 from ..mechanics.model import MechanicsModel
-from ..mechanics.solver import _Assembler, _factorize, evaluate
+from ..mechanics.solver import _Assembler, _damped, _factorize, evaluate
 from .moves import Move, apply_moves, joints_by_body, shifted_poses
 
 __all__ = ["Linearization", "linearize", "registered_residual", "carried_multipliers"]
@@ -140,10 +140,8 @@ def linearize(layout: Any, eq: Any, moves: list[Move], *, seed: int = 0) -> Line
     R, t = eq.poses[:, :3, :3], eq.poses[:, :3, 3]
     rho = 1e4 * st.k_hinge
     ev = evaluate(model, st, R, t, eq.lam, rho, derivatives=True)
-    H = asm.hessian(ev.hess_blocks)
-    diag = H.data[asm.diag_pos]
-    H.data[asm.diag_pos] = diag + 1e-12 * np.maximum(diag, 1e-12)
-    fac = _factorize(asm, H)  # the solver's sparse Cholesky (PARDISO where installed)
+    # the solver's sparse Cholesky (PARDISO where installed) of the barely damped Hessian
+    fac = _factorize(asm, _damped(asm, asm.hessian(ev.hess_blocks), 1e-12))
     q, Rg, _ = registered_residual(layout, eq.poses)
     r = (q - layout.target_points).ravel()
     Q = _rigid_basis(q)

@@ -460,13 +460,18 @@ def _factorize(asm: "_Assembler", A: sp.csc_matrix) -> _Factorization:
     return _Factorization(ldl=asm.ldl, A=A)
 
 
-def _direction(asm: "_Assembler", H: sp.csc_matrix, g: np.ndarray, mu_damp: float):
-    """Levenberg-Marquardt direction ``-(H + mu diag(H))^-1 g`` and the factorization (None if singular)."""
+def _damped(asm: "_Assembler", H: sp.csc_matrix, mu: float) -> sp.csc_matrix:
+    """``H + mu diag(H)`` (a copy, ``asm``'s pattern; diagonal entries below 1e-12 damped as 1e-12)."""
     A = H.copy()
     diag = H.data[asm.diag_pos]
-    A.data[asm.diag_pos] = diag + mu_damp * np.maximum(diag, 1e-12)
+    A.data[asm.diag_pos] = diag + mu * np.maximum(diag, 1e-12)
+    return A
+
+
+def _direction(asm: "_Assembler", H: sp.csc_matrix, g: np.ndarray, mu_damp: float):
+    """Levenberg-Marquardt direction ``-(H + mu diag(H))^-1 g`` and the factorization (None if singular)."""
     try:
-        lu = _factorize(asm, A)
+        lu = _factorize(asm, _damped(asm, H, mu_damp))
         return -lu.solve(g), lu
     except (RuntimeError, ValueError):
         return np.full_like(g, np.nan), None
