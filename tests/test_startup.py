@@ -128,3 +128,51 @@ def test_primitives_package_loads_its_modules_on_first_use():
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert r.stdout.split() == ["False", "True"]
+
+
+#: a fresh interpreter: the build path's modules, then which of scikit-learn's are loaded and what build123d's
+#: mesh-to-B-rep module calls DBSCAN
+_KERNEL_PROBE = r"""
+import json, sys
+%s
+import evocad.app.pipeline, evocad.assembly, evocad.export, evocad.app.build
+import build123d.brep_from_stl as b
+out = {"sklearn": "sklearn" in sys.modules, "scipy.stats": "scipy.stats" in sys.modules,
+       "stand_in_left": getattr(sys.modules.get("sklearn.cluster"), "__doc__", "") == "evocad's stand-in while build123d is imported",
+       "dbscan": f"{b.DBSCAN.__module__}.{b.DBSCAN.__name__}"}
+import numpy as np
+pts = np.array([[0.0, 0, 0], [0.1, 0, 0], [5.0, 5, 5], [5.1, 5, 5]])
+out["labels"] = b.DBSCAN(eps=0.5, min_samples=1).fit(pts).labels_.tolist()  # the real class, imported now
+import sklearn.cluster
+out["real_after"] = sklearn.cluster.DBSCAN.__module__
+print(json.dumps(out))
+"""
+
+
+def _kernel_probe(tmp_path: Path, before: str = "") -> dict:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(SRC), *filter(None, [env.get("PYTHONPATH")])])
+    r = subprocess.run([sys.executable, "-c", _KERNEL_PROBE % before], cwd=tmp_path, capture_output=True, text=True,
+                       env=env, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def test_the_build_path_imports_build123d_without_scikit_learn(tmp_path):
+    """evocad imports build123d through evocad._build123d: scikit-learn (and the scipy.stats it pulls in,
+    ~50 MiB) stays out of a build, and build123d's DBSCAN still works, importing the real class on use."""
+    pytest.importorskip("sklearn")
+    got = _kernel_probe(tmp_path)
+    assert not got["sklearn"] and not got["scipy.stats"], got
+    assert got["dbscan"] == "evocad._build123d.DBSCAN" and not got["stand_in_left"]
+    assert got["labels"] == [0, 0, 1, 1]
+    assert got["real_after"].startswith("sklearn.cluster")
+
+
+def test_scikit_learn_imported_first_is_left_alone(tmp_path):
+    """A program that imported scikit-learn's clustering before evocad keeps it: build123d gets the real
+    DBSCAN and no stand-in is put in its place."""
+    pytest.importorskip("sklearn")
+    got = _kernel_probe(tmp_path, "import sklearn.cluster")
+    assert got["dbscan"].startswith("sklearn.cluster") and not got["stand_in_left"]
+    assert got["labels"] == [0, 0, 1, 1]

@@ -8,6 +8,7 @@ from __future__ import annotations
 from typing import Sequence
 
 import numpy as np
+from . import _build123d  # noqa: F401  (build123d without scikit-learn: first)
 from build123d import Location, Plane, Shape, Solid
 
 from .errors import GeometryError

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Hashable, Iterable, Iterator, Mapping, Sequence, Union
 
 import numpy as np
+from . import _build123d  # noqa: F401  (build123d without scikit-learn: first)
 from build123d import Location, Shape
 
 from ._notebook import NotebookDisplay

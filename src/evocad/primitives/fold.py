@@ -39,6 +39,7 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
+from .. import _build123d  # noqa: F401  (build123d without scikit-learn: first)
 from build123d import Location, Plane, Solid
 
 from .. import physics

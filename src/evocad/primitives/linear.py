@@ -17,6 +17,7 @@ from ..model import Body
 from ..profile import Profile
 from ._base import StretchPrimitive, integer, positive, printable, resolve_profile
 from .params import LinearParams
+from .. import _build123d  # noqa: F401  (build123d without scikit-learn: first)
 from build123d import Location
 
 __all__ = ["LinearStretch"]
