@@ -39,6 +39,8 @@ UNITS = {
     "coupon": "parts", "target": "parts",
     "prototype_cache": "parts",  # the on-disk cache of prototype B-reps and meshes (assembly, export use it)
     "_lazy": "base",  # lazy module attributes of the package root and app.lab
+    "_build123d": "base",  # build123d imported without scikit-learn (every module that needs build123d)
+    "_memory": "base",  # freed heap back to the system between a big build's stages
     "_notebook": "base",  # the Jupyter display mixin of layouts and primitives (see PRESENTATION_HOOKS)
     "physics": "base", "geometry": "base", "profile": "base", "errors": "base", "expr": "base", "metrics": "base",
 }

@@ -173,6 +173,24 @@ def test_linearization_does_not_depend_on_the_block_size(sine4, sine4_eq, monkey
     np.testing.assert_allclose(blocks.J, whole.J, rtol=0, atol=1e-12 * np.abs(whole.J).max())
 
 
+def test_linearization_puts_the_plane_columns_first(sine4, sine4_eq):
+    """The plane rotations' columns come first and the discrete moves' after them, each kind in the order
+    given (the greedy choice reads the discrete block in place); the columns are those of the moves linearized one kind at a time."""
+    from evocad.simulation.correction import sensitivity
+
+    moves = candidate_moves(sine4, ("gap", "diameter", "plane", "enable"))
+    lin = sensitivity.linearize(sine4, sine4_eq, moves, seed=1)
+    kinds = [m.kind for m in lin.moves]
+    n_plane = kinds.count("plane")
+    assert 0 < n_plane < len(kinds) and set(kinds[:n_plane]) == {"plane"} and "plane" not in kinds[n_plane:]
+    order = {m: i for i, m in enumerate(moves)}
+    assert [order[m] for m in lin.moves[:n_plane]] == sorted(order[m] for m in lin.moves[:n_plane])
+    assert [order[m] for m in lin.moves[n_plane:]] == sorted(order[m] for m in lin.moves[n_plane:])
+    planes = sensitivity.linearize(sine4, sine4_eq, [m for m in moves if m.kind == "plane"], seed=1)
+    assert planes.moves == lin.moves[:n_plane]
+    np.testing.assert_allclose(planes.J, lin.J[:, :n_plane], rtol=0, atol=1e-12 * np.abs(lin.J).max())
+
+
 def test_remembered_fold_shapes_are_the_computed_ones_per_profile(sine4):
     """The fold primitives the moves remember per voxel pair are the ones computed afresh, and two profiles
     (here a coarser printer) never share an entry."""

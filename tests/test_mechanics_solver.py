@@ -210,6 +210,45 @@ def test_hessian_assembly_is_the_plain_sum_of_the_element_blocks(saddle):
     assert np.array_equal(asm.gradient(g), gref)
 
 
+def test_assemblers_share_one_pattern_only_inside_shared_patterns(saddle):
+    """Inside ``shared_patterns`` models of the same connectivity share one read-only pattern (and each
+    assembler keeps its own factorization); outside, and for another connectivity, a pattern is built
+    afresh, equal array for array; the block leaves nothing cached behind."""
+    from evocad.simulation.correction.moves import apply_moves, candidate_moves
+
+    m1, m2 = MechanicsModel(saddle), MechanicsModel(saddle)
+    plain = S._Assembler(m1)
+    with S.shared_patterns():
+        a, b = S._Assembler(m1), S._Assembler(m2)
+        assert a.pattern is b.pattern and a.pattern is not plain.pattern
+        with S.shared_patterns():  # nested: the outer block's
+            assert S._Assembler(m1).pattern is a.pattern
+        assert a.ldl is None and b.ldl is None
+        S._factorize(a, S._damped(a, a.hessian(np.eye(12)[None].repeat(len(a.cols), 0)), 1e-8))
+        assert a.ldl is not None and b.ldl is None
+        with pytest.raises(ValueError):
+            a.scatter.data[0] = 2.0  # shared: read only
+        enable = candidate_moves(saddle, ("enable",))
+        assert enable  # an enabled fold reorders the elements: another pattern
+        other = apply_moves(saddle, enable[:1]).layout
+        assert S._Assembler(MechanicsModel(other)).pattern is not a.pattern
+    assert S._PATTERNS is None
+    assert S._Assembler(m1).pattern is not a.pattern
+    for k in ("fi", "cols", "gkeep", "indices", "indptr", "diag_pos", "tri", "tri_indices", "tri_indptr"):
+        assert np.array_equal(getattr(plain, k), getattr(a, k)) and getattr(plain, k).dtype == getattr(a, k).dtype
+    for k in ("data", "indices", "indptr"):
+        assert np.array_equal(getattr(plain.scatter, k), getattr(a.scatter, k))
+
+
+def test_a_solve_inside_shared_patterns_is_the_same_solve(saddle):
+    """Sharing the pattern changes no number: the equilibrium is the same to the last bit."""
+    ref = equilibrium(saddle, 1.0)
+    with S.shared_patterns():
+        equilibrium(saddle, 1.0)  # (the pattern is now cached and shared)
+        got = equilibrium(saddle, 1.0)
+    assert np.array_equal(got.poses, ref.poses) and got.info.iterations == ref.info.iterations
+
+
 def _near_equilibrium(saddle, shift_mm: float):
     """The saddle's model, its equilibrium with every body moved by ``shift_mm``, and the merit there."""
     m = MechanicsModel(saddle)

@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, Any, Iterator, Mapping
 
 import numpy as np
 
+from .._memory import release_memory  # noqa: F401  (re-exported: the exporters' name for it)
 from ..errors import ExportError
 from ..model import Assembly, Body, Part, UniqueNames, as_assembly, identifier, location_matrix
 
@@ -116,22 +117,3 @@ def safe_name(text: str) -> str:
     """A file-name-safe version of ``text`` (runs of other characters become ``_``)."""
     s = _UNSAFE.sub("_", text).strip("._")
     return s or "model"
-
-
-def release_memory() -> bool:
-    """Hand freed heap memory back to the operating system (glibc ``malloc_trim``; elsewhere nothing).
-
-    OCCT's STEP model of a large grid is hundreds of MB of small allocations: freed, it stays in the
-    process's heap, and the text pass after it would stack its own peak on top (30x30: 1.20 -> 1.10 GB peak,
-    measured).  Returns whether memory was trimmed."""
-    import ctypes
-    import ctypes.util
-
-    name = ctypes.util.find_library("c")
-    try:
-        libc = ctypes.CDLL(name) if name else None
-        trim = getattr(libc, "malloc_trim", None)
-    except OSError:
-        return False
-    return bool(trim(0)) if trim is not None else False
-

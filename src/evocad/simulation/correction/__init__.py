@@ -32,8 +32,11 @@ from typing import Any, Callable
 
 import numpy as np
 
+from ..._memory import release_memory
 from ...metrics import shape_error
 from ..mechanics.equilibrium import Equilibrium, Path, one_blas_thread, equilibrium
+from ..mechanics import pardiso
+from ..mechanics.solver import shared_patterns
 from .moves import Move, apply_moves, candidate_moves, shifted_poses
 from .sensitivity import Linearization, carried_multipliers, linearize
 
@@ -55,6 +58,14 @@ class Correction:
     layout: Any
     equilibrium: Equilibrium
     record: dict[str, Any] = field(default_factory=dict)
+
+
+def _release() -> None:
+    """Freed memory back to the system (heap and MKL's buffers) between the search's solves: the
+    linearization's large arrays are mapped fresh, so heap space freed by a solve would otherwise add
+    to their peak (30x30 build grid: the layout stage's peak 692 -> X MiB)."""
+    release_memory()
+    pardiso.free_buffers()
 
 
 def _error(layout: Any, eq: Equilibrium) -> dict[str, float]:
@@ -129,7 +140,8 @@ def _propose(lin: Linearization, cap: int, allowed: set[str]) -> tuple[list[Move
     steps = np.array([m.step for m in lin.moves])
     joints = np.array([m.joint for m in lin.moves])
     plane = np.flatnonzero(kinds == "plane")
-    Jp = lin.J[:, plane] / steps[plane]
+    Jp = lin.J[:, plane]  # (a copy: an index array) scaled in place, no second temporary
+    Jp /= steps[plane]
     # relaxed problem: planes plus the discrete choices' central-difference columns
     disc = np.flatnonzero(kinds != "plane")
     up = {(joints[i], kinds[i]): i for i in disc if steps[i] > 0}
@@ -141,7 +153,10 @@ def _propose(lin: Linearization, cap: int, allowed: set[str]) -> tuple[list[Move
     d = _damped(A, lin.r, np.concatenate([np.full(len(plane), PLANE_LIMIT_DEG), np.full(len(pairs), RELAXED_LIMIT)]))
     del A  # (the largest temporaries of a round: one at a time)
     dp = d[:len(plane)]
-    picked = [int(disc[i]) for i in _greedy(lin.J[:, disc], lin.r + Jp @ dp, joints[disc], cap)]
+    # (linearize puts the discrete columns last: one block, read in place instead of copied)
+    C = lin.J[:, disc[0]:disc[-1] + 1] if len(disc) and disc[-1] - disc[0] + 1 == len(disc) else lin.J[:, disc]
+    picked = [int(disc[i]) for i in _greedy(C, lin.r + Jp @ dp, joints[disc], cap)]
+    del C
     rd = lin.r + lin.J[:, picked].sum(axis=1) if picked else lin.r.copy()
     dp = _damped(Jp, rd, np.full(len(plane), PLANE_LIMIT_DEG))
     pred = rd + Jp @ dp
@@ -163,6 +178,7 @@ def _verify(cur: Any, eq: Equilibrium, err: dict[str, float], batch: list[Move],
             batch = _halve(batch)
             continue
         eq2 = warm_equilibrium(ms.layout, eq, ms.shifts, lin.fold_ids)
+        _release()
         solves += 1
         e2 = _error(ms.layout, eq2)
         if eq2.converged and e2["rms_mm"] < err["rms_mm"] * (1 - 1e-6):
@@ -191,7 +207,7 @@ def correct_layout(layout: Any, *, rounds: int = 8, tol_rel: float = 2e-3, backt
     solved.  Returns a :class:`Correction`; ``layout`` itself is not changed.  Its dense linear algebra
     (sketch, least squares, greedy) runs on one BLAS thread, as the mechanics solves do: more threads
     burned CPU spinning on a shared machine and bought no wall time (issue 13)."""
-    with one_blas_thread():
+    with one_blas_thread(), shared_patterns():  # its layouts share their element connectivity
         return _correct(layout, rounds, tol_rel, backtracks, floor_mm, max_solves, kinds, initial,
                         progress or (lambda _m: None))
 
@@ -221,7 +237,9 @@ def _correct(layout: Any, rounds: int, tol_rel: float, backtracks: int, floor_mm
             break
         say(f"correction round {rnd}: RMS {err['rms_mm']:.4f} mm")
         lin = None  # the previous round's columns go before this round's are made
+        _release()
         lin = linearize(cur, eq, moves, seed=rnd)
+        _release()
         sens_solves += lin.solves
         n_rounds = rnd
         accepted, predicted, tried, proposed = None, 0.0, 0, 0
@@ -244,6 +262,8 @@ def _correct(layout: Any, rounds: int, tol_rel: float, backtracks: int, floor_mm
         if gain < tol_rel * before["rms_mm"]:
             stop = "converged"
             break
+    lin = None  # (the last round's columns: not needed by the cold solve)
+    _release()
     if cur is not layout:
         # the search warm-starts along its own path; the prediction is the cold solve: report that one,
         # and never a layout worse than the input (a cold solve may land on another branch)

@@ -36,7 +36,8 @@ SKETCH = 480
 @dataclass
 class Linearization:
     """``r`` (k,) the projected registered residual in the (possibly sketched) residual space, ``J`` (k, m)
-    its change per move (secant over the move's step), ``moves`` the m moves with a valid column,
+    its change per move (secant over the move's step), ``moves`` the m moves with a valid column (the
+    plane rotations first, then the discrete moves, each kind in the order given),
     ``solves`` the right-hand sides solved with the factorized Hessian."""
 
     r: np.ndarray
@@ -158,14 +159,17 @@ def linearize(layout: Any, eq: Any, moves: list[Move], *, seed: int = 0) -> Line
         Z, _ = np.linalg.qr(Z)
         S = np.hstack([rhat[:, None], Z * np.sqrt((nr - 1) / (SKETCH - 1))])
     B, valid = _move_columns(layout, eq, moves, model, asm, ev.grad_blocks)
-    keep = np.flatnonzero(valid)
+    # the plane moves first, then the discrete ones (each in the given order): a round's discrete columns
+    # are then one block of J that the greedy choice reads in place (30x30: a 47 MiB copy less)
+    plane = np.array([m.kind == "plane" for m in moves], bool)
+    keep = np.concatenate([np.flatnonzero(valid & plane), np.flatnonzero(valid & ~plane)])
     J = _sensitivities(lambda W: fac.solve(W), _points_adjoint(layout, eq.poses, Rg, asm),
                        S - Q @ (Q.T @ S), B[:, keep].tocsc())
     return Linearization(S.T @ r, J, [moves[i] for i in keep], int(S.shape[1]), exact, model.fold_ids.copy())
 
 
 #: sketch directions solved at once: the (n_free, CHUNK) blocks are what the linearization holds at a time
-CHUNK = 48
+CHUNK = 16
 
 
 def _sensitivities(solve: Any, adjoint: Any, V: np.ndarray, B: sp.csc_matrix) -> np.ndarray:

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["available", "Cholesky", "PardisoUnavailable", "NotPositiveDefinite"]
+__all__ = ["available", "free_buffers", "Cholesky", "PardisoUnavailable", "NotPositiveDefinite"]
 
 _MTYPE_SPD = 2  # real symmetric positive definite: Cholesky, no pivoting
 _THREADING_SEQUENTIAL = 1  # MKL_THREADING_SEQUENTIAL
@@ -86,6 +86,13 @@ def _load() -> Any:
     _load_error = ("oneMKL's libmkl_rt was not found (" + ("; ".join(errors) or "no candidate")
                    + "): `pip install mkl` (x86-64), or set EVOCAD_MKL_RT to the library's path")
     raise PardisoUnavailable(_load_error)
+
+
+def free_buffers() -> None:
+    """Release the buffers oneMKL keeps for reuse (``mkl_free_buffers``; nothing when MKL is not loaded):
+    after a 30x30 grid's solve about 17 MiB of freed factorization memory stays with MKL otherwise."""
+    if _lib is not None:
+        _lib.mkl_free_buffers()
 
 
 def available() -> bool:

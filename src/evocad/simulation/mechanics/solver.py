@@ -12,11 +12,12 @@ never on an iteration count (a safety cap reports non-convergence).
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Iterator
 
 import numpy as np
 import scipy.linalg
@@ -279,56 +280,115 @@ def _other_derivatives(st: ElementState, terms: dict[str, Any], hessian: bool = 
     return out
 
 
-class _Assembler:
-    """Scatter of the element blocks into the free columns (root removed), pattern computed once."""
+class _Pattern:
+    """The scatter of a model's element blocks into its free columns (root removed): the free coordinates,
+    the Hessian's compressed-column pattern, the sparse sum that scatters the blocks into it and the
+    triangle the factorization reads.  It depends only on the element connectivity, the root and the
+    factorization backend (read only: shared by assemblers of models with the same connectivity, see
+    :func:`shared_patterns`)."""
 
-    def __init__(self, model: MechanicsModel):
-        ia = np.concatenate([model.ia_f, model.ia_o])
-        ib = np.concatenate([model.ib_f, model.ib_o])
-        n6 = 6 * model.n
+    def __init__(self, n: int, root: int, ia: np.ndarray, ib: np.ndarray, backend: str):
+        n6 = 6 * n
         free = np.ones(n6, bool)
-        free[6 * model.root: 6 * model.root + 6] = False
+        free[6 * root: 6 * root + 6] = False
         self.fi = np.flatnonzero(free)
         fmap = np.full(n6, -1, np.int64)
         fmap[self.fi] = np.arange(len(self.fi))
         cols = np.concatenate([fmap[6 * ia[:, None] + np.arange(6)], fmap[6 * ib[:, None] + np.arange(6)]], 1)
-        self.nf = len(self.fi)
+        self.nf = nf = len(self.fi)
         self.cols = cols
-        self.nfold = len(model.ia_f)
         self.gcols = cols.ravel()
         self.gkeep = self.gcols >= 0
-        r = np.broadcast_to(cols[:, :, None], (len(cols), 12, 12)).ravel()
-        c = np.broadcast_to(cols[:, None, :], (len(cols), 12, 12)).ravel()
-        self.hkeep = (r >= 0) & (c >= 0)
-        lin = r[self.hkeep] * self.nf + c[self.hkeep]
-        uniq, self.hpos = np.unique(lin, return_inverse=True)
-        self.hrow, self.hcol = np.divmod(uniq, self.nf)
-        self.nnz = len(uniq)
-        # the compressed-column layout of that pattern, computed once: data is scattered straight into it
-        self.csc_order = np.lexsort((self.hrow, self.hcol))
-        self.indices = self.hrow[self.csc_order].astype(np.int32)
-        self.indptr = np.concatenate([[0], np.cumsum(np.bincount(self.hcol, minlength=self.nf))]).astype(np.int32)
-        self.diag_pos = np.flatnonzero(self.hrow[self.csc_order] == self.hcol[self.csc_order])
+        # the stored entries of the flattened 12x12 blocks (root coordinates dropped), keyed column-major:
+        # their sorted unique keys are the compressed-column order itself, the inverse each one's slot.
+        # Built with few full-size temporaries: 30x30 build grid (4,962 elements), peak +93 -> +44 MiB, held 28 -> 16
+        keep = (cols[:, :, None] >= 0) & (cols[:, None, :] >= 0)
+        src = np.flatnonzero(keep)  # flattened block entries that are stored, increasing
+        del keep
+        e, k = np.divmod(src, 144)
+        key = cols[e, k % 12] * nf  # the entry's column (its block column) ...
+        key += cols[e, k // 12]  # ... and row
+        del e, k
+        uniq, rows = np.unique(key, return_inverse=True)
+        del key
+        col, row = np.divmod(uniq, nf)
+        del uniq
+        self.nnz = len(row)
+        self.indices = row.astype(np.int32)
+        self.indptr = np.concatenate([[0], np.cumsum(np.bincount(col, minlength=nf))]).astype(np.int32)
+        self.diag_pos = np.flatnonzero(row == col)
         # the scatter as one sparse sum: row r of ``scatter`` adds the block entries that land on the r-th
         # stored entry, in the order of the flattened blocks (the same additions as a bincount, so the
         # same numbers; ~2.5x faster at 40x40)
-        at = np.empty_like(self.csc_order)
-        at[self.csc_order] = np.arange(len(self.csc_order))
-        rows, src = at[self.hpos], np.flatnonzero(self.hkeep)
-        order = np.lexsort((src, rows))
-        self.scatter = sp.csr_matrix((np.ones(len(rows)), (rows[order], src[order])), shape=(self.nnz, 144 * len(self.cols)))
-        self.scatter.sort_indices()
-        del self.hpos, self.hkeep
-        if len(self.diag_pos) != self.nf:
+        order = np.argsort(rows, kind="stable")
+        ptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=self.nnz))])
+        del rows
+        idx = src[order]
+        del order, src
+        itype = np.int32 if 144 * len(cols) < 2**31 else np.int64
+        self.scatter = sp.csr_matrix((np.ones(len(idx)), idx.astype(itype), ptr.astype(itype)),
+                                     shape=(self.nnz, 144 * len(cols)))
+        self.scatter.has_sorted_indices = True
+        del idx, ptr
+        if len(self.diag_pos) != nf:
             raise ValueError("mechanics model has a free coordinate on no element")
         # the triangle (with the diagonal) the factorization reads: the upper one in compressed columns for
         # QDLDL; for PARDISO the lower one in compressed columns, which is the upper one in compressed rows
-        self.backend = factorization_backend()
-        rows = self.indices
-        cols = np.repeat(np.arange(self.nf), np.diff(self.indptr))
-        self.tri = np.flatnonzero(rows >= cols if self.backend == "pardiso" else rows <= cols)
-        self.tri_indices = rows[self.tri]
-        self.tri_indptr = np.concatenate([[0], np.cumsum(np.bincount(cols[self.tri], minlength=self.nf))]).astype(np.int32)
+        self.backend = backend
+        self.tri = np.flatnonzero(row >= col if backend == "pardiso" else row <= col)
+        self.tri_indices = self.indices[self.tri]
+        self.tri_indptr = np.concatenate([[0], np.cumsum(np.bincount(col[self.tri], minlength=nf))]).astype(np.int32)
+        for a in (self.fi, self.cols, self.gkeep, self.indices, self.indptr, self.diag_pos, self.tri,
+                  self.tri_indices, self.tri_indptr, self.scatter.data, self.scatter.indices, self.scatter.indptr):
+            a.flags.writeable = False  # shared: nothing may change it
+
+
+#: patterns by connectivity while a :func:`shared_patterns` block runs (None: no sharing)
+_PATTERNS: "dict[tuple, _Pattern] | None" = None
+
+
+@contextlib.contextmanager
+def shared_patterns() -> Iterator[None]:
+    """Within the block, assemblers of models with the same element connectivity share one
+    :class:`_Pattern` (the correction solves dozens of layouts that differ only in element parameters:
+    at 30x30 a pattern costs 0.15-0.25 s, 16 MiB to hold and 44 MiB to build).  The patterns are dropped when
+    the block ends; nested blocks share the outer one's."""
+    global _PATTERNS
+    if _PATTERNS is not None:
+        yield
+        return
+    _PATTERNS = {}
+    try:
+        yield
+    finally:
+        _PATTERNS = None
+
+
+def _pattern(model: MechanicsModel, backend: str) -> _Pattern:
+    ia = np.concatenate([model.ia_f, model.ia_o])
+    ib = np.concatenate([model.ib_f, model.ib_o])
+    if _PATTERNS is None:
+        return _Pattern(model.n, model.root, ia, ib, backend)
+    key = (int(model.n), int(model.root), backend, ia.astype(np.int64).tobytes(), ib.astype(np.int64).tobytes())
+    pat = _PATTERNS.get(key)
+    if pat is None:
+        _PATTERNS.clear()  # one at a time: an enabled fold changes the connectivity, and the old one goes
+        pat = _PATTERNS[key] = _Pattern(model.n, model.root, ia, ib, backend)
+    return pat
+
+
+class _Assembler:
+    """A model's gradient and Hessian assembly (its :class:`_Pattern`, shared where possible) and its own
+    factorization state (``ldl``: the symbolic analysis kept between factorizations; never shared)."""
+
+    def __init__(self, model: MechanicsModel):
+        pat = _pattern(model, factorization_backend())
+        self.pattern = pat
+        self.fi, self.nf, self.cols, self.gcols, self.gkeep = pat.fi, pat.nf, pat.cols, pat.gcols, pat.gkeep
+        self.nnz, self.indices, self.indptr, self.diag_pos = pat.nnz, pat.indices, pat.indptr, pat.diag_pos
+        self.scatter, self.backend = pat.scatter, pat.backend
+        self.tri, self.tri_indices, self.tri_indptr = pat.tri, pat.tri_indices, pat.tri_indptr
+        self.nfold = len(model.ia_f)
         self.ldl: Any = None  # the QDLDL or PARDISO solver (symbolic analysis kept between factorizations)
         anchors = [A[:, :3, 3] for A in (model.Aa_f, model.Ab_f, model.Aa_o, model.Ab_o) if len(A)]
         self.lever = float(np.linalg.norm(np.concatenate(anchors), axis=1).max()) if anchors else 0.0
