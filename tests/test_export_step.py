@@ -342,3 +342,41 @@ def test_material_designations_of_a_bare_statement_list():
     text = ("#1 = PRODUCT_DEFINITION('design','',#2,#9);\n#2 = PRODUCT_DEFINITION_FORMATION('','',#3);\n"
             "#3 = PRODUCT('bar_1','bar_1','',(#8));\n")
     assert step_module._designations(text, {"bar_1": "rigid"}, 9) == ["#10 = MATERIAL_DESIGNATION('rigid',#1);"]
+
+
+def test_product_table_reads_pieces_as_the_whole_text(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The product table of a file's canonical pieces in spans of a few hundred characters (hundreds of
+    them) is the one of the joined file, and its statements are those of the text with its line breaks
+    removed (how the table read it before it read pieces); OCCT's wrapped lines are read as well."""
+    from evocad.export import step_canon
+
+    target = tmp_path / "t.step"
+    export_step(hand_assembly(), target, timestamp="2026-01-01T00:00:00")
+    text = target.read_text(encoding="latin-1")
+    monkeypatch.setattr(step_canon, "_SPAN", 300)
+    pieces = step_canon.canonical_pieces(text)
+    assert len(pieces) > 50
+    whole, split = step_module._Products(text), step_module._Products(pieces)
+    assert split.of_name == whole.of_name and split.definitions == whole.definitions and split.definitions
+    name = next(iter(whole.of_name))
+    assert split.templates(name) == whole.templates(name)
+    flat = re.sub(r"\n[ \t]*", "", text[text.find("DATA;"):text.rfind("ENDSEC;")])
+    ids = [int(i) for i in re.findall(r"^#(\d+) =", text, re.M)]
+    for ident in ids[::37] + ids[-3:]:
+        m = re.search(r"(?:^|;)#" + str(ident) + r"\s*=\s*((?:[^';]+|'(?:[^']|'')*')*);", flat)
+        assert split.statement(ident) == m.group(1)
+    wrapped = step_module._Products(text.replace(",#", ",\n    #"))
+    assert wrapped.of_name == whole.of_name and wrapped.statement(ids[-1]) == whole.statement(ids[-1])
+    with pytest.raises(ExportError, match="no entity"):
+        split.statement(ids[-1] + 1)
+
+
+def test_occt_write_failure_is_an_export_error(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """OCCT's work library cannot open its output (here a directory): an ExportError, and nothing left at
+    the destination."""
+    real = step_module._write_file
+    (tmp_path / "d").mkdir()
+    monkeypatch.setattr(step_module, "_write_file", lambda writer, tmp: real(writer, tmp_path / "d"))
+    with pytest.raises(ExportError, match="could not write"):
+        export_step(FoldJoint.for_angle(109), tmp_path / "x.step")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d"]

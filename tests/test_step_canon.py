@@ -11,7 +11,8 @@ import pytest
 from evocad import Assembly, FoldJoint, RingStretch
 from evocad.export import export_step, read_step
 from evocad.export import step_canon
-from evocad.export.step_canon import _MDGPR, _statements, canonical_step, merkle_canonical
+from evocad.export.step_canon import (_MDGPR, _TOKEN, _statements, canonical_pieces, canonical_step,
+                                      merkle_canonical, statement_spans)
 
 _REF = re.compile(r"'(?:[^']|'')*'|#(\d+)")
 
@@ -82,9 +83,60 @@ def test_other_structures_fall_back_to_the_merkle_order(step_text: str) -> None:
     assert merkle_canonical(merkle_canonical(odd)) == merkle_canonical(odd)
 
 
-def test_references_into_the_colour_blocks_are_found():
+#: statements whose quoted strings hold what looks like a statement end, references and quotes
+_TRICKY = ("DATA;\n#1 = PRODUCT('a;\n#41 = X(#41);','it''s',(#2));\n#2 = Y('',#3,\n  #4);\n"
+           "#3 = Z('q;\n#42',(#40,#5));\n#4 = W('''',#12345);\n#5 = V(#44);\n")
+
+
+def _whole_text_refers_into(text: str, start: int, stop: int, lo: int, hi: int) -> bool:
+    """The reading of the whole text at once, which the spans must agree with."""
+    return any(lo <= int(x) < hi for x in _TOKEN.findall(text, start, stop) if x)
+
+
+@pytest.mark.parametrize("span", [1, 2, 7, 20, 1 << 20])
+def test_statement_spans_split_outside_quoted_strings(span: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Spans end only after a statement, outside quoted strings (the ';', line break and '#' inside the
+    strings are no end), and cover the text: the references read span by span are the whole text's."""
+    monkeypatch.setattr(step_canon, "_SPAN", span)
+    spans = list(statement_spans(_TRICKY, 6, len(_TRICKY)))
+    assert spans[0][0] == 6 and spans[-1][1] == len(_TRICKY)
+    assert all(b == c for (_, b), (c, _) in zip(spans, spans[1:]))
+    for _, b in spans[:-1]:
+        assert _TRICKY[b - 2:b + 1] == ";\n#" and _TRICKY[6:b].count("'") % 2 == 0
+    if span <= 7:
+        assert len(spans) == 5  # one statement each, #1 to #5
+    assert [t for a, b in spans for t in _TOKEN.findall(_TRICKY, a, b)] == _TOKEN.findall(_TRICKY, 6, len(_TRICKY))
+    # quotes that stop pairing up (at #6): one span from before there to the end
+    odd = _TRICKY + "#6 = U('x);\n#7 = T(#40);\n#8 = S(#6);\n"
+    last = list(statement_spans(odd, 6, len(odd)))[-1]
+    assert last[1] == len(odd) and last[0] <= len(_TRICKY) and (span > 7 or last[0] == len(_TRICKY))
+
+
+@pytest.mark.parametrize("span", [1, 3, 20, 1 << 20])
+def test_references_into_the_colour_blocks_are_found(span: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The same answer as reading the whole text at once: '#41' and '#42' inside quoted strings are no
+    references, the real ones (#40, #44, #12345) are found in whichever span they are."""
     from evocad.export.step_canon import _refers_into
 
-    assert _refers_into(["12", "", "40"], 40, 45) and _refers_into(["44"], 40, 45)
-    assert not _refers_into(["39", "", "45", "7"], 40, 45)
-    assert not _refers_into([], 40, 45) and not _refers_into(["", ""], 40, 45)
+    monkeypatch.setattr(step_canon, "_SPAN", span)
+    n = len(_TRICKY)
+    for lo, hi in [(41, 44), (40, 41), (44, 45), (12345, 12346), (12344, 12345), (6, 12), (1, 2), (2, 6)]:
+        assert _refers_into(_TRICKY, 6, n, lo, hi) == _whole_text_refers_into(_TRICKY, 6, n, lo, hi), (lo, hi)
+    assert not _refers_into(_TRICKY, 6, n, 41, 44) and _refers_into(_TRICKY, 6, n, 44, 45)
+    assert _refers_into(_TRICKY, 6, n, 12345, 12346) and not _refers_into(_TRICKY, 6, 6, 0, 1 << 40)
+
+
+def test_canonical_pieces_in_small_spans_give_the_same_file(step_text: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Spans of a few hundred characters (hundreds of them in this file): the pieces still join to the
+    canonical file, shuffled blocks or not, and the last one holds the end of the DATA section; OCCT's
+    wrapped lines in a file without colour blocks are unwrapped span by span as in one pass."""
+    shuffled = _permuted(step_text)
+    monkeypatch.setattr(step_canon, "_SPAN", 300)
+    pieces = canonical_pieces(shuffled)
+    assert len(pieces) > 50 and "".join(pieces) == step_text and pieces[-1].startswith("ENDSEC;")
+    data = re.search(r"\nDATA;\n", step_text).end()
+    wrapped = (step_text[:data] + step_text[data:_MDGPR.search(step_text).start() + 1].replace(",#", ",\n    #")
+               + step_text[step_text.rfind("ENDSEC;"):])
+    end = wrapped.rfind("ENDSEC;")
+    whole = wrapped[:data] + re.sub(r"\n[ \t]+", "", wrapped[data:end]) + wrapped[end:]
+    assert whole != wrapped and canonical_step(wrapped) == whole and "\n    #" not in whole

@@ -48,7 +48,7 @@ import numpy as np
 from ..errors import EvocadError, ExportError, ParameterError
 from ..model import Assembly, location_matrix, trsf_matrix
 from ._atomic import atomic_output, check_destination
-from .step_canon import canonical_step
+from .step_canon import canonical_pieces, statement_spans
 from ._common import UniqueNames, collect, materials_of, release_memory, resolve, solid_frame, solid_key
 
 __all__ = ["export_step", "read_step", "SCHEMAS", "step_schema"]
@@ -209,31 +209,36 @@ class _Products:
     """What is read back of the prototypes' STEP text (as OCCT wrote it, in any Part 21 spacing): every
     product definition with its product's name (for the material designations), and per solid product
     its product definition, its shape representation and that representation's origin placement (the
-    item a component's transformation maps from), and the statement forms and contexts to share."""
+    item a component's transformation maps from), and the statement forms and contexts to share.
 
-    def __init__(self, text: str) -> None:
-        start, end = text.find("DATA;"), text.rfind("ENDSEC;")
-        flat = re.sub(r"\n[ \t]*", "", text[max(start, 0):end if end > start else len(text)])
-        self._flat = flat
+    ``text``: the file, or pieces that join to it (:func:`~evocad.export.step_canon.canonical_pieces`):
+    it is read where it is, a span at a time, without a copy of its own (30x30 grid: 23 MB)."""
+
+    def __init__(self, text: "str | list[str]") -> None:
+        self._data = _data_spans([text] if isinstance(text, str) else text)
         # one pass over the statements of the kinds needed, each to {id: what is read of it}
         names: dict[str, str] = {}  # product -> its name
         refs: dict[str, dict[str, list[str]]] = {"formation": {}, "definition": {}, "def_shape": {}, "sdr": {}}
         first_item: dict[str, str] = {}  # shape representation -> its first item
         kinds = {"PRODUCT_DEFINITION": "definition", "PRODUCT_DEFINITION_SHAPE": "def_shape",
                  "SHAPE_DEFINITION_REPRESENTATION": "sdr"}
-        for m in _NEEDED.finditer(flat):
-            ident, kind, args = m.group(1), m.group(2), m.group(3)
-            if kind == "PRODUCT":
-                name = re.match(r"\s*'((?:[^']|'')*)'", args)
-                if name is not None:
-                    names[ident] = name.group(1).replace("''", "'")
-            elif kind.startswith("PRODUCT_DEFINITION_FORMATION") or kind in kinds:
-                key = "formation" if kind.startswith("PRODUCT_DEFINITION_FORMATION") else kinds[kind]
-                refs[key][ident] = re.findall(r"#(\d+)", re.sub(_Q, "", args))
-            else:  # a shape representation: its first item opens the nested list the match stops at
-                item = re.match(r"\(\s*#(\d+)", flat[m.end():m.end() + 32])
-                if item is not None:
-                    first_item[ident] = item.group(1)
+        # a span at a time, with its line breaks removed
+        spans = (_BREAK.sub("", piece[a:b]) for piece, start, stop in self._data
+                 for a, b in statement_spans(piece, start, stop))
+        for flat in spans:
+            for m in _NEEDED.finditer(flat):
+                ident, kind, args = m.group(1), m.group(2), m.group(3)
+                if kind == "PRODUCT":
+                    name = re.match(r"\s*'((?:[^']|'')*)'", args)
+                    if name is not None:
+                        names[ident] = name.group(1).replace("''", "'")
+                elif kind.startswith("PRODUCT_DEFINITION_FORMATION") or kind in kinds:
+                    key = "formation" if kind.startswith("PRODUCT_DEFINITION_FORMATION") else kinds[kind]
+                    refs[key][ident] = re.findall(r"#(\d+)", re.sub(_Q, "", args))
+                else:  # a shape representation: its first item opens the nested list the match stops at
+                    item = re.match(r"\(\s*#(\d+)", flat[m.end():m.end() + 32])
+                    if item is not None:
+                        first_item[ident] = item.group(1)
         def_shape = refs["def_shape"]
         rep_of = {def_shape[r[0]][0]: r[1] for r in refs["sdr"].values() if len(r) == 2 and def_shape.get(r[0])}
         self.of_name: dict[str, tuple[int, int, int]] = {}
@@ -255,11 +260,14 @@ class _Products:
             self.of_name[name] = (int(pd), int(rep), int(origin))
 
     def statement(self, ident: int) -> str:
-        """The right-hand side of entity ``ident``."""
-        m = re.search(r"(?:^|;)#" + str(ident) + r"\s*=\s*((?:[^';]+|'(?:[^']|'')*')*);", self._flat)
-        if m is None:
-            raise ExportError(f"OCCT's STEP text has no entity #{ident}")
-        return m.group(1)
+        """The right-hand side of entity ``ident`` (a statement at a line's start or after a ``;``), its
+        line breaks and the indentation after them removed."""
+        found = re.compile(r"(?:^[ \t]*|;)#" + str(ident) + r"\s*=\s*((?:[^';]+|'(?:[^']|'')*')*);", re.M)
+        for piece, start, stop in self._data:
+            m = found.search(piece, start, stop)
+            if m is not None:
+                return _BREAK.sub("", m.group(1))
+        raise ExportError(f"OCCT's STEP text has no entity #{ident}")
 
     def _check_origin(self, ident: int, name: str) -> None:
         """Entity ``ident`` is an AXIS2_PLACEMENT_3D at the origin with the default axes."""
@@ -386,17 +394,37 @@ def _fix_materials(model: Any) -> tuple[int, int]:
 
 
 _Q = r"'(?:[^']|'')*'"
+#: a line break and the indentation after it, which :class:`_Products` reads past
+_BREAK = re.compile(r"\n[ \t]*")
 _FORMATION_NAME = r"PRODUCT_DEFINITION_FORMATION(?:_WITH_SPECIFIED_SOURCE)?"
 #: the statements :class:`_Products` reads: id, entity name, the arguments up to the first nested list
 _NEEDED = re.compile(r"#(\d+)\s*=\s*(PRODUCT|" + _FORMATION_NAME + r"|PRODUCT_DEFINITION|PRODUCT_DEFINITION_SHAPE|"
                      r"SHAPE_DEFINITION_REPRESENTATION|[A-Z_]*SHAPE_REPRESENTATION)\s*\(((?:[^';()]|'(?:[^']|'')*')*)")
 
 
-def _designations(text: str, designations: "dict[str, str]", last: int, products: "_Products | None" = None) -> list[str]:
+def _data_spans(pieces: list[str]) -> list[tuple[str, int, int]]:
+    """The DATA section of the text that ``pieces`` join to, as ``(piece, start, stop)`` in order: from its
+    first ``DATA;`` (else the start) to its last ``ENDSEC;`` after that (else the end), each of the two
+    within one piece."""
+    at, start, end = 0, -1, -1
+    offsets = []
+    for p in pieces:
+        if start < 0 and (k := p.find("DATA;")) >= 0:
+            start = at + k
+        if (k := p.rfind("ENDSEC;")) >= 0:
+            end = at + k
+        offsets.append(at)
+        at += len(p)
+    lo, hi = max(start, 0), end if end > start else at
+    return [(p, max(lo - o, 0), min(hi - o, len(p))) for o, p in zip(offsets, pieces) if o < hi and lo < o + len(p)]
+
+
+def _designations(text: "str | list[str]", designations: "dict[str, str]", last: int,
+                  products: "_Products | None" = None) -> list[str]:
     """``MATERIAL_DESIGNATION(<material key>, <product definition>)`` statements for every solid product
-    of the written file ``text`` (the form AP214/AP242 readers look for, beside OCCT's XCAF material
-    properties), in product definition order, numbered on from entity ``last``; ``products``: ``text``'s
-    :class:`_Products` when already read.
+    of the written file ``text`` (or its pieces; the form AP214/AP242 readers look for, beside OCCT's XCAF
+    material properties), in product definition order, numbered on from entity ``last``; ``products``:
+    ``text``'s :class:`_Products` when already read.
 
     They are added as text (the same statements ``AddWithRefs`` on the model wrote): through OCP each
     ``StepData_SelectType.SetValue`` and ``AddWithRefs`` cost about 1.5 ms, seconds on a large grid
@@ -480,12 +508,24 @@ def _set_header(model: Any, file_name: str, asm_name: str, timestamp: "str | Non
 
 
 def _write_file(writer: Any, tmp: Path) -> None:
-    """Write the transferred model to ``tmp`` as OCCT writes it (separate so tests can inject a failure)."""
-    from OCP.IFSelect import IFSelect_ReturnStatus
+    """Write the transferred model to ``tmp`` as OCCT writes it (separate so tests can inject a failure).
 
-    status = writer.Write(os.fspath(tmp))
-    if status != IFSelect_ReturnStatus.IFSelect_RetDone:
-        raise ExportError(f"OCCT STEP writer returned {status.name}")
+    OCCT builds the text of the whole model before writing it (30x30 grid: 58 MiB on top of the
+    model), so what only the transfer needed goes first: the transfer's shape -> entity maps (12 MiB)
+    and the session's graph of the model (24 MiB; the session gets an empty model, which leaves
+    ``writer`` without one).  The model goes to the session's work library, as ``STEPControl_Writer::
+    Write`` ends up doing, but without the model copier around it (a copy map of every entity, 7 MiB).
+    The same bytes; 30x30: the write's peak 211 -> 162 MiB over the export's start, with the document
+    freed before it (:func:`export_step`)."""
+    from OCP.IFSelect import IFSelect_ContextWrite
+    from OCP.StepData import StepData_StepModel
+
+    session = writer.ChangeWriter().WS()
+    model, library, protocol = session.Model(), session.WorkLibrary(), session.Protocol()
+    session.TransferWriter().FinderProcess().Clear()
+    session.SetModel(StepData_StepModel())
+    if not library.WriteFile(IFSelect_ContextWrite(model, protocol, None, os.fspath(tmp))):
+        raise ExportError(f"OCCT's STEP writer could not write {tmp}")
 
 
 def export_step(obj: Any, path: "str | os.PathLike[str]", schema: Schema = "AP214", *,
@@ -543,11 +583,13 @@ def export_step(obj: Any, path: "str | os.PathLike[str]", schema: Schema = "AP21
         with atomic_output(dest) as tmp:
             if not writer.Transfer(doc, STEPControl_StepModelType.STEPControl_AsIs):
                 raise ExportError(f"cannot write {dest}: OCCT could not transfer the document to STEP")
+            del doc  # before the write's peak (30x30: 7 MiB); the writer keeps labels of it, not used again
             model = writer.ChangeWriter().Model()
             _, last = _fix_materials(model)
             _set_header(model, dest.name, asm.name, stamp)
+            del model
             _write_file(writer, tmp)
-            del model, writer, doc  # free OCCT's model before the text pass
+            del writer  # free OCCT's model before the text pass
             release_memory()
             _complete(tmp, asm, names, root_name, solid_names, designations, last)
     return dest
@@ -556,27 +598,34 @@ def export_step(obj: Any, path: "str | os.PathLike[str]", schema: Schema = "AP21
 def _complete(tmp: Path, asm: Assembly, names: UniqueNames, root_name: str,
               solid_names: dict[Any, str], designations: dict[str, str], last: int) -> None:
     """Add the assembly structure (:func:`_assembly_statements`) and the solids' :func:`_designations` to
-    the prototypes' file ``tmp`` after its last entity ``last``, and write it in canonical order."""
+    the prototypes' file ``tmp`` after its last entity ``last``, and write it in canonical order.
+
+    The file's text is held once: read, then as its canonical pieces, which the product table reads
+    where they are and which are written one by one (30x30 grid, OCCT's 23 MB of text and 28 MB of
+    assembly statements: the pass +146 -> +75 MiB over the memory it starts with)."""
     text = tmp.read_text(encoding="latin-1")
     if text.rfind("DATA;", 0, max(text.rfind("ENDSEC;"), 0)) < 0:
         raise ExportError(f"OCCT wrote no DATA section to {tmp}")
     # OCCT's part in canonical order (its colour blocks); what follows is numbered on from it in the
     # (deterministic) order of the assembly and refers to no colour block, so the file stays canonical
-    text = canonical_step(text)
-    end = text.rfind("ENDSEC;")
-    products = _Products(text)
+    pieces = canonical_pieces(text)
+    del text
+    products = _Products(pieces)
     missing = [nm for nm in solid_names.values() if nm not in products.of_name]
     if missing:
         raise ExportError(f"OCCT's STEP text lacks the products of {len(missing)} solids (first: {missing[0]!r})")
     lines, count = _assembly_statements(asm, names, root_name, solid_names, products, last + 1)
-    extra = _designations(text, designations, last + count, products)
+    extra = _designations(pieces, designations, last + count, products)
+    end = pieces[-1].rfind("ENDSEC;")  # the last piece holds it
     with open(tmp, "w", encoding="latin-1", newline="\n") as fh:  # in pieces: no second copy of the file
-        fh.write(text[:end])
+        for piece in pieces[:-1]:
+            fh.write(piece)
+        fh.write(pieces[-1][:end])
         for block in (lines, extra):
             for line in block:
                 fh.write(line)
                 fh.write("\n")
-        fh.write(text[end:])
+        fh.write(pieces[-1][end:])
 
 
 # --------------------------------------------------------------------------------------------------

@@ -15,20 +15,53 @@ entity gets a content hash that includes the hashes of the entities it refers to
 independent of numbering); the entities are then written depth first (children before parents, in
 argument order) starting from the entities nothing refers to, ordered by type name and hash.  Either way
 the result references exactly the same graph, so any reader sees the same model.
+
+The fast path reads the geometry before the blocks (nearly all of the file) a span at a time
+(:func:`statement_spans`) and returns the file as pieces (:func:`canonical_pieces`), so that it holds no
+second copy of the text (30x30 grid, a 23 MB OCCT file: with :mod:`evocad.export.step` reading the pieces
+where they are, its text pass +146 -> +75 MiB over the memory it starts with, the same bytes).
 """
 
 from __future__ import annotations
 
 import hashlib
 import re
+from typing import Iterator
 
-__all__ = ["canonical_step", "merkle_canonical"]
+__all__ = ["canonical_pieces", "canonical_step", "merkle_canonical", "statement_spans"]
 
 _TOKEN = re.compile(r"'(?:[^']|'')*'|#(\d+)")
 #: a statement ``#id = rhs;``: the rhs is runs of characters other than quote and ';' or quoted strings
 _STMT = re.compile(r"\s*#(\d+)\s*=\s*((?:[^';]+|'(?:[^']|'')*')*);", re.S)
 #: text / quoted string / reference pieces of a right-hand side
 _PIECES = re.compile(r"('(?:[^']|'')*')|#(\d+)")
+#: a line break and the indentation of the continuation line after it (how OCCT wraps long entities)
+_WRAP = re.compile(r"\n[ \t]+")
+#: about how many characters :func:`statement_spans` puts in a span
+_SPAN = 1 << 20
+
+
+def statement_spans(text: str, start: int, stop: int) -> Iterator[tuple[int, int]]:
+    """Consecutive spans ``(a, b)`` covering ``text[start:stop]``, each of about ``_SPAN`` characters and
+    ending after a statement: after a ``;`` and line break that a ``#`` follows, outside quoted strings
+    (an even number of quotes from ``start``, which must be outside one; a file whose quotes do not pair
+    up is one span from there).  No quoted string, reference, statement or line break with its
+    indentation straddles two spans, so a pass over the spans reads what a pass over the whole text
+    reads, with a span's worth of text and matches at a time."""
+    a = start
+    while a < stop:
+        b, quotes = a, 0
+        while True:
+            end = text.find(";\n#", max(b, a + _SPAN), stop)
+            if end < 0:
+                b = stop
+                break
+            quotes += text.count("'", b, end)
+            b = end + 2
+            if quotes % 2 == 0:
+                break
+        yield a, b
+        a = b
 
 
 def _statements(body: str) -> tuple[list[int], list[str]]:
@@ -150,25 +183,38 @@ def _refs(rhs: str) -> list[int]:
     return [int(x) for x in _TOKEN.findall(rhs) if x]
 
 
-def _refers_into(tokens: list[str], lo: int, hi: int) -> bool:
-    """Whether any reference among ``tokens`` (``_TOKEN.findall`` groups: the id, or '' for a quoted
-    string) is one of ``lo .. hi - 1``; vectorized (the head of a large grid's file has millions)."""
+def _refers_into(text: str, start: int, stop: int, lo: int, hi: int) -> bool:
+    """Whether a reference in ``text[start:stop]`` (outside quoted strings, as ``_TOKEN`` reads them) is
+    one of ``lo .. hi - 1``: vectorized, a :func:`statement_spans` span at a time (the head of the 30x30
+    grid's file has millions of references: as one list of strings they held 83 MiB)."""
     import numpy as np
 
-    v = np.fromstring(" ".join(tokens), dtype=np.int64, sep=" ")  # (the '' of quoted strings: just spaces)
-    return bool(np.any((v >= lo) & (v < hi)))
+    for a, b in statement_spans(text, start, stop):
+        # the ids, and '' for each quoted string: just one more space
+        v = np.fromstring(" ".join(_TOKEN.findall(text, a, b)), dtype=np.int64, sep=" ")
+        if np.any((v >= lo) & (v < hi)):
+            return True
+    return False
 
 
-def _style_blocks(text: str) -> "str | None":
-    """The fast path of :func:`canonical_step`; None if the file does not have the expected structure."""
+def _unwrapped(text: str, start: int, stop: int) -> list[str]:
+    """``text[start:stop]`` with its line breaks and continuation indentation removed (one entity per
+    line), in :func:`statement_spans` pieces: ``re.sub`` over the whole of it holds every line of it as
+    a string of its own until it joins them."""
+    return [_WRAP.sub("", text[a:b]) for a, b in statement_spans(text, start, stop)]
+
+
+def _style_blocks(text: str) -> "list[str] | None":
+    """The fast path of :func:`canonical_step` as :func:`canonical_pieces`; None if the file does not
+    have the expected structure."""
     m = re.search(r"\nDATA;\n", text)
     end = text.rfind("ENDSEC;")
     if m is None or end < m.end():
-        return text
+        return [text]
     first = _MDGPR.search(text, m.end() - 1, end)
     if first is None:
         # no colours: nothing is numbered by address; one entity per line (see below)
-        return text[:m.end()] + re.sub(r"\n[ \t]+", "", text[m.end():end]) + text[end:]
+        return [text[:m.end()], *_unwrapped(text, m.end(), end), text[end:]]
     cut = first.start() + 1
     try:
         ids, rhs = _statements(text[cut:end])
@@ -217,7 +263,7 @@ def _style_blocks(text: str) -> "str | None":
     for i in range(stop, len(ids)):  # what follows the blocks must not refer into them
         if any(lo <= c < hi for c in _refs(rhs[i])):
             return None
-    if _refers_into(_TOKEN.findall(text, m.end(), cut), lo, hi):
+    if _refers_into(text, m.end(), cut, lo, hi):
         return None
     blocks.sort(key=lambda blk: blk[0])
     order = sorted(shared, key=lambda j: rhs[j]) + [i for _key, own in blocks for i in own]
@@ -227,11 +273,17 @@ def _style_blocks(text: str) -> "str | None":
     tail = [f"#{ids[i]} = {rhs[i]};\n" for i in range(stop, len(ids))]
     # OCCT wraps long entities at a column that depends on the numbers it wrote before (not on this file):
     # one entity per line, as the blocks are written, so the bytes do not depend on the process either
-    head = re.sub(r"\n[ \t]+", "", text[m.end():cut])
-    return text[:m.end()] + head + "".join(out) + "".join(tail) + text[end:]
+    return [text[:m.end()], *_unwrapped(text, m.end(), cut), "".join(out), "".join(tail), text[end:]]
+
+
+def canonical_pieces(text: str) -> list[str]:
+    """:func:`canonical_step` of ``text`` as pieces that join to it, the last one holding its last
+    ``ENDSEC;``: on the fast path the header, the geometry in spans, the sorted blocks, what follows
+    them and the end of the file, so that a caller writing them one by one holds no joined copy."""
+    fast = _style_blocks(text)
+    return fast if fast is not None else [merkle_canonical(text)]
 
 
 def canonical_step(text: str) -> str:
     """``text`` (a STEP Part 21 file) with its DATA section in canonical order (see the module docs)."""
-    fast = _style_blocks(text)
-    return fast if fast is not None else merkle_canonical(text)
+    return "".join(canonical_pieces(text))
