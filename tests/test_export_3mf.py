@@ -364,3 +364,24 @@ def test_a_failing_stream_leaves_no_file(tmp_path: Path, monkeypatch: pytest.Mon
     assert str(target) in str(exc.value)
     assert target.read_bytes() == before
     assert [p.name for p in tmp_path.iterdir()] == ["x.3mf"]
+
+
+def test_slicer_configs_are_streamed_in_pieces_to_the_same_bytes(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The slicer configs are written a few volumes at a time: one volume per piece gives the same file
+    as the default pieces, and each config entry is the whole config of the package's volumes."""
+    import zipfile
+
+    from evocad.export import slicer_config
+    from evocad.export.slicer_config import BAMBU_CONFIG, PRUSA_CONFIG
+
+    a = export_3mf(hand_assembly(), tmp_path / "a.3mf")
+    monkeypatch.setattr(slicer_config, "PIECE_VOLUMES", 1)
+    b = export_3mf(hand_assembly(), tmp_path / "b.3mf")
+    assert a.read_bytes() == b.read_bytes()
+    vols = slicer_config.read_volumes(b)
+    assert len(vols["prusa"]) == len(vols["bambu"]) == hand_assembly().count()["bodies"] > 1
+    pieces = list(slicer_config.prusa_config_pieces(2, "x", [slicer_config.Volume(f"v{i}", "rigid", 1, i, i)
+                                                             for i in range(3)]))
+    assert len(pieces) == 4  # the head with the first volume, one per volume after it, the tail
+    z = zipfile.ZipFile(b)
+    assert z.read(PRUSA_CONFIG).startswith(b'<?xml') and z.read(BAMBU_CONFIG).endswith(b"</config>\n")

@@ -107,3 +107,24 @@ def test_report_refuses_bad_input(tmp_path: Path) -> None:
 def test_notebook_html_is_self_contained() -> None:
     h = notebook_html(FoldJoint.for_angle(109))
     assert "<canvas" in h and "evocadGlbView" in h and "http" not in h
+
+
+def test_the_page_is_written_in_pieces_with_the_glb_base64_in_chunks(tmp_path: Path, monkeypatch) -> None:
+    """The written page is the page as one string byte for byte, and the GLB's base64 (encoded a chunk
+    at a time, here 6 bytes per chunk) decodes to the GLB; a bad image still leaves no file behind."""
+    import base64
+    import re
+
+    from evocad.export import html as H
+
+    monkeypatch.setattr(H, "_B64_CHUNK", 6)
+    glb = bytes(range(256)) * 3 + b"\x00\x01"  # 770 bytes: not a multiple of the chunk or of 3
+    reps = [{"name": "grid <1>", "rms_mm": 0.5}, {"kind": "simulation", "rms_mm": 0.25}]
+    page = report_html(reps, glb=glb, images=[_tiny_png(tmp_path / "a.png")])
+    out = write_report_html(tmp_path / "r.html", reps, glb=glb, images=[tmp_path / "a.png"])
+    assert out.read_bytes() == page.encode("utf-8")
+    b64 = re.search(r"evocadGlbView\(c,'([A-Za-z0-9+/=]*)'\)", page).group(1)
+    assert base64.b64decode(b64) == glb and b64 == base64.b64encode(glb).decode("ascii")
+    with pytest.raises(ParameterError, match="images"):
+        write_report_html(tmp_path / "s.html", reps, glb=glb, images=[tmp_path / "b.bmp"])
+    assert not (tmp_path / "s.html").exists()

@@ -119,8 +119,9 @@ def _glb(asm: Assembly, tolerance: float, angular_tolerance: float, trajectory: 
     js = json.dumps(gltf, separators=(",", ":")).encode("utf-8")
     js += b" " * (-len(js) % 4)
     total = 12 + 8 + len(js) + 8 + len(blob)
-    return (struct.pack("<III", 0x46546C67, 2, total) + struct.pack("<II", len(js), 0x4E4F534A) + js
-            + struct.pack("<II", len(blob), 0x004E4942) + bytes(blob))
+    # one copy of the binary chunk (not bytes(blob) and then the concatenation: a 30x30 grid's is ~30 MB)
+    return b"".join((struct.pack("<III", 0x46546C67, 2, total), struct.pack("<II", len(js), 0x4E4F534A), js,
+                     struct.pack("<II", len(blob), 0x004E4942), blob))
 
 
 def export_gltf(obj: Any, path: "str | os.PathLike[str]", *, trajectory: Any = None, frame: int = -1,

@@ -13,7 +13,7 @@ import json
 import math
 import os
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any, Iterable, Iterator, Mapping, Sequence
 
 from ..errors import ExportError, ParameterError
 from ._atomic import atomic_output, check_destination
@@ -100,37 +100,60 @@ def _image(path: Path) -> str:
 def model_view_html(glb: bytes, element_id: str = "evocad-glb", height: int = 480, script: bool = True) -> str:
     """A canvas that shows ``glb`` (GLB bytes) with the inline viewer; ``script=False`` leaves out the
     viewer code (when the page already holds it)."""
-    b64 = base64.b64encode(glb).decode("ascii")
+    return "".join(_model_view_pieces(glb, element_id, height, script))
+
+
+#: GLB bytes base64-encoded at a time (a multiple of 3: the pieces join into the one encoding)
+_B64_CHUNK = 3 << 20
+
+
+def _model_view_pieces(glb: "bytes | bytearray | memoryview", element_id: str, height: int, script: bool) -> Iterator[str]:
+    """:func:`model_view_html` in pieces, the base64 of ``glb`` a few MB at a time (a big grid's GLB is
+    tens of MB: whole, its base64 and the strings around it were the build's report-stage peak)."""
     eid = _esc(element_id)
     js = f"<script>{viewer_script()}</script>" if script else ""
-    return (f'<canvas class="evocad-glb" id="{eid}" style="height:{int(height)}px" width="800" height="{int(height)}">'
-            f"</canvas>{js}<script>(function(){{var c=document.getElementById('{eid}');"
-            f"try{{window.evocadGlbView(c,'{b64}');}}catch(e){{c.insertAdjacentText('afterend','3D view failed: '+e.message);}}"
-            f"}})();</script>")
+    yield (f'<canvas class="evocad-glb" id="{eid}" style="height:{int(height)}px" width="800" height="{int(height)}">'
+           f"</canvas>{js}<script>(function(){{var c=document.getElementById('{eid}');"
+           f"try{{window.evocadGlbView(c,'")
+    data = memoryview(glb).cast("B")
+    for s in range(0, len(data), _B64_CHUNK):
+        yield base64.b64encode(data[s:s + _B64_CHUNK]).decode("ascii")
+    yield "');}catch(e){c.insertAdjacentText('afterend','3D view failed: '+e.message);}})();</script>"
 
 
 def report_html(reports: "Mapping[str, Any] | Sequence[Mapping[str, Any]]", *, images: Iterable[Any] = (),
                 glb: "Any | None" = None, title: str | None = None) -> str:
     """The report page as a string; see :func:`write_report_html`."""
+    return "".join(_page_pieces(reports, images, glb, title))
+
+
+def _page_pieces(reports: "Mapping[str, Any] | Sequence[Mapping[str, Any]]", images: Iterable[Any],
+                 glb: "Any | None", title: str | None) -> Iterator[str]:
+    """The report page in pieces (:func:`write_report_html` writes them as they come); the arguments are
+    checked before the first piece."""
     reps = [reports] if isinstance(reports, Mapping) else list(reports)
     if not reps or not all(isinstance(r, Mapping) for r in reps):
         raise ParameterError("reports", type(reports).__name__, "must be a report dict or a non-empty list of them")
     name = title or str(reps[0].get("name") or reps[0].get("design") or "evocad report")
-    body = [f"<h1>{_esc(name)}</h1>"]
+    data = None
     if glb is not None:
-        data = glb if isinstance(glb, (bytes, bytearray)) else Path(os.fspath(glb)).read_bytes()
-        body.append("<h2>3D view</h2><p>Drag to orbit, wheel to zoom, double-click to refit.</p>")
-        body.append(model_view_html(bytes(data), "evocad-glb"))
+        data = glb if isinstance(glb, (bytes, bytearray, memoryview)) else Path(os.fspath(glb)).read_bytes()
     imgs = [Path(os.fspath(p)) for p in images]
-    if imgs:
-        body.append("<h2>Pictures</h2>" + "".join(_image(p) for p in imgs))
+    pictures = "<h2>Pictures</h2>" + "".join(_image(p) for p in imgs) if imgs else ""
+    sections = []
     for i, r in enumerate(reps):
         heading = r.get("kind") or r.get("stage") or ("report" if len(reps) == 1 else f"report {i + 1}")
-        body.append(f"<h2>{_esc(heading)}</h2>" + _report_section(r))
-    return (f'<!DOCTYPE html><html lang="en"><head><meta charset="utf-8"><title>{_esc(name)}</title>'
-            f'<meta http-equiv="Content-Security-Policy" content="default-src \'none\'; img-src data:; '
-            f'style-src \'unsafe-inline\'; script-src \'unsafe-inline\'">'
-            f"<style>{_CSS}</style></head><body>{''.join(body)}</body></html>\n")
+        sections.append(f"<h2>{_esc(heading)}</h2>" + _report_section(r))
+    yield (f'<!DOCTYPE html><html lang="en"><head><meta charset="utf-8"><title>{_esc(name)}</title>'
+           f'<meta http-equiv="Content-Security-Policy" content="default-src \'none\'; img-src data:; '
+           f'style-src \'unsafe-inline\'; script-src \'unsafe-inline\'">'
+           f"<style>{_CSS}</style></head><body><h1>{_esc(name)}</h1>")
+    if data is not None:
+        yield "<h2>3D view</h2><p>Drag to orbit, wheel to zoom, double-click to refit.</p>"
+        yield from _model_view_pieces(data, "evocad-glb", 480, True)
+    yield pictures
+    yield "".join(sections)
+    yield "</body></html>\n"
 
 
 def write_report_html(path: "str | os.PathLike[str]", reports: "Mapping[str, Any] | Sequence[Mapping[str, Any]]", *,
@@ -138,12 +161,16 @@ def write_report_html(path: "str | os.PathLike[str]", reports: "Mapping[str, Any
     """Write a self-contained HTML report (no network, no other file): the summary and tables of each
     report dict (``evocad build``'s and ``simulate``'s JSON reports), the PNG/GIF ``images`` and, if
     ``glb`` (a path or GLB bytes, e.g. from :func:`evocad.export.export_gltf`) is given, an interactive
-    3D view.  Atomic write; returns the path.  Raises ExportError / ParameterError naming what is wrong.
+    3D view.  Written in pieces (the GLB's base64 a few MB at a time: no copy of the whole page);
+    atomic.  Returns the path.  Raises ExportError / ParameterError naming what is wrong.
     """
     dest = check_destination(path)
-    page = report_html(reports, images=images, glb=glb, title=title)
-    with atomic_output(dest) as tmp:
-        Path(tmp).write_text(page, encoding="utf-8")
+    pieces = _page_pieces(reports, images, glb, title)
+    first = next(pieces)  # the arguments are checked before the file is opened
+    with atomic_output(dest) as tmp, open(tmp, "w", encoding="utf-8", newline="") as fh:
+        fh.write(first)
+        for piece in pieces:
+            fh.write(piece)
     return dest
 
 

@@ -20,11 +20,12 @@ import zipfile
 from functools import lru_cache
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Iterator, Sequence
 from xml.etree import ElementTree as ET
 from xml.sax.saxutils import quoteattr
 
-__all__ = ["Volume", "PRUSA_CONFIG", "BAMBU_CONFIG", "prusa_config", "bambu_config", "read_volumes"]
+__all__ = ["Volume", "PRUSA_CONFIG", "BAMBU_CONFIG", "prusa_config", "bambu_config", "prusa_config_pieces",
+           "bambu_config_pieces", "read_volumes"]
 
 PRUSA_CONFIG = "Metadata/Slic3r_PE_model.config"
 BAMBU_CONFIG = "Metadata/model_settings.config"
@@ -54,38 +55,63 @@ def _meta(kind: str | None, key: str, value: object, indent: str) -> str:
     return f"{_meta_head(kind, key, indent)}{quoteattr(str(value))}/>\n"
 
 
+#: volumes formatted per piece of :func:`prusa_config_pieces` / :func:`bambu_config_pieces`
+PIECE_VOLUMES = 2048
+
+
+def _pieces(head: list[str], volumes: Sequence[Volume], rows: Any, tail: str) -> Iterator[bytes]:
+    """``head``, ``rows(i, v)`` of every volume (``i`` from 1) and ``tail``, UTF-8, :data:`PIECE_VOLUMES`
+    volumes per piece (a 30x30 grid's config is 11-12 MB: whole, with its list of pieces, it was the 3MF
+    stage's peak)."""
+    out = list(head)
+    for s in range(0, len(volumes), PIECE_VOLUMES):
+        for i, v in enumerate(volumes[s:s + PIECE_VOLUMES], start=s + 1):
+            out += rows(i, v)
+        yield "".join(out).encode("utf-8")
+        out = []
+    yield "".join(out + [tail]).encode("utf-8")
+
+
+def prusa_config_pieces(object_id: int, object_name: str, volumes: Sequence[Volume]) -> Iterator[bytes]:
+    """:func:`prusa_config` in pieces (what the streamed 3MF writes)."""
+    head = ['<?xml version="1.0" encoding="UTF-8"?>\n<config>\n',
+            f' <object id="{object_id}" instances_count="1">\n', _meta("object", "name", object_name, "  ")]
+
+    def rows(_i: int, v: Volume) -> list[str]:
+        return [f'  <volume firstid="{v.first}" lastid="{v.last}">\n', _meta("volume", "name", v.name, "   "),
+                _meta("volume", "volume_type", "ModelPart", "   "), _meta("volume", "extruder", v.extruder, "   "),
+                _meta("volume", "material", v.material, "   "),
+                '   <mesh edges_fixed="0" degenerate_facets="0" facets_removed="0" facets_reversed="0" '
+                'backwards_edges="0"/>\n  </volume>\n']
+
+    return _pieces(head, volumes, rows, " </object>\n</config>\n")
+
+
 def prusa_config(object_id: int, object_name: str, volumes: Sequence[Volume]) -> bytes:
     """``Slic3r_PE_model.config`` for one object of one instance."""
-    out = ['<?xml version="1.0" encoding="UTF-8"?>\n<config>\n',
-           f' <object id="{object_id}" instances_count="1">\n', _meta("object", "name", object_name, "  ")]
-    for v in volumes:
-        out.append(f'  <volume firstid="{v.first}" lastid="{v.last}">\n')
-        out.append(_meta("volume", "name", v.name, "   "))
-        out.append(_meta("volume", "volume_type", "ModelPart", "   "))
-        out.append(_meta("volume", "extruder", v.extruder, "   "))
-        out.append(_meta("volume", "material", v.material, "   "))
-        out.append('   <mesh edges_fixed="0" degenerate_facets="0" facets_removed="0" facets_reversed="0" '
-                   'backwards_edges="0"/>\n  </volume>\n')
-    out.append(" </object>\n</config>\n")
-    return "".join(out).encode("utf-8")
+    return b"".join(prusa_config_pieces(object_id, object_name, volumes))
+
+
+def bambu_config_pieces(object_id: int, object_name: str, volumes: Sequence[Volume]) -> Iterator[bytes]:
+    """:func:`bambu_config` in pieces (what the streamed 3MF writes)."""
+    first_extruder = volumes[0].extruder if volumes else 1
+    head = ['<?xml version="1.0" encoding="UTF-8"?>\n<config>\n', f'  <object id="{object_id}">\n',
+            _meta(None, "name", object_name, "    "), _meta(None, "extruder", first_extruder, "    ")]
+
+    def rows(i: int, v: Volume) -> list[str]:
+        return [f'    <part id="{i}" subtype="normal_part">\n', _meta(None, "name", v.name, "      "),
+                _meta(None, "matrix", _IDENTITY, "      "), _meta(None, "extruder", v.extruder, "      "),
+                _meta(None, "source_first_triangle", v.first, "      "),
+                _meta(None, "source_last_triangle", v.last, "      "),
+                '      <mesh_stat edges_fixed="0" degenerate_facets="0" facets_removed="0" '
+                'facets_reversed="0" backwards_edges="0"/>\n    </part>\n']
+
+    return _pieces(head, volumes, rows, "  </object>\n</config>\n")
 
 
 def bambu_config(object_id: int, object_name: str, volumes: Sequence[Volume]) -> bytes:
     """``model_settings.config`` (Bambu Studio / OrcaSlicer) for one object."""
-    first_extruder = volumes[0].extruder if volumes else 1
-    out = ['<?xml version="1.0" encoding="UTF-8"?>\n<config>\n', f'  <object id="{object_id}">\n',
-           _meta(None, "name", object_name, "    "), _meta(None, "extruder", first_extruder, "    ")]
-    for i, v in enumerate(volumes, start=1):
-        out.append(f'    <part id="{i}" subtype="normal_part">\n')
-        out.append(_meta(None, "name", v.name, "      "))
-        out.append(_meta(None, "matrix", _IDENTITY, "      "))
-        out.append(_meta(None, "extruder", v.extruder, "      "))
-        out.append(_meta(None, "source_first_triangle", v.first, "      "))
-        out.append(_meta(None, "source_last_triangle", v.last, "      "))
-        out.append('      <mesh_stat edges_fixed="0" degenerate_facets="0" facets_removed="0" '
-                   'facets_reversed="0" backwards_edges="0"/>\n    </part>\n')
-    out.append("  </object>\n</config>\n")
-    return "".join(out).encode("utf-8")
+    return b"".join(bambu_config_pieces(object_id, object_name, volumes))
 
 
 def read_volumes(path: "str | Path") -> dict[str, list[dict[str, object]]]:

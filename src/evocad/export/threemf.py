@@ -46,7 +46,7 @@ from ..model import Assembly, location_matrix
 from ._atomic import atomic_output, check_destination
 from ._common import UniqueNames, collect, materials_of, part_instances, resolve, solid_key
 from .mesh import mesh_solid, transform_points
-from .slicer_config import BAMBU_CONFIG, PRUSA_CONFIG, Volume, bambu_config, prusa_config
+from .slicer_config import BAMBU_CONFIG, PRUSA_CONFIG, Volume, bambu_config_pieces, prusa_config_pieces
 from .threemf_stream import SlicerPackage, write_package
 
 LAYOUTS = ("slicer", "instanced")
@@ -198,8 +198,8 @@ def _build_slicer_model(asm: Assembly, tolerance: float, angular_tolerance: floa
         object_material=index[volumes[0].material], placed=placed, zmin=zmin,
         uuids={"object": str(uuid.uuid5(ns, f"object/{oid}")), "build": str(uuid.uuid5(ns, "build")),
                "item": str(uuid.uuid5(ns, "item/0"))},
-        attachments=[(PRUSA_CONFIG, prusa_config(oid, asm.name, volumes)),
-                     (BAMBU_CONFIG, bambu_config(oid, asm.name, volumes))],
+        attachments=[(PRUSA_CONFIG, lambda: prusa_config_pieces(oid, asm.name, volumes)),
+                     (BAMBU_CONFIG, lambda: bambu_config_pieces(oid, asm.name, volumes))],
         object_id=oid)
 
 

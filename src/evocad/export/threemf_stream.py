@@ -21,7 +21,7 @@ from __future__ import annotations
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterator
+from typing import Callable, Iterable, Iterator
 from xml.sax.saxutils import escape, quoteattr
 
 import numpy as np
@@ -66,7 +66,8 @@ class SlicerPackage:
     triangles (m, 3), world 4x4 matrix, material index) per body in file order; ``zmin`` the lowest world
     z (mm; subtracted so the print lies on z = 0); ``materials`` (name, ``#RRGGBBAA``) in index order;
     ``object_material`` the object-level material index; ``uuids`` the production UUIDs of the object,
-    the build and its item; ``attachments`` (path in the package, bytes) of the slicer configs."""
+    the build and its item; ``attachments`` (path in the package, a function giving its bytes in pieces)
+    of the slicer configs (made as they are written: a 30x30 grid's two are 23 MB)."""
 
     name: str
     application: str
@@ -75,7 +76,7 @@ class SlicerPackage:
     placed: list[tuple[np.ndarray, np.ndarray, np.ndarray, int]]
     zmin: float
     uuids: dict[str, str]
-    attachments: list[tuple[str, bytes]] = field(default_factory=list)
+    attachments: list[tuple[str, Callable[[], Iterable[bytes]]]] = field(default_factory=list)
     object_id: int = 2
     group_id: int = 1
 
@@ -148,9 +149,10 @@ def write_package(pkg: SlicerPackage, path: Path) -> None:
         with zf.open(MODEL_PATH, "w", force_zip64=True) as fh:
             for chunk in _model_chunks(pkg):
                 fh.write(chunk)
-        for name, data in pkg.attachments:
+        for name, pieces in pkg.attachments:
             with zf.open(name, "w") as fh:
-                fh.write(data)
+                for piece in pieces():
+                    fh.write(piece)
         for name, data in (("[Content_Types].xml", CONTENT_TYPES.encode("utf-8")),
                            ("_rels/.rels", _relationships([(MODEL_REL, MODEL_PATH)], 0)),
                            ("3D/_rels/3dmodel.model.rels",
