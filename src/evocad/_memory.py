@@ -8,6 +8,9 @@ large, and the next stage's peak stacks on top of it.  :func:`release_memory` tr
 
 from __future__ import annotations
 
+import functools
+from typing import Any
+
 __all__ = ["release_memory"]
 
 
@@ -16,14 +19,20 @@ def release_memory() -> bool:
 
     OCCT's STEP model of a large grid is hundreds of MB of small allocations: freed, it stays in the
     process's heap, and the text pass after it would stack its own peak on top (30x30: 1.20 -> 1.10 GB peak,
-    measured).  Returns whether memory was trimmed."""
+    measured).  About a millisecond.  Returns whether memory was trimmed."""
+    trim = _malloc_trim()
+    return bool(trim(0)) if trim is not None else False
+
+
+@functools.lru_cache(maxsize=1)
+def _malloc_trim() -> Any:
+    """glibc's ``malloc_trim``, or None where the C library has none (looked up once)."""
     import ctypes
     import ctypes.util
 
     name = ctypes.util.find_library("c")
     try:
         libc = ctypes.CDLL(name) if name else None
-        trim = getattr(libc, "malloc_trim", None)
     except OSError:
-        return False
-    return bool(trim(0)) if trim is not None else False
+        return None
+    return getattr(libc, "malloc_trim", None)

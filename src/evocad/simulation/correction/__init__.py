@@ -63,7 +63,7 @@ class Correction:
 def _release() -> None:
     """Freed memory back to the system (heap and MKL's buffers) between the search's solves: the
     linearization's large arrays are mapped fresh, so heap space freed by a solve would otherwise add
-    to their peak (30x30 build grid: the layout stage's peak 692 -> X MiB)."""
+    to their peak (30x30 build grid: the rounds' peaks 643-705 -> 616-678 MiB resident)."""
     release_memory()
     pardiso.free_buffers()
 
