@@ -59,7 +59,8 @@ def _meta(kind: str | None, key: str, value: object, indent: str) -> str:
 PIECE_VOLUMES = 2048
 
 
-def _pieces(head: list[str], volumes: Sequence[Volume], rows: Any, tail: str) -> Iterator[bytes]:
+def _pieces(head: list[str], volumes: Sequence[Volume], rows: Callable[[int, Volume], list[str]],
+            tail: str) -> Iterator[bytes]:
     """``head``, ``rows(i, v)`` of every volume (``i`` from 1) and ``tail``, UTF-8, :data:`PIECE_VOLUMES`
     volumes per piece (a 30x30 grid's config is 11-12 MB: whole, with its list of pieces, it was the 3MF
     stage's peak)."""

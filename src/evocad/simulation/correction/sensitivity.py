@@ -169,6 +169,8 @@ def linearize(layout: Any, eq: Any, moves: list[Move], *, seed: int = 0) -> Line
 
 
 #: sketch directions solved at once: the (n_free, CHUNK) blocks are what the linearization holds at a time
+#: (48 -> 16: 30x30 build grid, 9.4 -> 3.1 MB a block; J the same to the last bit there and at 10x10, where 8
+#: directions per PARDISO solve already round differently)
 CHUNK = 16
 
 
