@@ -223,6 +223,13 @@ def test_assemblers_share_one_pattern_only_inside_shared_patterns(saddle):
         assert a.pattern is b.pattern and a.pattern is not plain.pattern
         with S.shared_patterns():  # nested: the outer block's
             assert S._Assembler(m1).pattern is a.pattern
+        import threading
+
+        other_thread = []
+        t = threading.Thread(target=lambda: other_thread.append(S._Assembler(m1).pattern))
+        t.start()
+        t.join()
+        assert other_thread[0] is not a.pattern  # the block shares within its own thread only
         assert a.ldl is None and b.ldl is None
         S._factorize(a, S._damped(a, a.hessian(np.eye(12)[None].repeat(len(a.cols), 0)), 1e-8))
         assert a.ldl is not None and b.ldl is None
@@ -232,7 +239,7 @@ def test_assemblers_share_one_pattern_only_inside_shared_patterns(saddle):
         assert enable  # an enabled fold reorders the elements: another pattern
         other = apply_moves(saddle, enable[:1]).layout
         assert S._Assembler(MechanicsModel(other)).pattern is not a.pattern
-    assert S._PATTERNS is None
+    assert S._SHARED.patterns is None
     assert S._Assembler(m1).pattern is not a.pattern
     for k in ("fi", "cols", "gkeep", "indices", "indptr", "diag_pos", "tri", "tri_indices", "tri_indptr"):
         assert np.array_equal(getattr(plain, k), getattr(a, k)) and getattr(plain, k).dtype == getattr(a, k).dtype

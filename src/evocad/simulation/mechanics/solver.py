@@ -15,6 +15,7 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+import threading
 import time
 from dataclasses import dataclass, field
 from typing import Any, Iterator
@@ -343,37 +344,40 @@ class _Pattern:
             a.flags.writeable = False  # shared: nothing may change it
 
 
-#: patterns by connectivity while a :func:`shared_patterns` block runs (None: no sharing)
-_PATTERNS: "dict[tuple, _Pattern] | None" = None
+#: per thread, the patterns by connectivity while a :func:`shared_patterns` block runs (``patterns``
+#: unset or None: no sharing)
+_SHARED = threading.local()
 
 
 @contextlib.contextmanager
 def shared_patterns() -> Iterator[None]:
     """Within the block, assemblers of models with the same element connectivity share one
     :class:`_Pattern` (the correction solves dozens of layouts that differ only in element parameters:
-    at 30x30 a pattern costs 0.15-0.25 s, 16 MiB to hold and 44 MiB to build).  The patterns are dropped when
-    the block ends; nested blocks share the outer one's."""
-    global _PATTERNS
-    if _PATTERNS is not None:
+    at 30x30 a pattern costs 0.15-0.25 s, 16 MiB to hold and 44 MiB to build).  One pattern is kept at a
+    time, for this thread only, and dropped when the block ends; nested blocks share the outer one's."""
+    if getattr(_SHARED, "patterns", None) is not None:
         yield
         return
-    _PATTERNS = {}
+    _SHARED.patterns = {}
     try:
         yield
     finally:
-        _PATTERNS = None
+        _SHARED.patterns = None
 
 
 def _pattern(model: MechanicsModel, backend: str) -> _Pattern:
+    """``model``'s pattern for ``backend``: the shared one of its connectivity inside
+    :func:`shared_patterns`, else a new one."""
     ia = np.concatenate([model.ia_f, model.ia_o])
     ib = np.concatenate([model.ib_f, model.ib_o])
-    if _PATTERNS is None:
+    shared = getattr(_SHARED, "patterns", None)
+    if shared is None:
         return _Pattern(model.n, model.root, ia, ib, backend)
     key = (int(model.n), int(model.root), backend, ia.astype(np.int64).tobytes(), ib.astype(np.int64).tobytes())
-    pat = _PATTERNS.get(key)
+    pat = shared.get(key)
     if pat is None:
-        _PATTERNS.clear()  # one at a time: an enabled fold changes the connectivity, and the old one goes
-        pat = _PATTERNS[key] = _Pattern(model.n, model.root, ia, ib, backend)
+        shared.clear()  # one at a time: an enabled fold changes the connectivity, and the old one goes
+        pat = shared[key] = _Pattern(model.n, model.root, ia, ib, backend)
     return pat
 
 
