@@ -31,7 +31,9 @@ CASES = {
     "build bad-surface.toml": ["-m", "evocad", "build", "bad.toml", "-o", "x"],
     "build d.toml -o /proc/x": ["-m", "evocad", "build", "d.toml", "-o", "/proc/x"],
     "build --profile no-such": ["-m", "evocad", "build", "d.toml", "-o", "x", "--profile", "no-such-profile"],
-    "import evocad.primitives (kernel)": ["-c", "import evocad.primitives"],
+    # (evocad.primitives alone is lazy: it loads no kernel) the build path with build123d and OCP, as a build
+    # imports it
+    "import the build path (kernel)": ["-c", "import evocad.app.pipeline, evocad.assembly, evocad.export"],
 }
 
 
