@@ -191,6 +191,21 @@ def test_linearization_puts_the_plane_columns_first(sine4, sine4_eq):
     np.testing.assert_allclose(planes.J, lin.J[:, :n_plane], rtol=0, atol=1e-12 * np.abs(lin.J).max())
 
 
+def test_the_fallback_proposal_from_the_kept_columns_is_the_same(sine4, sine4_eq):
+    """The correction keeps only the fallback proposal's columns (gap and plane) through a round's solves:
+    proposing from them gives the batch and prediction that proposing from all columns gives."""
+    from evocad.simulation.correction import _propose, _restrict, sensitivity
+
+    moves = candidate_moves(sine4, ("gap", "diameter", "plane", "enable"))
+    lin = sensitivity.linearize(sine4, sine4_eq, moves, seed=1)
+    kept = _restrict(lin, {"gap", "plane"})
+    assert _restrict(lin, {"gap", "diameter", "plane", "enable"}) is lin and _restrict(kept, {"gap", "plane"}) is kept
+    assert {m.kind for m in kept.moves} == {"gap", "plane"} and kept.J.shape[1] < lin.J.shape[1]
+    full, pred = _propose(lin, 50, {"gap", "plane"})
+    again, pred2 = _propose(kept, 50, {"gap", "plane"})
+    assert full and again == full and pred2 == pred
+
+
 def test_remembered_fold_shapes_are_the_computed_ones_per_profile(sine4):
     """The fold primitives the moves remember per voxel pair are the ones computed afresh, and two profiles
     (here a coarser printer) never share an entry."""

@@ -130,12 +130,19 @@ def _half_differences(J: np.ndarray, a: list[int], b: list[int], out: np.ndarray
         o /= 2
 
 
+def _restrict(lin: Linearization, allowed: set[str]) -> Linearization:
+    """``lin`` with only the moves of the ``allowed`` kinds (their columns copied); ``lin`` itself when all
+    are allowed."""
+    use = [i for i, m in enumerate(lin.moves) if m.kind in allowed]
+    if len(use) == len(lin.moves):
+        return lin
+    return Linearization(lin.r, lin.J[:, use], [lin.moves[i] for i in use], lin.solves, lin.exact, lin.fold_ids)
+
+
 def _propose(lin: Linearization, cap: int, allowed: set[str]) -> tuple[list[Move], float]:
     """One round's batch of moves of the ``allowed`` kinds (ranked: planes first, then the discrete ones in
     greedy order) and the linear model's predicted residual norm."""
-    use = [i for i, m in enumerate(lin.moves) if m.kind in allowed]
-    if len(use) < len(lin.moves):  # (all allowed: the columns as they are, no copy)
-        lin = Linearization(lin.r, lin.J[:, use], [lin.moves[i] for i in use], lin.solves, lin.exact, lin.fold_ids)
+    lin = _restrict(lin, allowed)
     kinds = np.array([m.kind for m in lin.moves])
     steps = np.array([m.step for m in lin.moves])
     joints = np.array([m.joint for m in lin.moves])
@@ -244,13 +251,17 @@ def _correct(layout: Any, rounds: int, tol_rel: float, backtracks: int, floor_mm
         n_rounds = rnd
         accepted, predicted, tried, proposed = None, 0.0, 0, 0
         # the full proposal, then one without the largest moves (new joints, diameters): each halved on failure
-        for allowed in (set(kinds), set(kinds) & {"gap", "plane"}):
+        fallback = set(kinds) & {"gap", "plane"}
+        for allowed in (set(kinds), fallback):
             batch, predicted = _propose(lin, cap, allowed)
             proposed += len(batch)
+            # only the fallback's columns are kept through the solves (30x30: J 56 -> 37 MiB while they run)
+            lin = _restrict(lin, fallback)
+            _release()
             accepted, n = _verify(cur, eq, err, batch, lin, backtracks)
             solves += n
             tried += n
-            if accepted is not None or allowed == set(kinds) & {"gap", "plane"}:
+            if accepted is not None or allowed == fallback:
                 break
         if accepted is None:
             # no batch at all: the linearized model found no move that gains (nothing was solved)

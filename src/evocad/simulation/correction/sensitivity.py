@@ -22,6 +22,7 @@ from typing import Any, Callable
 import numpy as np
 import scipy.sparse as sp
 
+from ..._memory import release_memory
 from ...metrics import rigid_register
 from ..mechanics.model import MechanicsModel
 from ..mechanics.solver import _Assembler, _damped, _factorize, evaluate
@@ -143,6 +144,7 @@ def linearize(layout: Any, eq: Any, moves: list[Move], *, seed: int = 0) -> Line
     ev = evaluate(model, st, R, t, eq.lam, rho, derivatives=True)
     # the solver's sparse Cholesky (PARDISO where installed) of the barely damped Hessian
     fac = _factorize(asm, _damped(asm, asm.hessian(ev.hess_blocks), 1e-12))
+    ev.hess_blocks = None  # (only the gradient blocks are read after this)
     q, Rg, _ = registered_residual(layout, eq.poses)
     r = (q - layout.target_points).ravel()
     Q = _rigid_basis(q)
@@ -158,14 +160,18 @@ def linearize(layout: Any, eq: Any, moves: list[Move], *, seed: int = 0) -> Line
         Z -= np.outer(rhat, rhat @ Z)
         Z, _ = np.linalg.qr(Z)
         S = np.hstack([rhat[:, None], Z * np.sqrt((nr - 1) / (SKETCH - 1))])
+        del Z
+    # the sketch's residual and directions off the rigid motions; the sketch itself is not needed after
+    r_s, V, k = S.T @ r, S - Q @ (Q.T @ S), int(S.shape[1])
+    del S
+    release_memory()  # (the sketch's QR temporaries came from the heap: back before J is made)
     B, valid = _move_columns(layout, eq, moves, model, asm, ev.grad_blocks)
     # the plane moves first, then the discrete ones (each in the given order): a round's discrete columns
     # are then one block of J that the greedy choice reads in place (30x30: a 47 MiB copy less)
     plane = np.array([m.kind == "plane" for m in moves], bool)
     keep = np.concatenate([np.flatnonzero(valid & plane), np.flatnonzero(valid & ~plane)])
-    J = _sensitivities(lambda W: fac.solve(W), _points_adjoint(layout, eq.poses, Rg, asm),
-                       S - Q @ (Q.T @ S), B[:, keep].tocsc())
-    return Linearization(S.T @ r, J, [moves[i] for i in keep], int(S.shape[1]), exact, model.fold_ids.copy())
+    J = _sensitivities(lambda W: fac.solve(W), _points_adjoint(layout, eq.poses, Rg, asm), V, B[:, keep].tocsc())
+    return Linearization(r_s, J, [moves[i] for i in keep], k, exact, model.fold_ids.copy())
 
 
 #: sketch directions solved at once: the (n_free, CHUNK) blocks are what the linearization holds at a time
