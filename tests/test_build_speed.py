@@ -117,7 +117,7 @@ def test_release_memory_hands_freed_heap_back():
     resident size does not grow, and on glibc it shrinks."""
     import sys
 
-    from evocad.export._common import release_memory
+    from evocad._memory import release_memory
 
     def rss_mb() -> float:
         with open("/proc/self/status") as f:

@@ -136,7 +136,7 @@ def build_design(design_path: Any, outdir: "str | Path", *, method: str | None =
 
     from ..assembly import build_assembly
     from ..design import Design, load_design
-    from ..export._common import release_memory
+    from .._memory import release_memory
     from .outputs import staged_outputs
     from .pipeline import solve_layout
 
@@ -178,7 +178,7 @@ def _write_files(out: Any, name: str, layout: Any, asm: Any, formats: Sequence[s
                  timing: dict[str, float]) -> None:
     """Write the chosen build files (all but the report) into the staging folder, timing each."""
     from ..export import export_3mf, export_step, export_stl_per_material
-    from ..export._common import release_memory
+    from .._memory import release_memory
 
     writers = {
         "step": ("writing STEP", lambda: export_step(asm, out.path(f"{name}.step"))),

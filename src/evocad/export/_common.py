@@ -8,14 +8,13 @@ from typing import TYPE_CHECKING, Any, Iterator, Mapping
 
 import numpy as np
 
-from .._memory import release_memory  # noqa: F401  (re-exported: the exporters' name for it)
 from ..errors import ExportError
 from ..model import Assembly, Body, Part, UniqueNames, as_assembly, identifier, location_matrix
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..profile import Material
 
-__all__ = ["release_memory", "resolve", "solid_key", "solid_frame", "Prototypes", "collect", "part_instances", "safe_name", "materials_of",
+__all__ = ["resolve", "solid_key", "solid_frame", "Prototypes", "collect", "part_instances", "safe_name", "materials_of",
            "identifier", "UniqueNames"]
 
 

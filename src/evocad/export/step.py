@@ -45,11 +45,12 @@ from typing import Any, Iterator, Literal
 
 import numpy as np
 
+from .._memory import release_memory
 from ..errors import EvocadError, ExportError, ParameterError
 from ..model import Assembly, location_matrix, trsf_matrix
 from ._atomic import atomic_output, check_destination
 from .step_canon import canonical_pieces, statement_spans
-from ._common import UniqueNames, collect, materials_of, release_memory, resolve, solid_frame, solid_key
+from ._common import UniqueNames, collect, materials_of, resolve, solid_frame, solid_key
 
 __all__ = ["export_step", "read_step", "SCHEMAS", "step_schema"]
 
