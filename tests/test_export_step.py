@@ -262,6 +262,27 @@ def test_assembly_statements_are_numbered_in_file_order(tmp_path: Path) -> None:
     assert len(uses) == len(list(asm.placements())) + sum(1 for _ in _walk_instances(asm))
 
 
+def test_export_leaves_no_reference_cycles(tmp_path: Path) -> None:
+    """Everything the export made is freed when it returns, without waiting for Python's cycle collector:
+    the assembly statements' recursive ``place`` once held them (and the product names) in a cycle, 30 MiB
+    resident through the next writer at 30x30."""
+    import gc
+
+    gc.collect()
+    gc.disable()
+    try:
+        export_step(hand_assembly(), tmp_path / "hand.step")
+        gc.set_debug(gc.DEBUG_SAVEALL)
+        gc.collect()
+        left = [o for o in gc.garbage if isinstance(o, step_module.UniqueNames)
+                or getattr(o, "__module__", None) == step_module.__name__]
+    finally:
+        gc.set_debug(0)
+        gc.garbage.clear()
+        gc.enable()
+    assert left == []
+
+
 def test_top_level_lazy_reexport() -> None:
     assert evocad.export_step is export_step
 

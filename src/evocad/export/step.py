@@ -376,6 +376,11 @@ def _assembly_statements(asm: Assembly, names: UniqueNames, root_name: str, soli
 
     root = product(root_name)
     place(root, asm, np.eye(4))
+    # ``place`` refers to itself (its recursion): a reference cycle through the closures' cells that would
+    # keep ``out`` (30x30 grid: 28 MB of statements) and ``names`` alive after the export, until Python's
+    # cycle collector happened to run (30x30: 30 MiB resident through the next writer).  Emptying its cell
+    # breaks the cycle, so everything here is freed when the caller drops it.
+    del place
     for at, rep, items in reps:
         out[at] = f"#{rep} = SHAPE_REPRESENTATION('',({','.join(f'#{i}' for i in items)}),#{tpl['ctx']});"
     return out, top[0] - first
