@@ -43,9 +43,6 @@ import tempfile
 import time
 from pathlib import Path
 
-#: the most STEP bytes a placed body may add (see the module docs)
-STEP_BYTES_PER_BODY = 1024
-
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
@@ -59,6 +56,8 @@ from evocad.primitives import clear_cache  # noqa: E402
 from evocad.primitives.fold import clear_solid_cache  # noqa: E402
 
 SPACING_MM = 12.0
+#: the most STEP bytes a placed body may add (see the module docs)
+STEP_BYTES_PER_BODY = 1024
 
 
 def joints(n: int, lo: float = 60.0, hi: float = 170.0) -> list[FoldJoint]:
