@@ -98,7 +98,7 @@ def test_formats_choose_the_files_and_the_report_states_their_sizes(tmp_path, ca
     assert names == ["sine.layout.json", "sine.report.json", "sine.step"]
     rep = json.loads((out / "sine.report.json").read_text())
     assert rep["files"] == {n: (out / n).stat().st_size for n in ("sine.layout.json", "sine.step")}
-    assert "stl_per_material_bytes" not in rep and set(rep["timing_s"]) == {"layout", "assembly", "step", "json"}
+    assert "stl_per_material_bytes" not in rep and set(rep["timing_s"]) == {"layout", "kernel_import", "assembly", "step", "json"}
     assert len(read_step(out / "sine.step")) == rep["assembly"]["bodies"]
     assert "files        STEP" in capsys.readouterr().out
     # the layout JSON is compact (the C encoder) and reads back as the same layout

@@ -38,8 +38,10 @@ for label, argv in %r:
             code = exc.code
     steps[label] = {"code": code, "stderr": err.getvalue(), "loaded": loaded()}
 if %r:
-    evocad.Bar  # a shape: now the kernel loads (the lazy attribute still resolves)
-    steps["evocad.Bar"] = loaded()
+    bar = evocad.Bar(10.0)  # a primitive's parameters need no kernel (the layout solver's use)
+    steps["evocad.Bar(10.0)"] = loaded()
+    bar.part()  # its shape: now the kernel loads
+    steps["Bar.part()"] = loaded()
 print(json.dumps(steps))
 """
 
@@ -63,8 +65,10 @@ def test_import_and_help_do_not_load_the_kernel(tmp_path):
     for label in ("--help", "build --help", "simulate --help", "--version"):
         assert steps[label]["code"] == 0, (label, steps[label])
         assert steps[label]["loaded"] == [], (label, steps[label]["loaded"])
-    # the public API is the same: a shape name still resolves, and only then the kernel is imported
-    assert "build123d" in steps["evocad.Bar"] and "OCP" in steps["evocad.Bar"]
+    # the public API is the same: a primitive resolves and takes its parameters without the kernel,
+    # which is imported when its shape is built
+    assert steps["evocad.Bar(10.0)"] == []
+    assert "build123d" in steps["Bar.part()"] and "OCP" in steps["Bar.part()"]
 
 
 BAD_DESIGNS = {
@@ -123,11 +127,16 @@ def test_fold_angle_outside_the_table_or_impossible_is_refused_before_the_kernel
 
 
 def test_primitives_package_loads_its_modules_on_first_use():
+    """A primitive's module is imported on first use of its name; the kernel only when a shape is built
+    (the layout solver chooses every joint's parameters without it)."""
     code = ("import sys, evocad.primitives as P; from evocad.primitives.fold_choice import check_angle;"
-            "a = 'build123d' in sys.modules; P.FoldJoint; print(a, 'build123d' in sys.modules)")
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+            "a = ('evocad.primitives.fold' in sys.modules, 'build123d' in sys.modules); j = P.FoldJoint.for_angle(120.0);"
+            "b = ('evocad.primitives.fold' in sys.modules, 'build123d' in sys.modules); j.part();"
+            "print(*a, *b, 'build123d' in sys.modules, 'OCP' in sys.modules)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
+                       env={**os.environ, "PYTHONPATH": os.pathsep.join([str(SRC), *filter(None, [os.environ.get("PYTHONPATH")])])})
     assert r.returncode == 0, r.stderr
-    assert r.stdout.split() == ["False", "True"]
+    assert r.stdout.split() == ["False", "False", "True", "False", "True", "True"]
 
 
 #: a fresh interpreter: the build path's modules, then which of scikit-learn's are loaded and what build123d's
@@ -136,6 +145,8 @@ _KERNEL_PROBE = r"""
 import json, sys
 %s
 import evocad.app.pipeline, evocad.assembly, evocad.export, evocad.app.build
+import evocad
+evocad.Bar(10.0).part()  # the first shape imports the kernel
 import build123d.brep_from_stl as b
 out = {"sklearn": "sklearn" in sys.modules, "scipy.stats": "scipy.stats" in sys.modules,
        "stand_in_left": getattr(sys.modules.get("sklearn.cluster"), "__doc__", "") == "evocad's stand-in while build123d is imported",

@@ -15,7 +15,7 @@ from typing import Any, Callable
 import numpy as np
 
 from .errors import DesignError, ParameterError
-from .model import Assembly, IDENTITY, Part, location_from_matrix, location_matrix
+from .model import Assembly, Part, identity, location_from_matrix, location_matrix
 from .primitives import Bar, CrossNode, FoldJoint, FoldParams, LinearParams, LinearStretch, RingParams, RingStretch
 from .primitives import params_from_dict
 from .prototype_cache import cached_prototype
@@ -87,7 +87,7 @@ def build_assembly(layout: Any, progress: Callable[[int, int], None] | None = No
             progress(done, total)
     for k, g in groups.items():
         if g.instances:
-            root.add(g, IDENTITY, k)
+            root.add(g, identity(), k)
     return root
 
 

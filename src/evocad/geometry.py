@@ -1,17 +1,19 @@
 """Small exact-geometry helpers on OCP/build123d: solids along the X axis, checks and measurements.
 
+build123d is imported by the first helper called (importing this module does not load the CAD kernel).
 All lengths are millimetres.  Prototype solids are built along +X (the bar axis), centred on the axis.
 """
 
 from __future__ import annotations
 
-from typing import Sequence
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
-from . import _build123d  # noqa: F401  (build123d without scikit-learn: first)
-from build123d import Location, Plane, Shape, Solid
 
 from .errors import GeometryError
+
+if TYPE_CHECKING:  # pragma: no cover
+    from build123d import Location, Plane, Shape, Solid
 
 __all__ = [
     "x_cylinder",
@@ -32,11 +34,13 @@ __all__ = [
 
 def _plane_x(x0: float) -> Plane:
     # local z along global +X, local x along global +Y
+    from ._build123d import Plane
     return Plane(origin=(x0, 0.0, 0.0), x_dir=(0.0, 1.0, 0.0), z_dir=(1.0, 0.0, 0.0))
 
 
 def x_cylinder(radius: float, x0: float, x1: float) -> Solid:
     """A solid cylinder on the X axis from ``x0`` to ``x1``."""
+    from ._build123d import Solid
     if not x1 > x0:
         raise GeometryError(f"cylinder needs x1 > x0, got {x0}..{x1}")
     return Solid.make_cylinder(radius, x1 - x0, _plane_x(x0))
@@ -44,16 +48,19 @@ def x_cylinder(radius: float, x0: float, x1: float) -> Solid:
 
 def z_cylinder(radius: float, z0: float, z1: float, center: tuple[float, float] = (0.0, 0.0)) -> Solid:
     """A vertical cylinder (axis +Z through ``center``) from ``z0`` to ``z1``."""
+    from ._build123d import Plane, Solid
     return Solid.make_cylinder(radius, z1 - z0, Plane(origin=(center[0], center[1], z0)))
 
 
 def x_box(x0: float, x1: float, y0: float, y1: float, z0: float, z1: float) -> Solid:
     """An axis-aligned box."""
+    from ._build123d import Plane, Solid
     return Solid.make_box(x1 - x0, y1 - y0, z1 - z0, Plane(origin=(x0, y0, z0)))
 
 
 def cylinder_between(radius: float, p0: Sequence[float], p1: Sequence[float]) -> Solid:
     """A cylinder of ``radius`` from point ``p0`` to point ``p1``."""
+    from ._build123d import Plane, Solid
     a = np.asarray(p0, float)
     b = np.asarray(p1, float)
     d = b - a
@@ -69,6 +76,7 @@ def cylinder_between(radius: float, p0: Sequence[float], p1: Sequence[float]) ->
 
 def fuse(shapes: Sequence[Shape]) -> Solid:
     """Boolean union of solids into one clean solid (raises if the result is not a single solid)."""
+    from ._build123d import Shape, Solid
     from OCP.BRepAlgoAPI import BRepAlgoAPI_Fuse
     from OCP.TopTools import TopTools_ListOfShape
     from OCP.ShapeUpgrade import ShapeUpgrade_UnifySameDomain
@@ -98,6 +106,7 @@ def fuse(shapes: Sequence[Shape]) -> Solid:
 
 def cut(base: Shape, tools: Sequence[Shape]) -> Solid:
     """Boolean difference ``base - tools`` as one solid."""
+    from ._build123d import Shape, Solid
     from OCP.BRepAlgoAPI import BRepAlgoAPI_Cut
     from OCP.TopTools import TopTools_ListOfShape
 
@@ -120,6 +129,7 @@ def cut(base: Shape, tools: Sequence[Shape]) -> Solid:
 
 def is_valid(shape: Shape) -> bool:
     """BRepCheck_Analyzer validity."""
+    from ._build123d import Shape
     from OCP.BRepCheck import BRepCheck_Analyzer
 
     return bool(BRepCheck_Analyzer(shape.wrapped).IsValid())
@@ -127,6 +137,7 @@ def is_valid(shape: Shape) -> bool:
 
 def check_solid(shape: Shape, name: str) -> Shape:
     """Raise :class:`GeometryError` unless ``shape`` is one valid solid of positive volume."""
+    from ._build123d import Shape
     if not is_valid(shape):
         raise GeometryError(f"{name}: the kernel produced an invalid solid")
     if len(shape.solids()) != 1:
@@ -139,6 +150,7 @@ def check_solid(shape: Shape, name: str) -> Shape:
 
 def common_volume(a: Shape, b: Shape) -> float:
     """Volume (mm^3) of the intersection of two solids (0 if they only touch)."""
+    from ._build123d import Shape
     from OCP.BRepAlgoAPI import BRepAlgoAPI_Common
     from OCP.BRepBndLib import BRepBndLib
     from OCP.Bnd import Bnd_Box
@@ -160,6 +172,7 @@ def common_volume(a: Shape, b: Shape) -> float:
 
 def min_distance(a: Shape, b: Shape) -> float:
     """Minimum distance (mm) between two shapes (0 if they touch or overlap)."""
+    from ._build123d import Shape
     from OCP.BRepExtrema import BRepExtrema_DistShapeShape
 
     d = BRepExtrema_DistShapeShape(a.wrapped, b.wrapped)
@@ -170,10 +183,12 @@ def min_distance(a: Shape, b: Shape) -> float:
 
 def rotation_x(angle_deg: float) -> Location:
     """Rotation about the +X axis through the origin."""
+    from ._build123d import Location
     return Location((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), angle_deg)
 
 
 def translation(x: float, y: float = 0.0, z: float = 0.0) -> Location:
+    from ._build123d import Location
     return Location((x, y, z))
 
 
@@ -183,6 +198,7 @@ def revolve_face_y(face: Shape, center: Sequence[float], angle_rad: float) -> So
     Rotation about -Y turns +X toward +Z: the sense in which evocad's fold joints bend.  A negative angle
     revolves the other way (about +Y).
     """
+    from ._build123d import Shape, Solid
     from OCP.BRepPrimAPI import BRepPrimAPI_MakeRevol
     from OCP.gp import gp_Ax1, gp_Dir, gp_Pnt
 

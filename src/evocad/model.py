@@ -17,13 +17,13 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Hashable, Iterable, Iterator, Mapping, Sequence, Union
 
 import numpy as np
-from . import _build123d  # noqa: F401  (build123d without scikit-learn: first)
-from build123d import Location, Shape
 
 from ._notebook import NotebookDisplay
 from .errors import ParameterError
 
 if TYPE_CHECKING:  # pragma: no cover
+    from build123d import Location, Shape
+
     from .profile import Material, Profile
 
 __all__ = [
@@ -37,12 +37,31 @@ __all__ = [
     "location_matrix",
     "trsf_matrix",
     "IDENTITY",
+    "identity",
     "identifier",
     "UniqueNames",
     "NotebookDisplay",
 ]
 
-IDENTITY = Location()
+_IDENTITY: "Location | None" = None
+
+
+def identity() -> "Location":
+    """The identity :class:`build123d.Location`, one shared object (``loc is IDENTITY`` tests skip a
+    transform).  Made on first use, so that importing the data model (the layout solver's primitives do)
+    does not load the CAD kernel; ``evocad.model.IDENTITY`` is the same object."""
+    global _IDENTITY
+    if _IDENTITY is None:
+        from . import _build123d
+
+        _IDENTITY = _build123d.load().Location()
+    return _IDENTITY
+
+
+def __getattr__(name: str) -> Any:
+    if name == "IDENTITY":
+        return identity()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 _NON_IDENT = re.compile(r"[^A-Za-z0-9_]+")
 
@@ -97,6 +116,7 @@ def location_from_matrix(m: "np.ndarray | Sequence[Sequence[float]]") -> Locatio
     """Location from a 4x4 (or 3x4) rigid transform; the rotation block must be orthonormal (to 1e-9)
     with determinant +1.  Checked in plain floats and set straight into a ``gp_Trsf`` (a grid places
     thousands: ``np.allclose`` per call was ten times the rest)."""
+    from ._build123d import Location
     from OCP.gp import gp_Trsf
     from OCP.TopLoc import TopLoc_Location
 
@@ -123,12 +143,16 @@ class Body:
     name: str
     material: str
     solid: Shape
-    location: Location = field(default=IDENTITY)
+    location: Location = field(default=None)  # type: ignore[assignment]  (None: IDENTITY)
+
+    def __post_init__(self) -> None:
+        if self.location is None:
+            object.__setattr__(self, "location", identity())
 
     @property
     def shape(self) -> Shape:
         """The placed build123d shape, ``solid`` moved by ``location`` (shares the prototype's topology)."""
-        if self.location is IDENTITY:
+        if self.location is identity():
             return self.solid
         return self.solid.moved(self.location)
 
@@ -202,9 +226,9 @@ class Assembly(NotebookDisplay):
             self._materials = dict(load_profile().materials)
         return self._materials
 
-    def add(self, item: "Part | Assembly", location: Location = IDENTITY, name: str | None = None) -> Instance:
-        """Place a part or sub-assembly; returns the instance."""
-        inst = Instance(item, location, name or f"{item.name}_{len(self.instances)}")
+    def add(self, item: "Part | Assembly", location: "Location | None" = None, name: str | None = None) -> Instance:
+        """Place a part or sub-assembly at ``location`` (None: IDENTITY); returns the instance."""
+        inst = Instance(item, identity() if location is None else location, name or f"{item.name}_{len(self.instances)}")
         self.instances.append(inst)
         return inst
 
@@ -212,7 +236,7 @@ class Assembly(NotebookDisplay):
 
     def placements(self) -> Iterator[Placement]:
         """Every body at its world location (depth first, in insertion order)."""
-        yield from self._walk(IDENTITY, (self.name,))
+        yield from self._walk(identity(), (self.name,))
 
     def _walk(self, loc: Location, path: tuple[str, ...]) -> Iterator[Placement]:
         for inst in self.instances:
@@ -266,7 +290,7 @@ class Assembly(NotebookDisplay):
 
     def to_build123d(self):
         """A build123d Compound tree (labels and colours set), e.g. for ocp-vscode or build123d export."""
-        from build123d import Color, Compound
+        from ._build123d import Color, Compound
 
         mats = self.materials
 
@@ -290,9 +314,9 @@ class Assembly(NotebookDisplay):
                     c.label = inst.name
                     children.append(c)
             comp = Compound(children=children, label=a.name)
-            return comp.moved(loc) if loc is not IDENTITY else comp
+            return comp.moved(loc) if loc is not identity() else comp
 
-        return rec(self, IDENTITY)
+        return rec(self, identity())
 
     def to_cadquery(self):
         """A :class:`cadquery.Assembly` with the same hierarchy (e.g. ``nodes``/``bars``/``joints``, one
@@ -344,7 +368,7 @@ def as_assembly(obj: Any, name: str | None = None, profile: "Profile | None" = N
     mats = dict(profile.materials) if profile is not None else None
     if isinstance(obj, Part):
         a = Assembly(name or obj.name, mats)
-        a.add(obj, IDENTITY, obj.name)
+        a.add(obj, identity(), obj.name)
         return a
     if isinstance(obj, Body):
         obj = [obj]
@@ -356,7 +380,7 @@ def as_assembly(obj: Any, name: str | None = None, profile: "Profile | None" = N
         part = obj.part()
         prof = getattr(obj, "profile", None) or profile
         a = Assembly(name or part.name, dict(prof.materials) if prof is not None else mats)
-        a.add(part, IDENTITY, part.name)
+        a.add(part, identity(), part.name)
         return a
     foreign = _from_foreign(obj, name, mats)
     if foreign is not None:
@@ -364,7 +388,7 @@ def as_assembly(obj: Any, name: str | None = None, profile: "Profile | None" = N
     if isinstance(obj, (list, tuple)) and obj and all(isinstance(b, Body) for b in obj):
         part = Part(name or "bodies", tuple(obj))
         a = Assembly(name or "bodies", mats)
-        a.add(part, IDENTITY, part.name)
+        a.add(part, identity(), part.name)
         return a
     raise ParameterError(
         "obj", type(obj).__name__,
@@ -398,6 +422,8 @@ def _b3d_color(shape: Any) -> "tuple[float, ...] | None":
 
 def _from_foreign(obj: Any, name: str | None, mats: "dict[str, Material] | None") -> "Assembly | None":
     """build123d shapes (labelled trees kept as sub-assemblies) and cadquery Workplanes/Assemblies."""
+    from ._build123d import Shape
+
     mod = type(obj).__module__ or ""
     if not (isinstance(obj, Shape) or mod.startswith("cadquery")):
         return None
@@ -415,12 +441,12 @@ def _from_foreign(obj: Any, name: str | None, mats: "dict[str, Material] | None"
             solids = [s for v in obj.vals() if isinstance(v, cq.Shape) for s in v.Solids()]
             if not solids:
                 raise ParameterError("obj", "Workplane", "the cadquery Workplane holds no solids")
-            from build123d import Solid
+            from ._build123d import Solid
 
             bodies = tuple(Body(names(f"solid_{i}"), _material_key(None, None, mats), Solid(s.wrapped))
                            for i, s in enumerate(solids))
             a = Assembly(name or "workplane", mats)
-            a.add(Part(name or "workplane", bodies), IDENTITY, name or "workplane")
+            a.add(Part(name or "workplane", bodies), identity(), name or "workplane")
             return a
         if isinstance(obj, cq.Assembly):
             return _from_cq_assembly(obj, name, mats, names)
@@ -428,7 +454,7 @@ def _from_foreign(obj: Any, name: str | None, mats: "dict[str, Material] | None"
 
 
 def _from_build123d(shape: Shape, name: str | None, mats: "dict[str, Material]", names: UniqueNames) -> Assembly:
-    from build123d import Solid
+    from ._build123d import Solid
 
     root = Assembly(name or identifier(getattr(shape, "label", "") or "shape"), mats)
 
@@ -442,13 +468,13 @@ def _from_build123d(shape: Shape, name: str | None, mats: "dict[str, Material]",
         if not kids:
             bodies = leaf_bodies(s, s.label or "solid")
             if bodies:
-                into.add(Part(names(s.label or "part"), bodies), IDENTITY, names(f"{s.label or 'part'}_i"))
+                into.add(Part(names(s.label or "part"), bodies), identity(), names(f"{s.label or 'part'}_i"))
             return
         for k in kids:
             if list(getattr(k, "children", ()) or ()):
                 sub = Assembly(names(k.label or "group"), mats)
                 rec(k, sub)
-                into.add(sub, IDENTITY, sub.name)
+                into.add(sub, identity(), sub.name)
             else:
                 rec(k, into)
 
@@ -459,7 +485,7 @@ def _from_build123d(shape: Shape, name: str | None, mats: "dict[str, Material]",
 
 
 def _from_cq_assembly(cqa: Any, name: str | None, mats: "dict[str, Material]", names: UniqueNames) -> Assembly:
-    from build123d import Solid
+    from ._build123d import Location, Solid
 
     def part_of(node: Any) -> "Part | None":
         if node.obj is None:
@@ -476,7 +502,7 @@ def _from_cq_assembly(cqa: Any, name: str | None, mats: "dict[str, Material]", n
         a = Assembly(names(node.name), mats)
         own = part_of(node)
         if own is not None:
-            a.add(own, IDENTITY, names(f"{node.name}_part"))
+            a.add(own, identity(), names(f"{node.name}_part"))
         for ch in node.children:
             leaf = part_of(ch) if not ch.children else None
             if leaf is not None:

@@ -41,7 +41,7 @@ from typing import Any, Hashable
 
 import numpy as np
 
-from .model import IDENTITY, Body, Part, location_from_matrix, location_matrix
+from .model import Body, Part, identity, location_from_matrix, location_matrix
 
 __all__ = ["cache_dir", "cached_prototype", "solid_digest", "load_mesh", "store_mesh", "clear_memory",
            "CACHE_FORMAT", "CacheStats", "stats"]
@@ -266,7 +266,7 @@ def _shared(part: Part, digests: list[str]) -> Part:
 
 
 def _decode_part(data: bytes, key: Hashable) -> Part:
-    from build123d import Shape
+    from ._build123d import Shape
 
     header, blobs = _unpack(_MAGIC, data)
     solids = []
@@ -281,7 +281,7 @@ def _decode_part(data: bytes, key: Hashable) -> Part:
     for b in header["bodies"]:
         m = np.eye(4)
         m[:3] = np.asarray(b["location"], dtype=float)
-        loc = IDENTITY if np.array_equal(m, np.eye(4)) else location_from_matrix(m)
+        loc = identity() if np.array_equal(m, np.eye(4)) else location_from_matrix(m)
         bodies.append(Body(str(b["name"]), str(b["material"]), solids[int(b["solid"])], loc))
     if not bodies:
         raise ValueError("an entry without bodies")

@@ -123,10 +123,12 @@ def test_signal_during_startup_is_one_line(tmp_path, sig):
     proc = subprocess.Popen([sys.executable, "-m", "evocad", "build", "d.toml", "-o", "out"], cwd=tmp_path,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=cli_env(),
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    time.sleep(0.6)  # inside the imports of the command
+    time.sleep(0.6)  # inside the imports of the command, or its first stage (the kernel loads after the layout)
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=120)
     text = err.decode().strip()
     assert proc.returncode in (130, 143, -sig), text
-    assert "Traceback" not in text and len(text.splitlines()) <= 1, text
+    # one line for the signal, after the progress line of the stage it stopped, if one had begun
+    said = [ln for ln in text.splitlines() if not ln.startswith("evocad build kill: [")]
+    assert "Traceback" not in text and len(said) == 1 and "nothing written" in said[0], text
     assert not (tmp_path / "out").exists() or _complete(tmp_path / "out", "2")

@@ -134,7 +134,6 @@ def build_design(design_path: Any, outdir: "str | Path", *, method: str | None =
     which states each file's size in bytes (``correct``: see :func:`~evocad.app.pipeline.solve_layout`)."""
     from dataclasses import replace
 
-    from ..assembly import build_assembly
     from ..design import Design, load_design
     from .._memory import release_memory
     from .outputs import staged_outputs
@@ -153,6 +152,13 @@ def build_design(design_path: Any, outdir: "str | Path", *, method: str | None =
     layout = solve_layout(design, correct=correct)
     timing["layout"] = time.perf_counter() - t
     release_memory()  # the solver's freed heap (30x30 grid: 118 MB) back before the kernel and exporters
+    # the CAD kernel (build123d, OCP: 300 MiB resident) only now: the layout solver does not need it, so
+    # its peak is not stacked on the kernel's memory
+    t = time.perf_counter()
+    from .. import _build123d  # noqa: F401
+    from ..assembly import build_assembly
+
+    timing["kernel_import"] = time.perf_counter() - t
     t = time.perf_counter()
     prog.stage("building B-rep assembly")
     asm = build_assembly(layout, progress=prog.update)

@@ -34,7 +34,7 @@ def solid_key(body: Body) -> tuple[int, str]:
 
 def solid_frame(body: Body) -> np.ndarray:
     """4x4 matrix (mm) of the solid's own ``TopoDS`` location (identity for freshly built solids)."""
-    from build123d import Location
+    from .._build123d import Location
 
     return location_matrix(Location(body.solid.wrapped.Location()))
 

@@ -10,7 +10,7 @@ import numpy as np
 
 from ..errors import ParameterError, ResolutionError
 from .._notebook import NotebookDisplay
-from ..model import IDENTITY, Body, Part
+from ..model import Body, Part, identity
 from ..physics import stretch_transform
 from ..profile import Profile, load_profile
 
@@ -118,13 +118,13 @@ class Primitive(NotebookDisplay):
     @property
     def placement(self):
         """Location of the prototype inside :meth:`part` (identity unless the primitive is rotated)."""
-        return IDENTITY
+        return identity()
 
     def part(self) -> Part:
         """The primitive as a :class:`~evocad.model.Part` (its bodies placed in the primitive's frame)."""
         proto = self.prototype()
         loc = self.placement
-        if loc is IDENTITY:
+        if loc is identity():
             return proto
         return Part(proto.name, tuple(b.moved(loc) for b in proto.bodies), (proto.key, "placed"), proto.meta)
 

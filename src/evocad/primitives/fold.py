@@ -36,22 +36,23 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
-from .. import _build123d  # noqa: F401  (build123d without scikit-learn: first)
-from build123d import Location, Plane, Solid
 
 from .. import physics
 from ..errors import ParameterError
 from ..geometry import check_solid, fuse, revolve_face_y, x_box, x_cylinder
-from ..model import IDENTITY, Body, location_from_matrix
+from ..model import Body, identity, location_from_matrix
 from ..profile import Profile
 from ._base import Primitive, integer, printable, resolve_profile
 from . import fold_choice
 from .fold_choice import MAX_FOLD_DEG
 from .lever import MAX_LEAN_DEG, LeverGeometry
 from .params import FoldParams
+
+if TYPE_CHECKING:  # pragma: no cover
+    from build123d import Location, Solid
 
 __all__ = ["FoldJoint", "JointKinematics", "FoldParams"]
 
@@ -380,7 +381,9 @@ class FoldJoint(Primitive):
     def placement(self) -> Location:
         """Rotation about the bar axis that turns the prototype's +Z contact side to ``fold_normal``."""
         if self._psi == 0.0:
-            return IDENTITY
+            return identity()
+        from .._build123d import Location
+
         return Location((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), -self._psi)
 
     def _placement_key(self):
@@ -404,6 +407,8 @@ class FoldJoint(Primitive):
         theta = math.radians(fold_deg) / self.gaps
         r = self.stopper_diameter / 2
         d = self.stopper_thickness
+        from .._build123d import Location
+
         disk = self._stopper_solid()
         bodies: list[Body] = []
         if self.bar_length > 0:
@@ -440,7 +445,7 @@ class FoldJoint(Primitive):
             disk = x_cylinder(r, 0.0, d)
             if not self.lever:
                 return check_solid(disk, "stopper")
-            from build123d import Face, Vector, Wire
+            from .._build123d import Face, Solid, Vector, Wire
 
             rib = LeverGeometry(self.lever, self.lever_offset, self.bar_diameter)
             wire = Wire.make_polygon([Vector(0.0, y, z) for y, z in rib.outline()], close=True)
@@ -458,7 +463,7 @@ class FoldJoint(Primitive):
         def build() -> Solid:
             if abs(theta) < 1e-9:
                 return check_solid(x_box(s, s + self.gap, -w / 2, w / 2, z0, z1), nm)
-            from build123d import Face
+            from .._build123d import Face, Plane
 
             face = Face.make_rect(w, z1 - z0, Plane(origin=(s, 0.0, (z0 + z1) / 2), x_dir=(0, 1, 0), z_dir=(1, 0, 0)))
             rho = self.gap / theta
@@ -487,7 +492,7 @@ class FoldJoint(Primitive):
         if not -self.back_limit_fold - 1e-9 <= u <= self.stop_fold + 1e-9:
             raise ParameterError("fold_deg", u, f"must lie in {-self.back_limit_fold:.6g}..{self.stop_fold:.6g} degrees")
         loc = self.placement
-        return [b.moved(loc) if loc is not IDENTITY else b for b in self._bodies_at(u)]
+        return [b.moved(loc) if loc is not identity() else b for b in self._bodies_at(u)]
 
     def describe(self) -> dict[str, Any]:
         return {

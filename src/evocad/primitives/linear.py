@@ -17,8 +17,6 @@ from ..model import Body
 from ..profile import Profile
 from ._base import StretchPrimitive, integer, positive, printable, resolve_profile
 from .params import LinearParams
-from .. import _build123d  # noqa: F401  (build123d without scikit-learn: first)
-from build123d import Location
 
 __all__ = ["LinearStretch"]
 
@@ -136,6 +134,8 @@ class LinearStretch(StretchPrimitive):
         return (self.layers, round(self.rigid_thickness, 9), round(self.diameter, 9))
 
     def _build(self) -> list[Body]:
+        from .._build123d import Location
+
         p = self.profile.linear
         r = self.diameter / 2
         disk = check_solid(x_cylinder(r, 0.0, self.rigid_thickness), "linear rigid disk")

@@ -23,7 +23,7 @@ from ...physics import fold_length
 from ...physics.frames import tx4
 from ...primitives import FoldParams
 from ...physics.joints import effective_plane
-from ...primitives.fold import MAX_FOLD_DEG
+from ...primitives.fold_choice import MAX_FOLD_DEG
 from ...primitives.lever import MARGIN_VOXELS, lever_tip_offset
 
 __all__ = ["Move", "MoveSet", "apply_moves", "fold_primitive", "candidate_moves", "joints_by_body"]
