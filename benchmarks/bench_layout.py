@@ -39,10 +39,14 @@ def design(n: int) -> dict:
 def build_one(n: int) -> dict:
     """Build the NxN grid in this process; returns its stage times (s), file sizes (bytes) and counts."""
     t = time.perf_counter()
-    import evocad.app.pipeline  # noqa: F401  (the kernel and exporters: imported before the clock starts)
-    import evocad.assembly  # noqa: F401
-    import evocad.export  # noqa: F401
+    # the build's own modules before the clock starts; the CAD kernel loads where a user's build loads it,
+    # after the layout (so the peak memory is the one a user sees), and its time is counted with the imports
+    import evocad.app.pipeline  # noqa: F401
     from evocad.app.build import build_design
+
+    if "OCP" in sys.modules:  # an older tree (--compare), whose layout path loads the kernel: as it did then,
+        import evocad.assembly  # noqa: F401  (the exporters too, before the clock)
+        import evocad.export  # noqa: F401
 
     imports = time.perf_counter() - t
     cpu_marks = _count_stage_cpu()
@@ -52,6 +56,9 @@ def build_one(n: int) -> dict:
         wall, cpu = time.perf_counter() - w, time.process_time() - c
     rep = res.report
     tm = dict(rep.get("timing_s", {}))
+    kernel = tm.pop("kernel_import", 0.0)  # build123d and OCP, loaded after the layout: start-up, not a stage
+    imports += kernel
+    wall -= kernel
     lay = res.layout.meta.get("timing_s", {})
     st: dict[str, float] = {}
     total_layout = tm.get("layout", 0.0)
@@ -76,13 +83,15 @@ def build_one(n: int) -> dict:
              "stl": [f for f in files if f.endswith(".stl")]}
     sizes = {k: sum(files.get(f, 0) for f in fs) for k, fs in kinds.items()}
     cnt = res.assembly.count()
+    kernel_cpu = stage_cpu.pop("kernel_import", 0.0)
+    cpu -= kernel_cpu
     return {"n": n, "wall_s": wall, "cpu_s": cpu, "import_s": imports, "stages": st, "stage_cpu": stage_cpu, "bytes": sizes, "bodies": cnt["bodies"],
             "distinct_solids": cnt["distinct_solids"], "primitives": rep["primitives"],
             "infeasible": len(rep["infeasible"])}
 
 
 #: build_design's progress stage labels -> the stage whose CPU time they start (the layout: align+solve+predict)
-_CPU_STAGES = (("aligning", "layout"), ("building B-rep", "assembly"), ("writing STEP", "step"), ("writing 3MF", "3mf"),
+_CPU_STAGES = (("aligning", "layout"), ("kernel", "kernel_import"), ("building B-rep", "assembly"), ("writing STEP", "step"), ("writing 3MF", "3mf"),
                ("writing STL", "stl"), ("writing layout", "json"), ("writing report", "other"))
 
 
@@ -103,6 +112,17 @@ def _count_stage_cpu() -> list[tuple[str, float]]:
             return super().done(*a, **k)
 
     build.Progress = Timed
+    import evocad.app.pipeline as pipeline
+
+    solve = pipeline.solve_layout
+
+    def solve_layout(*a, **k):  # type: ignore[no-untyped-def]
+        try:
+            return solve(*a, **k)
+        finally:  # from here to the assembly's stage: the CAD kernel's import (start-up, not a stage)
+            marks.append(("kernel", time.process_time()))
+
+    pipeline.solve_layout = solve_layout
     return marks
 
 
