@@ -154,6 +154,31 @@ def test_ap242_reads_back_as_ap214_does(tmp_path: Path) -> None:
     assert all(np.allclose(x["matrix"], y["matrix"], atol=1e-12) for x, y in zip(a, b))
 
 
+def test_pcurves_are_optional_and_the_solids_the_same(tmp_path: Path) -> None:
+    """Without p-curves (the default) the file is smaller and reads back to the same solids, materials
+    and placements as with them; the OCCT mode a program's own writes use is left as it was."""
+    from OCP.Interface import Interface_Static
+    from OCP.STEPCAFControl import STEPCAFControl_Controller
+
+    asm = hand_assembly()
+    STEPCAFControl_Controller.Init_s()
+    assert Interface_Static.IVal_s("write.surfacecurve.mode") == 1  # OCCT's default: with p-curves
+    lean = export_step(asm, tmp_path / "lean.step")
+    assert Interface_Static.IVal_s("write.surfacecurve.mode") == 1
+    Interface_Static.SetIVal_s("write.surfacecurve.mode", 0)
+    full = export_step(asm, tmp_path / "full.step", pcurves=True)
+    assert Interface_Static.IVal_s("write.surfacecurve.mode") == 0
+    Interface_Static.SetIVal_s("write.surfacecurve.mode", 1)
+    lean_text, full_text = lean.read_text(), full.read_text()
+    assert "PCURVE" not in lean_text and "SURFACE_CURVE" not in lean_text
+    assert full_text.count("= PCURVE(") > 50 and full.stat().st_size > 1.3 * lean.stat().st_size
+    a, b = read_step(lean), read_step(full)
+    key = lambda d: (d["path"], d["product"], d["material"], d["color"])  # noqa: E731
+    assert [key(d) for d in a] == [key(d) for d in b] and len(a) == len(list(asm.placements()))
+    assert all(x["volume"] == pytest.approx(y["volume"], rel=1e-9) for x, y in zip(a, b))
+    assert all(np.allclose(x["matrix"], y["matrix"], atol=1e-12) for x, y in zip(a, b))
+
+
 def test_schema_is_set_on_every_call(tmp_path: Path) -> None:
     j = FoldJoint.for_angle(109)
     a = export_step(j, tmp_path / "a.step", schema="AP242")
@@ -194,11 +219,11 @@ def _walk_instances(a: Assembly):
 def test_instancing_keeps_files_small(tmp_path: Path) -> None:
     sizes = {n: export_step(placed_many(n), tmp_path / f"g{n}.step").stat().st_size for n in (1, 10, 100)}
     # geometry is written once per distinct solid; a placement of the 6-body joint costs its own assembly
-    # product (cadquery's importStep needs unique product names) and 6 occurrences: ~5 KB, against ~50 KB
-    # for the joint's geometry
-    assert sizes[100] < 0.15 * 100 * sizes[1]
+    # product (cadquery's importStep needs unique product names) and 6 occurrences: ~4.7 KB, against ~28 KB
+    # for the joint's geometry (without p-curves; ~50 KB with them)
+    assert sizes[100] < 0.2 * 100 * sizes[1]
     per_placement = (sizes[100] - sizes[10]) / 90
-    assert per_placement < 0.15 * sizes[1], f"{per_placement:.0f} bytes per placement"
+    assert per_placement < 0.2 * sizes[1] and per_placement < 5500, f"{per_placement:.0f} bytes per placement"
     assert len(step_products((tmp_path / "g100.step").read_text())) == 4 + 100 + 1
     assert len(read_step(tmp_path / "g100.step")) == 600
 

@@ -5,7 +5,8 @@ around it as Part 21 text.
 File structure (mirrors :mod:`evocad.model`; units millimetres):
 
 * one *product* per distinct body solid (the prototype shared by every instance), named after the first
-  body that uses it, carrying the body's sRGB colour (surface style) and its material: written by OCCT;
+  body that uses it, carrying the body's sRGB colour (surface style) and its material: written by OCCT,
+  exact B-rep (its edges as 3D curves; their p-curves only with ``pcurves=True``);
 * one *product* (an assembly) per placed :class:`~evocad.model.Part` or (sub-)assembly, named after its
   instance, at identity in its parent, with one component (``NEXT_ASSEMBLY_USAGE_OCCURRENCE``, its
   ``CONTEXT_DEPENDENT_SHAPE_REPRESENTATION`` and ``ITEM_DEFINED_TRANSFORMATION``) per body, named
@@ -535,7 +536,7 @@ def _write_file(writer: Any, tmp: Path) -> None:
 
 
 def export_step(obj: Any, path: "str | os.PathLike[str]", schema: Schema = "AP214", *,
-                timestamp: "str | None" = None) -> Path:
+                timestamp: "str | None" = None, pcurves: bool = False) -> Path:
     """Write ``obj`` as a STEP file with names, colours, materials and shared prototypes.
 
     ``obj``: a primitive, :class:`~evocad.model.Part`, :class:`~evocad.model.Body`, list of bodies or
@@ -549,6 +550,13 @@ def export_step(obj: Any, path: "str | os.PathLike[str]", schema: Schema = "AP21
     product per distinct solid and one assembly product per placed part or sub-assembly (readers such as
     ``cadquery.Assembly.importStep`` key sub-assemblies on product names).  Materials: XCAF material
     (OCCT) and ``MATERIAL_DESIGNATION`` per solid product.
+
+    ``pcurves``: also write each edge's curve in the parameter space of its faces (``PCURVE`` in a
+    ``SURFACE_CURVE``; OCCT's ``write.surfacecurve.mode``).  They repeat what the 3D curves and surfaces
+    define exactly, and readers (OCCT and so cadquery, build123d, gmsh and PrusaSlicer; Rhino, KiCad's
+    generator) compute them, so they are off by default: the 30x30 grid's B-rep text is 10 instead of
+    23 MB, and OCCT's transferred model 79 instead of 129 MiB.  Turn them on for an importer that
+    wants them (some CAM software reads trims faster from them).
 
     Raises :class:`~evocad.errors.ParameterError` for an unknown schema or time stamp and
     :class:`~evocad.errors.ExportError` (naming the path and the cause) if the file cannot be written,
@@ -575,29 +583,35 @@ def export_step(obj: Any, path: "str | os.PathLike[str]", schema: Schema = "AP21
         raise ExportError(f"cannot write {dest}: building the STEP document failed: {exc}") from exc
     with _STATIC_LOCK, _quiet_occt():
         STEPCAFControl_Controller.Init_s()
-        ok = Interface_Static.SetCVal_s("write.step.schema", occt_schema)
-        ok &= Interface_Static.SetCVal_s("write.step.unit", "MM")
-        ok &= Interface_Static.SetIVal_s("write.step.assembly", 1)  # always write assemblies as assemblies
-        if not ok:
-            raise ExportError(f"cannot write {dest}: OCCT rejected the STEP write parameters (schema {occt_schema})")
-        writer = STEPCAFControl_Writer()
-        writer.SetNameMode(True)
-        writer.SetColorMode(True)
-        writer.SetMaterialMode(True)
-        writer.SetLayerMode(False)
-        writer.SetPropsMode(False)
-        with atomic_output(dest) as tmp:
-            if not writer.Transfer(doc, STEPControl_StepModelType.STEPControl_AsIs):
-                raise ExportError(f"cannot write {dest}: OCCT could not transfer the document to STEP")
-            del doc  # before the write's peak (30x30: 7 MiB); the writer keeps labels of it, not used again
-            model = writer.ChangeWriter().Model()
-            _, last = _fix_materials(model)
-            _set_header(model, dest.name, asm.name, stamp)
-            del model
-            _write_file(writer, tmp)
-            del writer  # free OCCT's model before the text pass
-            release_memory()
-            _complete(tmp, asm, names, root_name, solid_names, designations, last)
+        # process-global: the p-curve mode of a program's own STEP writes is put back afterwards
+        surface_curves = Interface_Static.IVal_s("write.surfacecurve.mode")
+        try:
+            ok = Interface_Static.SetCVal_s("write.step.schema", occt_schema)
+            ok &= Interface_Static.SetCVal_s("write.step.unit", "MM")
+            ok &= Interface_Static.SetIVal_s("write.step.assembly", 1)  # always write assemblies as assemblies
+            ok &= Interface_Static.SetIVal_s("write.surfacecurve.mode", 1 if pcurves else 0)
+            if not ok:
+                raise ExportError(f"cannot write {dest}: OCCT rejected the STEP write parameters (schema {occt_schema})")
+            writer = STEPCAFControl_Writer()
+            writer.SetNameMode(True)
+            writer.SetColorMode(True)
+            writer.SetMaterialMode(True)
+            writer.SetLayerMode(False)
+            writer.SetPropsMode(False)
+            with atomic_output(dest) as tmp:
+                if not writer.Transfer(doc, STEPControl_StepModelType.STEPControl_AsIs):
+                    raise ExportError(f"cannot write {dest}: OCCT could not transfer the document to STEP")
+                del doc  # before the write's peak (30x30: 7 MiB); the writer keeps labels of it, not used again
+                model = writer.ChangeWriter().Model()
+                _, last = _fix_materials(model)
+                _set_header(model, dest.name, asm.name, stamp)
+                del model
+                _write_file(writer, tmp)
+                del writer  # free OCCT's model before the text pass
+                release_memory()
+                _complete(tmp, asm, names, root_name, solid_names, designations, last)
+        finally:
+            Interface_Static.SetIVal_s("write.surfacecurve.mode", surface_curves)
     return dest
 
 
