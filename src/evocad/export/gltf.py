@@ -101,27 +101,41 @@ def _glb(asm: Assembly, tolerance: float, angular_tolerance: float, trajectory: 
             {"attributes": {"POSITION": acc, "NORMAL": acc + 1}, "material": mat_index[body.material]}]})
         mesh_of[key] = len(gltf["meshes"]) - 1
 
-    children = []
+    # the nodes as their JSON text, one at a time (a 30x30 grid places 27,230 bodies: as dicts of Python
+    # floats they held 27 MB until the whole document was encoded)
+    nodes: list[bytes] = []
     for i, (part, world, path) in enumerate(part_instances(asm)):
         w = worlds[i] if worlds is not None else world
         for b in part.bodies:
             m = w @ location_matrix(b.location)
-            gltf["nodes"].append({"name": "/".join(path[1:] + (b.name,)), "mesh": mesh_of[solid_key(b)],
-                                  "matrix": [float(x) for x in m.T.reshape(-1)]})
-            children.append(len(gltf["nodes"]) - 1)
-    if not children:
+            nodes.append(_json({"name": "/".join(path[1:] + (b.name,)), "mesh": mesh_of[solid_key(b)],
+                                "matrix": [float(x) for x in m.T.reshape(-1)]}))
+    if not nodes:
         raise ExportError(f"cannot export {asm.name!r}: the assembly places no parts")
-    gltf["nodes"].append({"name": asm.name, "children": children})
-    gltf["scenes"] = [{"name": asm.name, "nodes": [len(gltf["nodes"]) - 1]}]
+    nodes.append(_json({"name": asm.name, "children": list(range(len(nodes)))}))
+    gltf["scenes"] = [{"name": asm.name, "nodes": [len(nodes) - 1]}]
     while len(blob) % 4:
         blob.append(0)
     gltf["buffers"] = [{"byteLength": len(blob)}]
-    js = json.dumps(gltf, separators=(",", ":")).encode("utf-8")
-    js += b" " * (-len(js) % 4)
-    total = 12 + 8 + len(js) + 8 + len(blob)
+    # the document's JSON as json.dumps writes it, with the nodes' text in their place (its keys in order)
+    keys = list(gltf)
+    at = keys.index("nodes")
+    before = _json({k: gltf[k] for k in keys[:at]})
+    after = _json({k: gltf[k] for k in keys[at + 1:]})
+    js = [before[:-1], b',"nodes":[', b",".join(nodes), b"],", after[1:]]
+    del nodes
+    size = sum(map(len, js))
+    js.append(b" " * (-size % 4))
+    size += len(js[-1])
+    total = 12 + 8 + size + 8 + len(blob)
     # one copy of the binary chunk (not bytes(blob) and then the concatenation: a 30x30 grid's is ~30 MB)
-    return b"".join((struct.pack("<III", 0x46546C67, 2, total), struct.pack("<II", len(js), 0x4E4F534A), js,
+    return b"".join((struct.pack("<III", 0x46546C67, 2, total), struct.pack("<II", size, 0x4E4F534A), *js,
                      struct.pack("<II", len(blob), 0x004E4942), blob))
+
+
+def _json(value: Any) -> bytes:
+    """``value`` as compact JSON (UTF-8): the form of the whole document's JSON chunk."""
+    return json.dumps(value, separators=(",", ":")).encode("utf-8")
 
 
 def export_gltf(obj: Any, path: "str | os.PathLike[str]", *, trajectory: Any = None, frame: int = -1,

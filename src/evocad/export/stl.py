@@ -24,10 +24,10 @@ from .mesh import mesh_solid
 
 __all__ = ["export_stl_per_material", "write_binary_stl", "stl_triangles", "StlStream", "CHUNK_TRIANGLES"]
 
-#: triangles per chunk of a streamed STL (50 bytes each: about 6.5 MB; with the chunk's float64 corners
-#: and normals, the 30x30 benchmark grid's write peaks 69 MiB over its start, against 170 MiB at 500,000
-#: triangles a chunk, in the same 1.5-2.5 s CPU)
-CHUNK_TRIANGLES = 131_072
+#: triangles per chunk of a streamed STL (50 bytes each: 1.6 MB; with the chunk's float64 corners and
+#: normals, the 30x30 benchmark grid's write peaks 28 MiB over its start, against 60 MiB at 131,072 and
+#: 170 MiB at 500,000 triangles a chunk, the same bytes in the same 1.6-3.4 s CPU)
+CHUNK_TRIANGLES = 32_768
 
 _STL_DTYPE = np.dtype([("normal", "<f4", (3,)), ("v", "<f4", (3, 3)), ("attr", "<u2")])
 
