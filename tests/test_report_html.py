@@ -128,3 +128,33 @@ def test_the_page_is_written_in_pieces_with_the_glb_base64_in_chunks(tmp_path: P
     with pytest.raises(ParameterError, match="images"):
         write_report_html(tmp_path / "s.html", reps, glb=glb, images=[tmp_path / "b.bmp"])
     assert not (tmp_path / "s.html").exists()
+
+
+@pytest.mark.parametrize("cuts", [(), (1,), (2, 3), (1, 2, 3, 4, 5, 6, 7), (5, 6, 400, 401, 769), (3, 300, 303)])
+def test_the_glb_in_pieces_gives_the_page_of_the_glb_whole(tmp_path: Path, monkeypatch, cuts) -> None:
+    """The GLB given as pieces (:func:`evocad.export.gltf.gltf_pieces`, as the build writes it) encodes to
+    the same base64, and so the same page, wherever the pieces are cut: lengths not multiples of 3,
+    empty pieces, bytes, bytearrays and memoryviews of arrays."""
+    from evocad.export import html as H
+
+    monkeypatch.setattr(H, "_B64_CHUNK", 6)
+    glb = bytes(range(256)) * 3 + b"\x00\x01"
+    edges = [0, *cuts, len(glb)]
+    kinds = (bytes, bytearray, lambda b: memoryview(np.frombuffer(b, dtype=np.uint8)))
+    pieces = [kinds[i % 3](glb[a:b]) for i, (a, b) in enumerate(zip(edges, edges[1:]))]
+    reps = {"name": "grid", "rms_mm": 0.5}
+    assert report_html(reps, glb=pieces) == report_html(reps, glb=glb)
+
+
+def test_gltf_pieces_join_to_the_file(tmp_path: Path) -> None:
+    """The GLB's pieces (headers, JSON, the vertex arrays) join to what gltf_bytes gives and export_gltf
+    writes, a valid GLB whose nodes place every body."""
+    from evocad.export.gltf import gltf_bytes, gltf_pieces, read_glb
+
+    asm = evocad.as_assembly(FoldJoint.for_angle(120))
+    pieces = gltf_pieces(asm)
+    assert len(pieces) > 5  # not one copy of the file: headers, JSON pieces, one array per view
+    data = b"".join(pieces)
+    assert data == gltf_bytes(asm) == export_gltf(asm, tmp_path / "j.glb").read_bytes()
+    js, blob = read_glb(tmp_path / "j.glb")
+    assert len(js["nodes"]) == len(asm.bodies()) + 1 and len(blob) == js["buffers"][0]["byteLength"]

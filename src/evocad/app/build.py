@@ -172,10 +172,11 @@ def build_design(design_path: Any, outdir: "str | Path", *, method: str | None =
         out.path(f"{design.name}.report.json").write_text(json.dumps(rep, indent=2) + "\n")
         if "html" in formats:
             from ..export import write_report_html
-            from ..export.gltf import gltf_bytes
+            from ..export.gltf import gltf_pieces
 
-            # a page to look at without a CAD program: the report's tables and the flat part in 3D
-            write_report_html(out.path(f"{design.name}.report.html"), rep, glb=gltf_bytes(asm))
+            # a page to look at without a CAD program: the report's tables and the flat part in 3D (the
+            # GLB in its pieces: 30x30, 18 MB not copied whole)
+            write_report_html(out.path(f"{design.name}.report.html"), rep, glb=gltf_pieces(asm))
     prog.done(f"wrote {len(out.committed)} files")
     return BuildResult(layout, rep, out.committed, asm)
 

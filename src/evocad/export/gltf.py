@@ -29,7 +29,7 @@ from ._atomic import atomic_output, check_destination
 from ._common import collect, materials_of, part_instances, resolve, solid_key
 from .mesh import mesh_solid
 
-__all__ = ["export_gltf", "gltf_bytes", "read_glb", "posed_matrices"]
+__all__ = ["export_gltf", "gltf_bytes", "gltf_pieces", "read_glb", "posed_matrices"]
 
 _ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
 _FLOAT, _UINT = 5126, 5125
@@ -63,23 +63,29 @@ def posed_matrices(asm: Assembly, trajectory: Any, frame: int = -1) -> list[np.n
     return out
 
 
-def _glb(asm: Assembly, tolerance: float, angular_tolerance: float, trajectory: Any, frame: int) -> bytes:
+def _glb(asm: Assembly, tolerance: float, angular_tolerance: float, trajectory: Any, frame: int) -> list[Any]:
+    """The GLB file as the bytes-like pieces that join to it: its headers, its JSON in pieces and its
+    vertex arrays, so that it is never held twice (a 30x30 grid's is 18 MB)."""
     mats = materials_of(asm)
     protos = collect(asm)
     worlds = posed_matrices(asm, trajectory, frame) if trajectory is not None else None
     mat_index = {k: i for i, k in enumerate(mats)}
-    blob = bytearray()
+    blob: list[Any] = []  # the binary chunk's pieces: each view's array, zeros that align the next one
+    blob_size = 0
     gltf: dict[str, Any] = {"asset": {"version": "2.0", "generator": "evocad"}, "scene": 0,
                             "buffers": [], "bufferViews": [], "accessors": [], "meshes": [], "nodes": [],
                             "materials": [{"name": k, "doubleSided": False, "pbrMetallicRoughness": {
                                 "baseColorFactor": [*(_linear(c) for c in m.rgb), 1.0],
                                 "metallicFactor": 0.0, "roughnessFactor": 0.7}} for k, m in mats.items()]}
 
-    def view(data: bytes, target: int) -> int:
-        while len(blob) % 4:
-            blob.append(0)
-        gltf["bufferViews"].append({"buffer": 0, "byteOffset": len(blob), "byteLength": len(data), "target": target})
-        blob.extend(data)
+    def view(data: np.ndarray, target: int) -> int:
+        nonlocal blob_size
+        if blob_size % 4:
+            blob.append(bytes(-blob_size % 4))
+            blob_size += len(blob[-1])
+        gltf["bufferViews"].append({"buffer": 0, "byteOffset": blob_size, "byteLength": data.nbytes, "target": target})
+        blob.append(memoryview(np.ascontiguousarray(data)).cast("B"))
+        blob_size += data.nbytes
         return len(gltf["bufferViews"]) - 1
 
     mesh_of: dict[Any, int] = {}
@@ -93,9 +99,9 @@ def _glb(asm: Assembly, tolerance: float, angular_tolerance: float, trajectory: 
         nor = np.repeat(nrm, 3, axis=0).astype(np.float32)
         acc = len(gltf["accessors"])
         gltf["accessors"] += [
-            {"bufferView": view(pos.tobytes(), _ARRAY_BUFFER), "componentType": _FLOAT, "count": len(pos),
+            {"bufferView": view(pos, _ARRAY_BUFFER), "componentType": _FLOAT, "count": len(pos),
              "type": "VEC3", "min": pos.min(axis=0).tolist(), "max": pos.max(axis=0).tolist()},
-            {"bufferView": view(nor.tobytes(), _ARRAY_BUFFER), "componentType": _FLOAT, "count": len(nor), "type": "VEC3"},
+            {"bufferView": view(nor, _ARRAY_BUFFER), "componentType": _FLOAT, "count": len(nor), "type": "VEC3"},
         ]
         gltf["meshes"].append({"name": body.name, "primitives": [
             {"attributes": {"POSITION": acc, "NORMAL": acc + 1}, "material": mat_index[body.material]}]})
@@ -114,9 +120,10 @@ def _glb(asm: Assembly, tolerance: float, angular_tolerance: float, trajectory: 
         raise ExportError(f"cannot export {asm.name!r}: the assembly places no parts")
     nodes.append(_json({"name": asm.name, "children": list(range(len(nodes)))}))
     gltf["scenes"] = [{"name": asm.name, "nodes": [len(nodes) - 1]}]
-    while len(blob) % 4:
-        blob.append(0)
-    gltf["buffers"] = [{"byteLength": len(blob)}]
+    if blob_size % 4:
+        blob.append(bytes(-blob_size % 4))
+        blob_size += len(blob[-1])
+    gltf["buffers"] = [{"byteLength": blob_size}]
     # the document's JSON as json.dumps writes it, with the nodes' text in their place (its keys in order)
     keys = list(gltf)
     at = keys.index("nodes")
@@ -127,10 +134,9 @@ def _glb(asm: Assembly, tolerance: float, angular_tolerance: float, trajectory: 
     size = sum(map(len, js))
     js.append(b" " * (-size % 4))
     size += len(js[-1])
-    total = 12 + 8 + size + 8 + len(blob)
-    # one copy of the binary chunk (not bytes(blob) and then the concatenation: a 30x30 grid's is ~30 MB)
-    return b"".join((struct.pack("<III", 0x46546C67, 2, total), struct.pack("<II", size, 0x4E4F534A), *js,
-                     struct.pack("<II", len(blob), 0x004E4942), blob))
+    total = 12 + 8 + size + 8 + blob_size
+    return [struct.pack("<III", 0x46546C67, 2, total), struct.pack("<II", size, 0x4E4F534A), *js,
+            struct.pack("<II", blob_size, 0x004E4942), *blob]
 
 
 def _json(value: Any) -> bytes:
@@ -150,20 +156,29 @@ def export_gltf(obj: Any, path: "str | os.PathLike[str]", *, trajectory: Any = N
     """
     dest = check_destination(path)
     try:
-        data = gltf_bytes(obj, trajectory=trajectory, frame=frame, tolerance=tolerance,
-                          angular_tolerance=angular_tolerance)
+        data = gltf_pieces(obj, trajectory=trajectory, frame=frame, tolerance=tolerance,
+                           angular_tolerance=angular_tolerance)
     except EvocadError:
         raise
     except Exception as exc:
         raise ExportError(f"cannot write {dest}: building the glTF failed: {exc}") from exc
-    with atomic_output(dest) as tmp:
-        Path(tmp).write_bytes(data)
+    with atomic_output(dest) as tmp, open(tmp, "wb") as fh:
+        for piece in data:
+            fh.write(piece)
     return dest
 
 
 def gltf_bytes(obj: Any, *, trajectory: Any = None, frame: int = -1, tolerance: float = 0.02,
                angular_tolerance: float = 0.3) -> bytes:
     """The GLB file :func:`export_gltf` writes, as bytes (for notebooks and HTML reports)."""
+    return b"".join(gltf_pieces(obj, trajectory=trajectory, frame=frame, tolerance=tolerance,
+                                angular_tolerance=angular_tolerance))
+
+
+def gltf_pieces(obj: Any, *, trajectory: Any = None, frame: int = -1, tolerance: float = 0.02,
+                angular_tolerance: float = 0.3) -> list[Any]:
+    """The GLB file of :func:`gltf_bytes` as bytes-like pieces that join to it, in order: for a writer that
+    takes them one by one (:func:`evocad.export.write_report_html`), without a copy of the whole file."""
     if trajectory is None and hasattr(obj, "poses") and hasattr(obj, "layout"):
         from ..assembly import build_assembly
 

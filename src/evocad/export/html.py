@@ -107,18 +107,40 @@ def model_view_html(glb: bytes, element_id: str = "evocad-glb", height: int = 48
 _B64_CHUNK = 3 << 20
 
 
-def _model_view_pieces(glb: "bytes | bytearray | memoryview", element_id: str, height: int, script: bool) -> Iterator[str]:
-    """:func:`model_view_html` in pieces, the base64 of ``glb`` a few MB at a time (a big grid's GLB is
-    tens of MB: whole, its base64 and the strings around it were the build's report-stage peak)."""
+def _model_view_pieces(glb: Any, element_id: str, height: int, script: bool) -> Iterator[str]:
+    """:func:`model_view_html` in pieces, the base64 of ``glb`` (bytes-like, or a sequence of bytes-like
+    pieces that join to the file: :func:`evocad.export.gltf.gltf_pieces`) a few MB at a time (a big grid's
+    GLB is tens of MB: whole, its base64 and the strings around it were the build's report-stage peak)."""
     eid = _esc(element_id)
     js = f"<script>{viewer_script()}</script>" if script else ""
     yield (f'<canvas class="evocad-glb" id="{eid}" style="height:{int(height)}px" width="800" height="{int(height)}">'
            f"</canvas>{js}<script>(function(){{var c=document.getElementById('{eid}');"
            f"try{{window.evocadGlbView(c,'")
-    data = memoryview(glb).cast("B")
-    for s in range(0, len(data), _B64_CHUNK):
-        yield base64.b64encode(data[s:s + _B64_CHUNK]).decode("ascii")
+    yield from _base64_pieces([glb] if isinstance(glb, (bytes, bytearray, memoryview)) else glb)
     yield "');}catch(e){c.insertAdjacentText('afterend','3D view failed: '+e.message);}})();</script>"
+
+
+def _base64_pieces(pieces: Iterable[Any]) -> Iterator[str]:
+    """The base64 of the bytes that ``pieces`` (bytes-like) join to, about :data:`_B64_CHUNK` bytes at a
+    time: each run encoded is a multiple of 3 bytes long but the last, so the texts join to the encoding
+    of the whole."""
+    carry = b""
+    for piece in pieces:
+        data = memoryview(piece).cast("B")
+        if carry:  # complete the carried bytes to a multiple of 3 first
+            take = min(len(data), -len(carry) % 3 or 3)
+            carry += bytes(data[:take])
+            data = data[take:]
+            if len(carry) % 3:
+                continue
+            yield base64.b64encode(carry).decode("ascii")
+            carry = b""
+        whole = len(data) - len(data) % 3
+        for s in range(0, whole, _B64_CHUNK):
+            yield base64.b64encode(data[s:min(s + _B64_CHUNK, whole)]).decode("ascii")
+        carry = bytes(data[whole:])
+    if carry:
+        yield base64.b64encode(carry).decode("ascii")
 
 
 def report_html(reports: "Mapping[str, Any] | Sequence[Mapping[str, Any]]", *, images: Iterable[Any] = (),
@@ -137,7 +159,10 @@ def _page_pieces(reports: "Mapping[str, Any] | Sequence[Mapping[str, Any]]", ima
     name = title or str(reps[0].get("name") or reps[0].get("design") or "evocad report")
     data = None
     if glb is not None:
-        data = glb if isinstance(glb, (bytes, bytearray, memoryview)) else Path(os.fspath(glb)).read_bytes()
+        if isinstance(glb, (bytes, bytearray, memoryview, list, tuple)):
+            data = glb
+        else:
+            data = Path(os.fspath(glb)).read_bytes()
     imgs = [Path(os.fspath(p)) for p in images]
     pictures = "<h2>Pictures</h2>" + "".join(_image(p) for p in imgs) if imgs else ""
     sections = []
@@ -160,8 +185,8 @@ def write_report_html(path: "str | os.PathLike[str]", reports: "Mapping[str, Any
                       images: Iterable[Any] = (), glb: "Any | None" = None, title: str | None = None) -> Path:
     """Write a self-contained HTML report (no network, no other file): the summary and tables of each
     report dict (``evocad build``'s and ``simulate``'s JSON reports), the PNG/GIF ``images`` and, if
-    ``glb`` (a path or GLB bytes, e.g. from :func:`evocad.export.export_gltf`) is given, an interactive
-    3D view.  Written in pieces (the GLB's base64 a few MB at a time: no copy of the whole page);
+    ``glb`` (a path, GLB bytes, e.g. from :func:`evocad.export.export_gltf`, or the GLB as a list of pieces
+    from :func:`evocad.export.gltf.gltf_pieces`) is given, an interactive 3D view.  Written in pieces (the GLB's base64 a few MB at a time: no copy of the whole page);
     atomic.  Returns the path.  Raises ExportError / ParameterError naming what is wrong.
     """
     dest = check_destination(path)
