@@ -287,6 +287,53 @@ def test_assembly_statements_are_numbered_in_file_order(tmp_path: Path) -> None:
     assert len(uses) == len(list(asm.placements())) + sum(1 for _ in _walk_instances(asm))
 
 
+@pytest.mark.parametrize("batch", [1, 2, 4])
+def test_solids_transferred_in_batches_make_the_same_model(batch: int, tmp_path: Path,
+                                                           monkeypatch: pytest.MonkeyPatch) -> None:
+    """A big grid's distinct solids go through OCCT a batch at a time (its transferred model is the
+    export's peak memory) and the texts are merged: the file reads back to the same solids, names,
+    colours, materials and placements as one transfer gives, every id once and in file order, every
+    reference resolved, OCCT's application context written once, and the same bytes every time."""
+    asm = hand_assembly()
+    whole = export_step(asm, tmp_path / "whole.step", timestamp="2026-01-01T00:00:00")
+    monkeypatch.setattr(step_module, "TRANSFER_BATCH", batch)
+    parts = export_step(asm, tmp_path / "parts.step", timestamp="2026-01-01T00:00:00")
+    again = export_step(asm, tmp_path / "again.step", timestamp="2026-01-01T00:00:00")
+    text = parts.read_text(encoding="latin-1")
+    assert text.replace("again.step", "parts.step") == again.read_text(encoding="latin-1").replace("again.step", "parts.step")
+    assert text != whole.read_text(encoding="latin-1")  # several OCCT models, one file
+    a, b = read_step(whole), read_step(parts)
+    key = lambda d: (d["path"], d["name"], d["product"], d["material"], d["material_description"], d["density"],  # noqa: E731
+                     d["color"], round(d["volume"], 9))
+    assert [key(d) for d in a] == [key(d) for d in b] and len(b) == len(list(asm.placements()))
+    assert all(np.allclose(x["matrix"], y["matrix"], atol=1e-12) for x, y in zip(a, b))
+    data = text[text.index("\nDATA;\n") + 7:text.rindex("ENDSEC;")]
+    ids = [int(x) for x in re.findall(r"^#(\d+) = ", data, flags=re.M)]
+    assert ids == list(range(1, len(ids) + 1))
+    refs = {int(x) for x in re.findall(r"#(\d+)", re.sub(r"'(?:[^']|'')*'", "", data.replace("\n", " ")))}
+    assert refs <= set(ids)
+    assert text.count("APPLICATION_CONTEXT(") == 1 and text.count("APPLICATION_PROTOCOL_DEFINITION(") == 1
+    assert len(step_products(text)) == len(step_products(whole.read_text(encoding="latin-1")))
+
+
+def test_batches_that_share_no_head_are_numbered_apart() -> None:
+    """The merge keeps a batch's statements whole where its head is not the first batch's (another
+    writer): every id of the second batch follows the first's, references moved with them, quoted text
+    untouched."""
+    head = "ISO-10303-21;\nHEADER;\nENDSEC;\nDATA;\n"
+    one = head + "#1 = A('#1',#2);\n#2 = B();\nENDSEC;\nEND-ISO-10303-21;\n"
+    two = head + "#1 = C(#2,'#2');\n#2 = B();\n#3 = D(#1);\nENDSEC;\nEND-ISO-10303-21;\n"
+    pieces, last = step_module._merge_batches([(one, 2), (two, 3)])
+    assert last == 5
+    assert "".join(pieces) == (head + "#1 = A('#1',#2);\n#2 = B();\n#3 = C(#4,'#2');\n#4 = B();\n#5 = D(#3);\n"
+                               "ENDSEC;\nEND-ISO-10303-21;\n")
+    shared = head + "#1 = A('#1',#2);\n#2 = B();\n#3 = E(#2,#1);\nENDSEC;\nEND-ISO-10303-21;\n"
+    pieces, last = step_module._merge_batches([(one, 2), (shared, 3)])
+    assert last == 3 and "".join(pieces).count("#1 = A(") == 1 and "#3 = E(#2,#1);\n" in "".join(pieces)
+    with pytest.raises(ExportError, match="outside its 1 entities"):
+        step_module._merge_batches([(one, 2), (head + "#1 = C(#7);\nENDSEC;\n", 1)])
+
+
 def test_export_leaves_no_reference_cycles(tmp_path: Path) -> None:
     """Everything the export made is freed when it returns, without waiting for Python's cycle collector:
     the assembly statements' recursive ``place`` once held them (and the product names) in a cycle, 30 MiB

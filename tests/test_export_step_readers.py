@@ -31,13 +31,26 @@ def small_grid():
     return make()
 
 
-SMALL = {"hexagon": lambda: evocad.as_assembly(hexagon_coupon()), "grid2": small_grid, "hand": hand_assembly}
+SMALL = {"hexagon": lambda: evocad.as_assembly(hexagon_coupon()), "grid2": small_grid, "hand": hand_assembly,
+         "hand_batched": hand_assembly}
+#: files whose distinct solids OCCT transfers a few at a time (as a big grid's), merged into one file
+BATCHED = {"hand_batched": 2}
 
 
 @pytest.fixture(scope="module")
 def steps(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple]:
+    from evocad.export import step as step_module
+
     d = tmp_path_factory.mktemp("step_readers")
-    return {k: (asm, export_step(asm, d / f"{k}.step")) for k, make in SMALL.items() for asm in [make()]}
+    out = {}
+    for k, make in SMALL.items():
+        asm = make()
+        batch, step_module.TRANSFER_BATCH = step_module.TRANSFER_BATCH, BATCHED.get(k, step_module.TRANSFER_BATCH)
+        try:
+            out[k] = (asm, export_step(asm, d / f"{k}.step"))
+        finally:
+            step_module.TRANSFER_BATCH = batch
+    return out
 
 
 def check_cadquery(asm, path: Path) -> None:

@@ -14,6 +14,9 @@ File structure (mirrors :mod:`evocad.model`; units millimetres):
   OCCT's writer uses for assemblies (and reads back), numbered after OCCT's entities.
 
 So the file grows with the number of distinct solids plus one small occurrence record per placement.
+OCCT transfers the distinct solids :data:`TRANSFER_BATCH` at a time (its transferred model is the write's
+peak memory) and evocad merges the batches' texts, numbering each batch on from the one before and
+writing OCCT's application context once; a design with no more distinct solids than that is one batch.
 Writing the occurrences as text instead of through the XDE document (one label per placement) cut the
 30x30 double-curvature grid's STEP write from 11.1 to 5.3 s CPU and its peak memory by about 260 MB
 (issue 13, measured with the same layout; files read back with the same solids, names, colours,
@@ -50,8 +53,8 @@ from .._memory import release_memory
 from ..errors import EvocadError, ExportError, ParameterError
 from ..model import Assembly, location_matrix, trsf_matrix
 from ._atomic import atomic_output, check_destination
-from .step_canon import canonical_pieces, statement_spans
-from ._common import UniqueNames, collect, materials_of, resolve, solid_frame, solid_key
+from .step_canon import _TOKEN, canonical_step, statement_spans
+from ._common import Prototypes, UniqueNames, collect, materials_of, resolve, solid_frame, solid_key
 
 __all__ = ["export_step", "read_step", "SCHEMAS", "step_schema"]
 
@@ -62,6 +65,12 @@ Schema = Literal["AP214", "AP242"]
 
 # Interface_Static is process-global: hold this lock from setting the parameters until the file is written.
 _STATIC_LOCK = threading.RLock()
+
+#: distinct solids OCCT transfers to STEP at a time: each batch is transferred, written and its model freed
+#: before the next, and the texts are merged (:func:`_merge_batches`).  OCCT's transferred model is the
+#: export's peak, about 65 KiB per solid (30x30 grid, 1,238 solids at once: +79 MiB); a design with up to
+#: this many is one batch, as it was written before batches.
+TRANSFER_BATCH = 320
 
 _DENSITY_NAME = "density"
 _DENSITY_TYPE = "POSITIVE_RATIO_MEASURE"
@@ -145,10 +154,12 @@ def step_schema(schema: str) -> str:
 # --------------------------------------------------------------------------------------------------
 
 
-def _prototype_document(asm: Assembly, protos: Any, names: UniqueNames):
-    """An XCAF document holding every distinct solid of ``asm`` once, as a free shape with its name, colour
-    and material (the part of the file OCCT writes: the B-rep geometry).  Returns the document, the
-    solids' product names by prototype key and their material keys by product name."""
+def _prototype_document(asm: Assembly, protos: Any, names: UniqueNames,
+                        seen: "dict[int, list[tuple[Any, str, str]]] | None" = None):
+    """An XCAF document holding every distinct solid of ``protos`` (``asm``'s, or a batch of them) once, as
+    a free shape with its name, colour and material (the part of the file OCCT writes: the B-rep
+    geometry).  Returns the document, the solids' product names by prototype key and their material keys
+    by product name.  ``seen``: the shapes of earlier batches, by hash (shared, and added to)."""
     from OCP.TCollection import TCollection_HAsciiString
     from OCP.TopLoc import TopLoc_Location
     from OCP.XCAFDoc import XCAFDoc_ColorType, XCAFDoc_DocumentTool
@@ -169,7 +180,8 @@ def _prototype_document(asm: Assembly, protos: Any, names: UniqueNames):
         colors[key] = _srgb_color(m.color)
     solid_names: dict[Any, str] = {}
     designations: dict[str, str] = {}
-    seen: dict[int, list[tuple[Any, str, str]]] = {}  # hash -> (shape, material, product name)
+    if seen is None:
+        seen = {}  # hash -> (shape, material, product name)
     for key, body in protos.solids.items():
         shape = body.solid.wrapped
         bare = shape.Located(TopLoc_Location()) if not shape.Location().IsIdentity() else shape
@@ -218,6 +230,8 @@ class _Products:
 
     def __init__(self, text: "str | list[str]") -> None:
         self._data = _data_spans([text] if isinstance(text, str) else text)
+        # each span's first entity id: the ids increase through the file (OCCT's, then merged batches')
+        self._first_ids = [int(m.group(1)) if (m := _FIRST_ID.search(p, a, b)) else 0 for p, a, b in self._data]
         # one pass over the statements of the kinds needed, each to {id: what is read of it}
         names: dict[str, str] = {}  # product -> its name
         refs: dict[str, dict[str, list[str]]] = {"formation": {}, "definition": {}, "def_shape": {}, "sdr": {}}
@@ -265,7 +279,10 @@ class _Products:
         """The right-hand side of entity ``ident`` (a statement at a line's start or after a ``;``), its
         line breaks and the indentation after them removed."""
         found = re.compile(r"(?:^[ \t]*|;)#" + str(ident) + r"\s*=\s*((?:[^';]+|'(?:[^']|'')*')*);", re.M)
-        for piece, start, stop in self._data:
+        # first the span it would be in if the ids increase (a linear search of a 30x30 grid's pieces
+        # for each of the batches' origins took 0.7 s), then the others
+        spans = sorted(range(len(self._data)), key=lambda i: (self._first_ids[i] > ident, -self._first_ids[i]))
+        for piece, start, stop in (self._data[i] for i in spans):
             m = found.search(piece, start, stop)
             if m is not None:
                 return _BREAK.sub("", m.group(1))
@@ -401,6 +418,8 @@ def _fix_materials(model: Any) -> tuple[int, int]:
 
 
 _Q = r"'(?:[^']|'')*'"
+#: the id of the first statement in a span of the DATA section
+_FIRST_ID = re.compile(r"(?:^[ \t]*|;)#(\d+)\s*=", re.M)
 #: a line break and the indentation after it, which :class:`_Products` reads past
 _BREAK = re.compile(r"\n[ \t]*")
 _FORMATION_NAME = r"PRODUCT_DEFINITION_FORMATION(?:_WITH_SPECIFIED_SOURCE)?"
@@ -575,12 +594,8 @@ def export_step(obj: Any, path: "str | os.PathLike[str]", schema: Schema = "AP21
         raise ExportError(f"cannot write {dest}: {asm.name!r} places no solids (nothing to write; add a part with bodies)")
     names = UniqueNames()
     root_name = names(asm.name)
-    try:
-        doc, solid_names, designations = _prototype_document(asm, protos, names)
-    except EvocadError:
-        raise
-    except Exception as exc:  # OCCT failure while building the document
-        raise ExportError(f"cannot write {dest}: building the STEP document failed: {exc}") from exc
+    keys = list(protos.solids)
+    batches = [keys[i:i + TRANSFER_BATCH] for i in range(0, len(keys), TRANSFER_BATCH)]
     with _STATIC_LOCK, _quiet_occt():
         STEPCAFControl_Controller.Init_s()
         # process-global: the p-curve mode of a program's own STEP writes is put back afterwards
@@ -592,44 +607,125 @@ def export_step(obj: Any, path: "str | os.PathLike[str]", schema: Schema = "AP21
             ok &= Interface_Static.SetIVal_s("write.surfacecurve.mode", 1 if pcurves else 0)
             if not ok:
                 raise ExportError(f"cannot write {dest}: OCCT rejected the STEP write parameters (schema {occt_schema})")
-            writer = STEPCAFControl_Writer()
-            writer.SetNameMode(True)
-            writer.SetColorMode(True)
-            writer.SetMaterialMode(True)
-            writer.SetLayerMode(False)
-            writer.SetPropsMode(False)
             with atomic_output(dest) as tmp:
-                if not writer.Transfer(doc, STEPControl_StepModelType.STEPControl_AsIs):
-                    raise ExportError(f"cannot write {dest}: OCCT could not transfer the document to STEP")
-                del doc  # before the write's peak (30x30: 7 MiB); the writer keeps labels of it, not used again
-                model = writer.ChangeWriter().Model()
-                _, last = _fix_materials(model)
-                _set_header(model, dest.name, asm.name, stamp)
-                del model
-                _write_file(writer, tmp)
-                del writer  # free OCCT's model before the text pass
-                release_memory()
-                _complete(tmp, asm, names, root_name, solid_names, designations, last)
+                solid_names: dict[Any, str] = {}
+                designations: dict[str, str] = {}
+                seen: dict[int, list[tuple[Any, str, str]]] = {}
+                texts: list[tuple[str, int]] = []  # each batch's canonical text and its entity count
+                for batch in batches:
+                    try:
+                        doc, batch_names, batch_designations = _prototype_document(
+                            asm, Prototypes(solids={k: protos.solids[k] for k in batch}), names, seen)
+                    except EvocadError:
+                        raise
+                    except Exception as exc:  # OCCT failure while building the document
+                        raise ExportError(f"cannot write {dest}: building the STEP document failed: {exc}") from exc
+                    solid_names.update(batch_names)
+                    designations.update(batch_designations)
+                    writer = STEPCAFControl_Writer()
+                    writer.SetNameMode(True)
+                    writer.SetColorMode(True)
+                    writer.SetMaterialMode(True)
+                    writer.SetLayerMode(False)
+                    writer.SetPropsMode(False)
+                    if not writer.Transfer(doc, STEPControl_StepModelType.STEPControl_AsIs):
+                        raise ExportError(f"cannot write {dest}: OCCT could not transfer the document to STEP")
+                    del doc  # before the write's peak (30x30: 7 MiB); the writer keeps labels of it, not used again
+                    model = writer.ChangeWriter().Model()
+                    _, count = _fix_materials(model)
+                    _set_header(model, dest.name, asm.name, stamp)
+                    del model
+                    _write_file(writer, tmp)
+                    del writer  # free OCCT's model before the next batch and the text pass
+                    release_memory()
+                    texts.append((_canonical_batch(tmp), count))
+                pieces, last = _merge_batches(texts)
+                del texts
+                _complete(tmp, pieces, asm, names, root_name, solid_names, designations, last)
         finally:
             Interface_Static.SetIVal_s("write.surfacecurve.mode", surface_curves)
     return dest
 
 
-def _complete(tmp: Path, asm: Assembly, names: UniqueNames, root_name: str,
-              solid_names: dict[Any, str], designations: dict[str, str], last: int) -> None:
-    """Add the assembly structure (:func:`_assembly_statements`) and the solids' :func:`_designations` to
-    the prototypes' file ``tmp`` after its last entity ``last``, and write it in canonical order.
-
-    The file's text is held once: read, then as its canonical pieces, which the product table reads
-    where they are and which are written one by one (30x30 grid, OCCT's 23 MB of text and 28 MB of
-    assembly statements: the pass +146 -> +75 MiB over the memory it starts with)."""
+def _canonical_batch(tmp: Path) -> str:
+    """The text OCCT wrote to ``tmp`` for one batch of solids, in canonical order
+    (:func:`~evocad.export.step_canon.canonical_step`)."""
     text = tmp.read_text(encoding="latin-1")
     if text.rfind("DATA;", 0, max(text.rfind("ENDSEC;"), 0)) < 0:
         raise ExportError(f"OCCT wrote no DATA section to {tmp}")
-    # OCCT's part in canonical order (its colour blocks); what follows is numbered on from it in the
-    # (deterministic) order of the assembly and refers to no colour block, so the file stays canonical
-    pieces = canonical_pieces(text)
-    del text
+    return canonical_step(text)
+
+
+def _data_bounds(text: str) -> tuple[int, int]:
+    """Where the statements of ``text``'s DATA section start and end (its last ``ENDSEC;``)."""
+    m = re.search(r"\nDATA;\n", text)
+    end = text.rfind("ENDSEC;")
+    if m is None or end < m.end():
+        raise ExportError("OCCT's STEP text of a batch has no DATA section")
+    return m.end(), end
+
+
+def _merge_batches(texts: list[tuple[str, int]]) -> tuple[list[str], int]:
+    """One file of the batches' canonical texts (each with its entity count, numbered 1..count by OCCT):
+    the first one's header, then every batch's statements, renumbered to follow the ones before, and the
+    end.  A batch's first statements that are the first batch's, text for text, and refer only among
+    themselves (OCCT's application context and protocol) are written once.  Returns the pieces that
+    join to the file, the last one holding its ``ENDSEC;``, and its entity count; one batch is its text
+    as it is.  ``texts`` is emptied as it is read (each text freed once it is renumbered: 30x30 grid,
+    the merge +19 -> +5 MiB)."""
+    texts.reverse()
+    first, last = texts.pop()
+    start, end = _data_bounds(first)
+    pieces, tail = [first[:end]], first[end:]
+    del first
+    while texts:
+        text, count = texts.pop()
+        a, b = _data_bounds(text)
+        keep, cut = _shared_head(pieces[0], start, text, a)
+        base = last - keep
+
+        def sub(m: "re.Match[str]") -> str:
+            if not m.group(1):
+                return m.group(0)  # a quoted string
+            k = int(m.group(1))
+            if not 0 < k <= count:
+                raise ExportError(f"OCCT's STEP text of a batch refers to #{k}, outside its {count} entities")
+            return m.group(0) if k <= keep else f"#{k + base}"
+
+        pieces += [_TOKEN.sub(sub, text[x:y]) for x, y in statement_spans(text, cut, b)]
+        del text
+        last += count - keep
+    pieces.append(tail)
+    return pieces, last
+
+
+def _shared_head(first: str, start: int, text: str, at: int) -> tuple[int, int]:
+    """How many statements ``#1``, ``#2``, ... at the start of ``text``'s DATA section (from ``at``) are
+    ``first``'s (from ``start``), line for line, and refer only to each other; and where ``text``'s
+    statements after them start."""
+    shared, shared_at, n, top = 0, at, 0, 0
+    while True:
+        a, b = first.find("\n", start), text.find("\n", at)
+        line = text[at:b + 1]
+        if a < 0 or b < 0 or first[start:a + 1] != line or not line.startswith(f"#{n + 1} = ") \
+                or not line.endswith(";\n"):
+            return shared, shared_at
+        n += 1
+        top = max([top, *(int(x) for x in _TOKEN.findall(line, line.index("=")) if x)])
+        start, at = a + 1, b + 1
+        if top <= n:  # the statements so far refer only among themselves
+            shared, shared_at = n, at
+
+
+def _complete(tmp: Path, pieces: list[str], asm: Assembly, names: UniqueNames, root_name: str,
+              solid_names: dict[Any, str], designations: dict[str, str], last: int) -> None:
+    """Write the prototypes' text ``pieces`` (:func:`_merge_batches`, ``last`` entities), the assembly
+    structure (:func:`_assembly_statements`) after them and the solids' :func:`_designations` to ``tmp``.
+
+    The product table reads the pieces where they are, and they are written one by one (30x30 grid,
+    OCCT's 23 MB of text and 28 MB of assembly statements: the pass +146 -> +75 MiB over the memory it
+    starts with).  What follows OCCT's part is numbered on from it in the (deterministic) order of the
+    assembly and refers to no colour block, so the file stays canonical."""
     products = _Products(pieces)
     missing = [nm for nm in solid_names.values() if nm not in products.of_name]
     if missing:
