@@ -143,7 +143,7 @@ def test_the_glb_in_pieces_gives_the_page_of_the_glb_whole(tmp_path: Path, monke
     kinds = (bytes, bytearray, lambda b: memoryview(np.frombuffer(b, dtype=np.uint8)))
     pieces = [kinds[i % 3](glb[a:b]) for i, (a, b) in enumerate(zip(edges, edges[1:]))]
     reps = {"name": "grid", "rms_mm": 0.5}
-    assert report_html(reps, glb=pieces) == report_html(reps, glb=glb)
+    assert report_html(reps, glb=pieces) == report_html(reps, glb=glb) == report_html(reps, glb=iter(pieces))
 
 
 def test_gltf_pieces_join_to_the_file(tmp_path: Path) -> None:
@@ -152,7 +152,7 @@ def test_gltf_pieces_join_to_the_file(tmp_path: Path) -> None:
     from evocad.export.gltf import gltf_bytes, gltf_pieces, read_glb
 
     asm = evocad.as_assembly(FoldJoint.for_angle(120))
-    pieces = gltf_pieces(asm)
+    pieces = list(gltf_pieces(asm))
     assert len(pieces) > 5  # not one copy of the file: headers, JSON pieces, one array per view
     data = b"".join(pieces)
     assert data == gltf_bytes(asm) == export_gltf(asm, tmp_path / "j.glb").read_bytes()

@@ -166,6 +166,10 @@ def build_design(design_path: Any, outdir: "str | Path", *, method: str | None =
     protect = (design.source,) if design.source else ()
     with staged_outputs(outdir, protect=protect) as out:
         _write_files(out, design.name, layout, asm, formats, prog, timing)
+        from ..export.mesh import clear_mesh_cache
+
+        clear_mesh_cache()  # the 3MF's and STL's meshes (30x30: 9 MB); the page's view meshes coarser
+        release_memory()
         prog.stage("writing report")
         sizes = {f.name: f.stat().st_size for f in sorted(out.staging.iterdir()) if f.is_file()}
         rep = report(layout, asm, sizes, timing)

@@ -15,11 +15,12 @@ that carries it, as in the viewer animation.  A list of posed :class:`~evocad.mo
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import struct
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 import numpy as np
 
@@ -63,14 +64,15 @@ def posed_matrices(asm: Assembly, trajectory: Any, frame: int = -1) -> list[np.n
     return out
 
 
-def _glb(asm: Assembly, tolerance: float, angular_tolerance: float, trajectory: Any, frame: int) -> list[Any]:
-    """The GLB file as the bytes-like pieces that join to it: its headers, its JSON in pieces and its
-    vertex arrays, so that it is never held twice (a 30x30 grid's is 18 MB)."""
+def _glb(asm: Assembly, tolerance: float, angular_tolerance: float, trajectory: Any, frame: int) -> Iterator[Any]:
+    """The GLB file as the bytes-like pieces that join to it: its headers, its JSON in pieces and then
+    each mesh's vertex arrays, made as they are taken (from the cached meshes), so that neither the file
+    nor its binary chunk is held whole (a 30x30 grid's: 18 and 12 MB)."""
     mats = materials_of(asm)
     protos = collect(asm)
     worlds = posed_matrices(asm, trajectory, frame) if trajectory is not None else None
     mat_index = {k: i for i, k in enumerate(mats)}
-    blob: list[Any] = []  # the binary chunk's pieces: each view's array, zeros that align the next one
+    meshes: list[Any] = []  # the binary chunk, in order: each prototype's mesh, as its two arrays
     blob_size = 0
     gltf: dict[str, Any] = {"asset": {"version": "2.0", "generator": "evocad"}, "scene": 0,
                             "buffers": [], "bufferViews": [], "accessors": [], "meshes": [], "nodes": [],
@@ -78,30 +80,22 @@ def _glb(asm: Assembly, tolerance: float, angular_tolerance: float, trajectory: 
                                 "baseColorFactor": [*(_linear(c) for c in m.rgb), 1.0],
                                 "metallicFactor": 0.0, "roughnessFactor": 0.7}} for k, m in mats.items()]}
 
-    def view(data: np.ndarray, target: int) -> int:
+    def view(nbytes: int, target: int) -> int:  # float32 vectors: every view stays 4-byte aligned
         nonlocal blob_size
-        if blob_size % 4:
-            blob.append(bytes(-blob_size % 4))
-            blob_size += len(blob[-1])
-        gltf["bufferViews"].append({"buffer": 0, "byteOffset": blob_size, "byteLength": data.nbytes, "target": target})
-        blob.append(memoryview(np.ascontiguousarray(data)).cast("B"))
-        blob_size += data.nbytes
+        gltf["bufferViews"].append({"buffer": 0, "byteOffset": blob_size, "byteLength": nbytes, "target": target})
+        blob_size += nbytes
         return len(gltf["bufferViews"]) - 1
 
     mesh_of: dict[Any, int] = {}
     for key, body in protos.solids.items():
-        v, t = mesh_solid(body.solid, tolerance, angular_tolerance)
-        corners = np.asarray(v, np.float64)[np.asarray(t, np.int64)]  # (m, 3, 3): flat shading
-        nrm = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
-        ln = np.linalg.norm(nrm, axis=1, keepdims=True)
-        nrm = np.divide(nrm, ln, out=np.zeros_like(nrm), where=ln > 0)
-        pos = corners.reshape(-1, 3).astype(np.float32)
-        nor = np.repeat(nrm, 3, axis=0).astype(np.float32)
+        mesh = mesh_solid(body.solid, tolerance, angular_tolerance)
+        meshes.append(mesh)
+        pos = _positions(*mesh)
         acc = len(gltf["accessors"])
         gltf["accessors"] += [
-            {"bufferView": view(pos, _ARRAY_BUFFER), "componentType": _FLOAT, "count": len(pos),
+            {"bufferView": view(pos.nbytes, _ARRAY_BUFFER), "componentType": _FLOAT, "count": len(pos),
              "type": "VEC3", "min": pos.min(axis=0).tolist(), "max": pos.max(axis=0).tolist()},
-            {"bufferView": view(nor, _ARRAY_BUFFER), "componentType": _FLOAT, "count": len(nor), "type": "VEC3"},
+            {"bufferView": view(pos.nbytes, _ARRAY_BUFFER), "componentType": _FLOAT, "count": len(pos), "type": "VEC3"},
         ]
         gltf["meshes"].append({"name": body.name, "primitives": [
             {"attributes": {"POSITION": acc, "NORMAL": acc + 1}, "material": mat_index[body.material]}]})
@@ -120,9 +114,6 @@ def _glb(asm: Assembly, tolerance: float, angular_tolerance: float, trajectory: 
         raise ExportError(f"cannot export {asm.name!r}: the assembly places no parts")
     nodes.append(_json({"name": asm.name, "children": list(range(len(nodes)))}))
     gltf["scenes"] = [{"name": asm.name, "nodes": [len(nodes) - 1]}]
-    if blob_size % 4:
-        blob.append(bytes(-blob_size % 4))
-        blob_size += len(blob[-1])
     gltf["buffers"] = [{"byteLength": blob_size}]
     # the document's JSON as json.dumps writes it, with the nodes' text in their place (its keys in order)
     keys = list(gltf)
@@ -135,8 +126,26 @@ def _glb(asm: Assembly, tolerance: float, angular_tolerance: float, trajectory: 
     js.append(b" " * (-size % 4))
     size += len(js[-1])
     total = 12 + 8 + size + 8 + blob_size
-    return [struct.pack("<III", 0x46546C67, 2, total), struct.pack("<II", size, 0x4E4F534A), *js,
-            struct.pack("<II", blob_size, 0x004E4942), *blob]
+    head = [struct.pack("<III", 0x46546C67, 2, total), struct.pack("<II", size, 0x4E4F534A), *js,
+            struct.pack("<II", blob_size, 0x004E4942)]
+    return itertools.chain(head, _vertex_arrays(meshes))
+
+
+def _positions(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """The flat-shaded mesh's vertex positions: three per triangle, its corners (float32, mm)."""
+    return np.asarray(vertices, np.float64)[np.asarray(triangles, np.int64)].reshape(-1, 3).astype(np.float32)
+
+
+def _vertex_arrays(meshes: list[Any]) -> Iterator[memoryview]:
+    """Each mesh's POSITION and NORMAL arrays (float32; the face normal at each of a triangle's corners),
+    the bytes of the GLB's binary chunk in order, one mesh at a time."""
+    for v, t in meshes:
+        corners = np.asarray(v, np.float64)[np.asarray(t, np.int64)]  # (m, 3, 3): flat shading
+        nrm = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+        ln = np.linalg.norm(nrm, axis=1, keepdims=True)
+        nrm = np.divide(nrm, ln, out=np.zeros_like(nrm), where=ln > 0)
+        yield memoryview(corners.reshape(-1, 3).astype(np.float32)).cast("B")
+        yield memoryview(np.repeat(nrm, 3, axis=0).astype(np.float32)).cast("B")
 
 
 def _json(value: Any) -> bytes:
@@ -176,9 +185,10 @@ def gltf_bytes(obj: Any, *, trajectory: Any = None, frame: int = -1, tolerance: 
 
 
 def gltf_pieces(obj: Any, *, trajectory: Any = None, frame: int = -1, tolerance: float = 0.02,
-                angular_tolerance: float = 0.3) -> list[Any]:
+                angular_tolerance: float = 0.3) -> Iterator[Any]:
     """The GLB file of :func:`gltf_bytes` as bytes-like pieces that join to it, in order: for a writer that
-    takes them one by one (:func:`evocad.export.write_report_html`), without a copy of the whole file."""
+    takes them one by one (:func:`evocad.export.write_report_html`), without a copy of the whole file.
+    The document is made (and checked) first; each mesh's vertex arrays are made as they are taken."""
     if trajectory is None and hasattr(obj, "poses") and hasattr(obj, "layout"):
         from ..assembly import build_assembly
 

@@ -159,10 +159,10 @@ def _page_pieces(reports: "Mapping[str, Any] | Sequence[Mapping[str, Any]]", ima
     name = title or str(reps[0].get("name") or reps[0].get("design") or "evocad report")
     data = None
     if glb is not None:
-        if isinstance(glb, (bytes, bytearray, memoryview, list, tuple)):
-            data = glb
-        else:
+        if isinstance(glb, (str, os.PathLike)):
             data = Path(os.fspath(glb)).read_bytes()
+        else:  # GLB bytes, or its pieces
+            data = glb
     imgs = [Path(os.fspath(p)) for p in images]
     pictures = "<h2>Pictures</h2>" + "".join(_image(p) for p in imgs) if imgs else ""
     sections = []
@@ -185,8 +185,8 @@ def write_report_html(path: "str | os.PathLike[str]", reports: "Mapping[str, Any
                       images: Iterable[Any] = (), glb: "Any | None" = None, title: str | None = None) -> Path:
     """Write a self-contained HTML report (no network, no other file): the summary and tables of each
     report dict (``evocad build``'s and ``simulate``'s JSON reports), the PNG/GIF ``images`` and, if
-    ``glb`` (a path, GLB bytes, e.g. from :func:`evocad.export.export_gltf`, or the GLB as a list of pieces
-    from :func:`evocad.export.gltf.gltf_pieces`) is given, an interactive 3D view.  Written in pieces (the GLB's base64 a few MB at a time: no copy of the whole page);
+    ``glb`` (a path, GLB bytes, e.g. from :func:`evocad.export.export_gltf`, or the GLB's bytes-like pieces
+    in order, e.g. from :func:`evocad.export.gltf.gltf_pieces`) is given, an interactive 3D view.  Written in pieces (the GLB's base64 a few MB at a time: no copy of the whole page);
     atomic.  Returns the path.  Raises ExportError / ParameterError naming what is wrong.
     """
     dest = check_destination(path)
