@@ -158,7 +158,7 @@ def _exports(asm: Any, out: Path, n: int, tag: str, rows: list[dict]) -> None:
 def grid_rows(sizes: list[int]) -> tuple[list[dict], dict[str, dict[str, float]]]:
     """Rows and floors of the grid benchmark (and a printed table)."""
     from evocad.assembly import build_assembly
-    from evocad.export.stl import _placed_corners, StlStream
+    from evocad.export.stl import _placed_meshes, StlStream
 
     rows: list[dict] = []
     floors: dict[str, dict[str, float]] = {}
@@ -176,7 +176,7 @@ def grid_rows(sizes: list[int]) -> tuple[list[dict], dict[str, dict[str, float]]
             # old vs new STL records, same run, meshes already cached
             old, w, c = _timed(lambda: old_stl_records(asm))
             rows.append({"stage": "stl records, old per-placement loop", "size": size, "wall_s": w, "cpu_s": c})
-            new, w2, c2 = _timed(lambda: {k: StlStream(v)[:] for k, v in _placed_corners(asm, 0.01).items()})
+            new, w2, c2 = _timed(lambda: {k: StlStream(v)[:] for k, v in _placed_meshes(asm, 0.01).items()})
             rows.append({"stage": "stl records, per-prototype numpy", "size": size, "wall_s": w2, "cpu_s": c2})
             same = all(np.array_equal(old[k], new[k]) for k in old) and old.keys() == new.keys()
             del old, new

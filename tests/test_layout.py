@@ -175,6 +175,19 @@ def test_cell_too_small_is_flagged():
     assert any(i.kind == "cell-too-small" for i in L.infeasible)
 
 
+def test_layout_json_in_pieces_is_the_json_of_its_dict():
+    """json_pieces (the build writes the layout a body, joint or issue at a time) joins to json.dumps of
+    to_dict, byte for byte, compact; with an indent to_json is json.dumps's indented form."""
+    from evocad.layout.model import _json_default
+
+    L = solve_layout(_surface("4*sin(2*pi*x/40)", 40.0, 4, "length"))
+    pieces = list(L.json_pieces())
+    whole = json.dumps(L.to_dict(), separators=(",", ":"), default=_json_default) + "\n"
+    assert "".join(pieces) == L.to_json() == whole
+    assert len(pieces) > len(L.joints) + len(L.bodies)  # not one string of the whole file
+    assert L.to_json(indent=1) == json.dumps(L.to_dict(), indent=1, default=_json_default) + "\n"
+
+
 def test_layout_json_is_versioned_and_roundtrips():
     L = solve_layout(_surface("4*sin(2*pi*x/40)", 40.0, 4, "length"))
     d = json.loads(L.to_json())

@@ -163,6 +163,7 @@ def build_design(design_path: Any, outdir: "str | Path", *, method: str | None =
     prog.stage("building B-rep assembly")
     asm = build_assembly(layout, progress=prog.update)
     timing["assembly"] = time.perf_counter() - t
+    release_memory()  # the B-rep builds' freed heap (a cold prototype cache: booleans, meshing)
     protect = (design.source,) if design.source else ()
     with staged_outputs(outdir, protect=protect) as out:
         _write_files(out, design.name, layout, asm, formats, prog, timing)
@@ -195,7 +196,7 @@ def _write_files(out: Any, name: str, layout: Any, asm: Any, formats: Sequence[s
         "step": ("writing STEP", lambda: export_step(asm, out.path(f"{name}.step"))),
         "3mf": ("writing 3MF", lambda: export_3mf(asm, out.path(f"{name}.3mf"))),
         "stl": ("writing STL per material", lambda: export_stl_per_material(asm, out.staging, stem=name)),
-        "json": ("writing layout", lambda: out.path(f"{name}.layout.json").write_text(layout.to_json())),
+        "json": ("writing layout", lambda: _write_pieces(out.path(f"{name}.layout.json"), layout.json_pieces())),
     }
     for fmt, (label, write) in writers.items():
         if fmt in formats:
@@ -204,6 +205,13 @@ def _write_files(out: Any, name: str, layout: Any, asm: Any, formats: Sequence[s
             write()
             release_memory()  # each writer's freed buffers go back before the next one's peak
             timing[fmt] = time.perf_counter() - t
+
+
+def _write_pieces(path: Path, pieces: Any) -> None:
+    """Write text ``pieces`` to ``path`` (UTF-8) one by one (a file of the staging folder)."""
+    with open(path, "w", encoding="utf-8") as fh:
+        for piece in pieces:
+            fh.write(piece)
 
 
 def compare_methods(design_path: Any, outdir: "str | Path | None" = None, quiet: bool = False) -> dict[str, Any]:

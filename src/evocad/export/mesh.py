@@ -161,6 +161,9 @@ def _tessellate(shape: Any, tol: float, atol: float) -> MeshData:
         points.append(xyz)
         tris.append(ijk + offset)
         offset += n
+    # the faces' triangulations off the shape again: OCCT keeps them on the (shared, long-lived) prototype
+    # solids otherwise, 30x30 grid: 39 MiB held through the rest of a build (the mesh is in MeshData now)
+    BRepTools.Clean_s(shape)
     if not points:
         raise GeometryError("the shape has no faces to mesh")
     vertices = np.concatenate(points)

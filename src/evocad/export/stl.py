@@ -51,16 +51,18 @@ def _corner_records(corners: np.ndarray) -> np.ndarray:
 class StlStream:
     """The records of many placed meshes, produced chunk by chunk in placement order.
 
-    ``items`` lists ``(corners, matrix)``: a prototype's triangle corners (m, 3, 3, mm, float64; shared by
-    all its placements) and one placement's 4x4 world matrix.  Within a chunk the placements of each
-    prototype are transformed in one numpy operation (vertices @ R^T + t, as
-    :func:`evocad.export.mesh.transform_points` does one at a time).  ``len()`` is the triangle count.
+    ``items`` lists ``(mesh, matrix)``: a prototype's indexed mesh (``(vertices, triangles)``, e.g. a
+    :class:`~evocad.export.mesh.MeshData`, mm; the same object for all its placements) and one placement's
+    4x4 world matrix.  Within a chunk the triangle corners of each prototype are taken once and its
+    placements transformed in one numpy operation (vertices @ R^T + t, as
+    :func:`evocad.export.mesh.transform_points` does one at a time), so no more than a chunk's corners are
+    held (30x30 grid: every prototype's corners were 18 MB).  ``len()`` is the triangle count.
     """
 
-    def __init__(self, items: "list[tuple[np.ndarray, np.ndarray]]", chunk: int = CHUNK_TRIANGLES):
+    def __init__(self, items: "list[tuple[Any, np.ndarray]]", chunk: int = CHUNK_TRIANGLES):
         self.items = items
         self.chunk = max(1, int(chunk))
-        self._count = sum(len(c) for c, _ in items)
+        self._count = sum(len(mesh[1]) for mesh, _ in items)
 
     def __len__(self) -> int:
         return self._count
@@ -70,24 +72,25 @@ class StlStream:
         start = 0
         while start < len(self.items):
             stop, n = start, 0
-            while stop < len(self.items) and (n == 0 or n + len(self.items[stop][0]) <= self.chunk):
-                n += len(self.items[stop][0])
+            while stop < len(self.items) and (n == 0 or n + len(self.items[stop][0][1]) <= self.chunk):
+                n += len(self.items[stop][0][1])
                 stop += 1
             yield self._records(self.items[start:stop], n)
             start = stop
 
     @staticmethod
-    def _records(items: "list[tuple[np.ndarray, np.ndarray]]", n: int) -> np.ndarray:
+    def _records(items: "list[tuple[Any, np.ndarray]]", n: int) -> np.ndarray:
         out = np.empty(n, dtype=_STL_DTYPE)
         groups: dict[int, list[tuple[int, np.ndarray]]] = {}
-        protos: dict[int, np.ndarray] = {}
+        protos: dict[int, Any] = {}
         offset = 0
-        for corners, m in items:
-            groups.setdefault(id(corners), []).append((offset, m))
-            protos[id(corners)] = corners
-            offset += len(corners)
+        for mesh, m in items:
+            groups.setdefault(id(mesh), []).append((offset, m))
+            protos[id(mesh)] = mesh
+            offset += len(mesh[1])
         for key, placed in groups.items():
-            c = protos[key]
+            vertices, triangles = protos[key]
+            c = np.asarray(vertices, dtype=np.float64)[np.asarray(triangles, dtype=np.int64)]  # (k, 3, 3)
             k = len(c)
             mats = np.stack([m for _, m in placed])  # (P, 4, 4)
             pts = c.reshape(1, 3 * k, 3) @ np.transpose(mats[:, :3, :3], (0, 2, 1)) + mats[:, None, :3, 3]
@@ -135,7 +138,7 @@ def export_stl_per_material(obj: Any, directory: "str | os.PathLike[str]", *, st
     mats = materials_of(asm)
     base = safe_name(stem if stem is not None else asm.name)
     try:
-        per_material = _placed_corners(asm, tolerance)
+        per_material = _placed_meshes(asm, tolerance)
     except EvocadError:
         raise
     except Exception as exc:
@@ -150,25 +153,24 @@ def export_stl_per_material(obj: Any, directory: "str | os.PathLike[str]", *, st
     return paths
 
 
-def _placed_corners(asm: Any, tolerance: float) -> "dict[str, list[tuple[np.ndarray, np.ndarray]]]":
-    """Per material, (prototype triangle corners, world matrix) of every placed body in placement order."""
-    corners: dict[tuple[int, str], np.ndarray] = {}
-    body_mats: dict[int, list[tuple[str, np.ndarray, np.ndarray]]] = {}
-    out: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+def _placed_meshes(asm: Any, tolerance: float) -> "dict[str, list[tuple[Any, np.ndarray]]]":
+    """Per material, (prototype mesh, world matrix) of every placed body in placement order."""
+    meshes: dict[tuple[int, str], Any] = {}
+    body_mats: dict[int, list[tuple[str, Any, np.ndarray]]] = {}
+    out: dict[str, list[tuple[Any, np.ndarray]]] = {}
     for part, world, _path in part_instances(asm):
         per_body = body_mats.get(id(part))
         if per_body is None:
             per_body = []
             for b in part.bodies:
                 key = solid_key(b)
-                c = corners.get(key)
-                if c is None:
-                    v, t = mesh_solid(b.solid, tolerance)
-                    c = corners[key] = np.asarray(v, dtype=np.float64)[np.asarray(t, dtype=np.int64)]
-                per_body.append((b.material, c, location_matrix(b.location)))
+                mesh = meshes.get(key)
+                if mesh is None:
+                    mesh = meshes[key] = mesh_solid(b.solid, tolerance)
+                per_body.append((b.material, mesh, location_matrix(b.location)))
             body_mats[id(part)] = per_body
-        for material, c, bm in per_body:
-            out.setdefault(material, []).append((c, world @ bm))
+        for material, mesh, bm in per_body:
+            out.setdefault(material, []).append((mesh, world @ bm))
     return out
 
 

@@ -21,9 +21,12 @@ so :meth:`Layout.from_json` gives back an equivalent layout without the design f
 
 from __future__ import annotations
 
+import functools
+import itertools
 import json
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from types import GeneratorType
+from typing import Any, Iterator, Literal
 
 import numpy as np
 
@@ -325,6 +328,10 @@ class Layout(NotebookDisplay):
     # ---- JSON --------------------------------------------------------------------------------------
 
     def to_dict(self) -> dict[str, Any]:
+        return {k: list(v) if isinstance(v, GeneratorType) else v for k, v in self._fields().items()}
+
+    def _fields(self) -> dict[str, Any]:
+        """:meth:`to_dict`, its lists of bodies, joints and issues as generators of their elements' dicts."""
         return {
             "format": FORMAT,
             "version": VERSION,
@@ -344,16 +351,31 @@ class Layout(NotebookDisplay):
             "meta": self.meta,
             "target_points": _m(self.target_points),
             "point_bodies": list(self.point_bodies),
-            "bodies": [b.to_dict() for b in self.bodies],
-            "joints": [j.to_dict() for j in self.joints],
-            "issues": [i.to_dict() for i in self.issues],
+            "bodies": (b.to_dict() for b in self.bodies),
+            "joints": (j.to_dict() for j in self.joints),
+            "issues": (i.to_dict() for i in self.issues),
         }
 
     def to_json(self, indent: int | None = None) -> str:
         """The documented JSON form (see docs/layout-format.md), compact by default: an ``indent`` makes
         :mod:`json` fall back to its pure-Python encoder (8x slower on a 30x30 grid's 10 MiB layout)."""
-        seps = (",", ":") if indent is None else None
-        return json.dumps(self.to_dict(), indent=indent, separators=seps, default=_json_default) + "\n"
+        if indent is None:
+            return "".join(self.json_pieces())
+        return json.dumps(self.to_dict(), indent=indent, default=_json_default) + "\n"
+
+    def json_pieces(self) -> Iterator[str]:
+        """:meth:`to_json` (compact) in pieces, a body, joint or issue at a time, for writing without the
+        whole text or its dict (30x30 grid: 7.5 MiB of text, 12 MiB of dicts)."""
+        enc = functools.partial(json.dumps, separators=(",", ":"), default=_json_default)
+        for k, (key, value) in enumerate(self._fields().items()):
+            yield ("," if k else "{") + enc(key) + ":"
+            if isinstance(value, GeneratorType):
+                yield "[" + ",".join(map(enc, itertools.islice(value, 1)))
+                yield from ("," + enc(item) for item in value)
+                yield "]"
+            else:
+                yield enc(value)
+        yield "}\n"
 
     @classmethod
     def from_json(cls, text: "str | bytes | dict[str, Any]", profile: "Profile | str | None" = None) -> "Layout":
