@@ -312,96 +312,144 @@ class _Products:
 
 
 def _assembly_statements(asm: Assembly, names: UniqueNames, root_name: str, solid_names: dict[Any, str],
-                         products: _Products, first: int) -> tuple[list[str], int]:
+                         products: _Products, first: int) -> tuple[Iterator[str], int]:
     """The assembly structure as STEP statements numbered from ``first``: one product per placed part or
     sub-assembly (at identity in its parent), one component (``NEXT_ASSEMBLY_USAGE_OCCURRENCE`` with its
     placement) per body, placed relative to the root, referring to the solid products OCCT wrote.
-    Returns the text pieces (one or more statements each, in order) and how many entities they hold."""
-    some_solid = next(iter(solid_names.values()))
-    tpl = products.templates(some_solid)
-    origin = products.of_name[some_solid][2]  # the assembly representations' origin item
-    out: list[str] = []  # the statements in file order, entity ids increasing from ``first``
-    nauo = iter(range(1, 1 << 62))
-    top = [first]  # the next entity id
+    Returns the statements (one or more a piece, in order, made as they are taken: a 30x30 grid's are
+    28 MB) and how many entities they hold."""
+    st = _Statements(asm, names, solid_names, products, first)
+    count = st.plan()
+    return st.pieces(root_name), count
 
-    def new(rhs: str) -> int:
-        k = top[0]
-        top[0] += 1
-        out.append(f"#{k} = {rhs};")
-        return k
 
-    def product(name: str) -> tuple[int, int, list[int]]:
-        """A new assembly product: (its product definition, its shape representation, the representation's
-        items: filled in as components are added, the statement written at the end)."""
-        lit = _step_string(name)
-        prod = new(f"PRODUCT({lit},{lit},'',(#{tpl['pc']}))")
-        new(f"PRODUCT_RELATED_PRODUCT_CATEGORY('part',$,(#{prod}))")
-        pdf = new(tpl["pdf"].format(prod))
-        pd = new(tpl["pd"].format(pdf, tpl["pdc"]))
-        pds = new(f"PRODUCT_DEFINITION_SHAPE('','',#{pd})")
-        rep = new("")  # written once its items are known
-        reps.append((len(out) - 1, rep, [origin]))
-        new(f"SHAPE_DEFINITION_REPRESENTATION(#{pds},#{rep})")
-        return pd, rep, reps[-1][2]
+class _Statements:
+    """:func:`_assembly_statements`: a first pass numbers the entities (each product's representation
+    lists its components, which come after it), the second writes them in that order."""
 
-    def component(parent: tuple[int, int, list[int]], child: tuple[int, int, int], M: np.ndarray, name: str) -> None:
-        """``child`` (product definition, representation, its origin item) placed at ``M`` (4x4, mm) in
-        ``parent``: nine statements, ids ``k`` .. ``k + 8``."""
-        v = _reals(M[:3, [3, 2, 0]].T.ravel())
-        k = top[0]
-        top[0] += 9
-        parent[2].append(k + 3)
-        out.append(
-            f"#{k} = CARTESIAN_POINT('',({v[0]},{v[1]},{v[2]}));\n"
-            f"#{k + 1} = DIRECTION('',({v[3]},{v[4]},{v[5]}));\n"
-            f"#{k + 2} = DIRECTION('',({v[6]},{v[7]},{v[8]}));\n"
-            f"#{k + 3} = AXIS2_PLACEMENT_3D('',#{k},#{k + 1},#{k + 2});\n"
-            f"#{k + 4} = ITEM_DEFINED_TRANSFORMATION('','',#{child[2]},#{k + 3});\n"
-            f"#{k + 5} = ( REPRESENTATION_RELATIONSHIP('','',#{child[1]},#{parent[1]}) "
-            f"REPRESENTATION_RELATIONSHIP_WITH_TRANSFORMATION(#{k + 4}) SHAPE_REPRESENTATION_RELATIONSHIP() );\n"
-            f"#{k + 6} = NEXT_ASSEMBLY_USAGE_OCCURRENCE('{next(nauo)}',{_step_string(name)},'',#{parent[0]},#{child[0]},$);\n"
-            f"#{k + 7} = PRODUCT_DEFINITION_SHAPE('Placement','Placement of an item',#{k + 6});\n"
-            f"#{k + 8} = CONTEXT_DEPENDENT_SHAPE_REPRESENTATION(#{k + 5},#{k + 7});")
+    def __init__(self, asm: Assembly, names: UniqueNames, solid_names: dict[Any, str], products: _Products,
+                 first: int) -> None:
+        some_solid = next(iter(solid_names.values()))
+        self.asm, self.names, self.first = asm, names, first
+        self.tpl = products.templates(some_solid)
+        self.origin = products.of_name[some_solid][2]  # the assembly representations' origin item
+        self.solids = {key: products.of_name[nm] for key, nm in solid_names.items()}
+        self.local: dict[int, list[tuple[Any, np.ndarray, str]]] = {}  # per part: its bodies' prototype, matrix, name
+        self.frames: dict[int, np.ndarray] = {}
+        self.items: list[list[int]] = []  # per product, in order: its representation's items
 
-    reps: list[tuple[int, int, list[int]]] = []  # (index in ``out``, entity id, items)
-    solids = {key: products.of_name[nm] for key, nm in solid_names.items()}
-    local: dict[int, list[tuple[Any, np.ndarray, str]]] = {}  # per part: its bodies' prototype, matrix, name
-    frames: dict[int, np.ndarray] = {}
+    def plan(self) -> int:
+        """Number the entities (no text); returns their count."""
+        top = self.first
+        stack: list[tuple[int, Any]] = []  # (product index, assembly whose instances it holds)
 
-    def bodies_of(part: Any) -> list[tuple[Any, np.ndarray, str]]:
-        hit = local.get(id(part))
+        def product() -> int:
+            nonlocal top
+            self.items.append([self.origin])
+            top += 7
+            return len(self.items) - 1
+
+        def component(parent: int) -> None:
+            nonlocal top
+            self.items[parent].append(top + 3)
+            top += 9
+
+        root = product()
+        stack.append((root, iter(self.asm.instances)))
+        while stack:
+            parent, todo = stack[-1]
+            inst = next(todo, None)
+            if inst is None:
+                stack.pop()
+                if stack:  # the finished sub-assembly, placed in its parent
+                    component(stack[-1][0])
+                continue
+            child = product()
+            if isinstance(inst.item, Assembly):
+                stack.append((child, iter(inst.item.instances)))
+                continue
+            for _ in self._bodies_of(inst.item):
+                component(child)
+            component(parent)
+        return top - self.first
+
+    def pieces(self, root_name: str) -> Iterator[str]:
+        """The statements, numbered as :meth:`plan` did, a product or component at a time."""
+        tpl, origin = self.tpl, self.origin
+        top = self.first
+        made = 0
+        nauo = 0
+
+        def product(name: str) -> tuple[str, tuple[int, int]]:
+            nonlocal top, made
+            k = top
+            top += 7
+            lit = _step_string(name)
+            items = ",".join(f"#{i}" for i in self.items[made])
+            made += 1
+            text = (f"#{k} = PRODUCT({lit},{lit},'',(#{tpl['pc']}));\n"
+                    f"#{k + 1} = PRODUCT_RELATED_PRODUCT_CATEGORY('part',$,(#{k}));\n"
+                    f"#{k + 2} = {tpl['pdf'].format(k)};\n"
+                    f"#{k + 3} = {tpl['pd'].format(k + 2, tpl['pdc'])};\n"
+                    f"#{k + 4} = PRODUCT_DEFINITION_SHAPE('','',#{k + 3});\n"
+                    f"#{k + 5} = SHAPE_REPRESENTATION('',({items}),#{tpl['ctx']});\n"
+                    f"#{k + 6} = SHAPE_DEFINITION_REPRESENTATION(#{k + 4},#{k + 5});")
+            return text, (k + 3, k + 5)
+
+        def component(parent: tuple[int, int], child: tuple[int, int, int], M: np.ndarray, name: str) -> str:
+            """``child`` (product definition, representation, its origin item) placed at ``M`` (4x4, mm) in
+            ``parent`` (product definition, representation): nine statements."""
+            nonlocal top, nauo
+            v = _reals(M[:3, [3, 2, 0]].T.ravel())
+            k = top
+            top += 9
+            nauo += 1
+            return (f"#{k} = CARTESIAN_POINT('',({v[0]},{v[1]},{v[2]}));\n"
+                    f"#{k + 1} = DIRECTION('',({v[3]},{v[4]},{v[5]}));\n"
+                    f"#{k + 2} = DIRECTION('',({v[6]},{v[7]},{v[8]}));\n"
+                    f"#{k + 3} = AXIS2_PLACEMENT_3D('',#{k},#{k + 1},#{k + 2});\n"
+                    f"#{k + 4} = ITEM_DEFINED_TRANSFORMATION('','',#{child[2]},#{k + 3});\n"
+                    f"#{k + 5} = ( REPRESENTATION_RELATIONSHIP('','',#{child[1]},#{parent[1]}) "
+                    f"REPRESENTATION_RELATIONSHIP_WITH_TRANSFORMATION(#{k + 4}) SHAPE_REPRESENTATION_RELATIONSHIP() );\n"
+                    f"#{k + 6} = NEXT_ASSEMBLY_USAGE_OCCURRENCE('{nauo}',{_step_string(name)},'',#{parent[0]},#{child[0]},$);\n"
+                    f"#{k + 7} = PRODUCT_DEFINITION_SHAPE('Placement','Placement of an item',#{k + 6});\n"
+                    f"#{k + 8} = CONTEXT_DEPENDENT_SHAPE_REPRESENTATION(#{k + 5},#{k + 7});")
+
+        text, root = product(root_name)
+        yield text
+        eye = np.eye(4)
+        # (product, its world matrix, its instance name, the instances still to place in it)
+        stack: list[tuple[tuple[int, int], np.ndarray, str, Any]] = [(root, eye, root_name, iter(self.asm.instances))]
+        while stack:
+            parent, world, _name, todo = stack[-1]
+            inst = next(todo, None)
+            if inst is None:
+                stack.pop()
+                if stack:  # the finished sub-assembly, placed in its parent
+                    yield component(stack[-1][0], (*parent, origin), eye, _name)
+                continue
+            wl = world @ location_matrix(inst.location)
+            name = self.names(inst.name)
+            text, child = product(name)
+            yield text
+            if isinstance(inst.item, Assembly):
+                stack.append((child, wl, name, iter(inst.item.instances)))
+                continue
+            for key, m, bname in self._bodies_of(inst.item):
+                yield component(child, self.solids[key], wl @ m, self.names(f"{inst.name}_{bname}"))
+            yield component(parent, (*child, origin), eye, name)
+
+    def _bodies_of(self, part: Any) -> list[tuple[Any, np.ndarray, str]]:
+        hit = self.local.get(id(part))
         if hit is None:
             hit = []
             for b in part.bodies:
-                f = frames.get(id(b.solid))
+                f = self.frames.get(id(b.solid))
                 if f is None:
-                    f = frames[id(b.solid)] = solid_frame(b)
+                    f = self.frames[id(b.solid)] = solid_frame(b)
                 hit.append((solid_key(b), location_matrix(b.location) @ f, b.name))
-            local[id(part)] = hit
+            self.local[id(part)] = hit
         return hit
-
-    def place(parent: tuple[int, int, list[int]], a: Assembly, world: np.ndarray) -> None:
-        for inst in a.instances:
-            wl = world @ location_matrix(inst.location)
-            name = names(inst.name)
-            child = product(name)
-            if isinstance(inst.item, Assembly):
-                place(child, inst.item, wl)
-            else:
-                for key, m, bname in bodies_of(inst.item):
-                    component(child, solids[key], wl @ m, names(f"{inst.name}_{bname}"))
-            component(parent, (child[0], child[1], origin), np.eye(4), name)
-
-    root = product(root_name)
-    place(root, asm, np.eye(4))
-    # ``place`` refers to itself (its recursion): a reference cycle through the closures' cells that would
-    # keep ``out`` (30x30 grid: 28 MB of statements) and ``names`` alive after the export, until Python's
-    # cycle collector happened to run (30x30: 30 MiB resident through the next writer).  Emptying its cell
-    # breaks the cycle, so everything here is freed when the caller drops it.
-    del place
-    for at, rep, items in reps:
-        out[at] = f"#{rep} = SHAPE_REPRESENTATION('',({','.join(f'#{i}' for i in items)}),#{tpl['ctx']});"
-    return out, top[0] - first
 
 
 def _fix_materials(model: Any) -> tuple[int, int]:
