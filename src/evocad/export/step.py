@@ -630,8 +630,7 @@ def export_step(obj: Any, path: "str | os.PathLike[str]", schema: Schema = "AP21
     including when ``path``'s directory does not exist.
     """
     from OCP.Interface import Interface_Static
-    from OCP.STEPCAFControl import STEPCAFControl_Controller, STEPCAFControl_Writer
-    from OCP.STEPControl import STEPControl_StepModelType
+    from OCP.STEPCAFControl import STEPCAFControl_Controller
 
     occt_schema = step_schema(schema)
     stamp = file_timestamp(timestamp)
@@ -670,38 +669,40 @@ def export_step(obj: Any, path: "str | os.PathLike[str]", schema: Schema = "AP21
                         raise ExportError(f"cannot write {dest}: building the STEP document failed: {exc}") from exc
                     solid_names.update(batch_names)
                     designations.update(batch_designations)
-                    writer = STEPCAFControl_Writer()
-                    writer.SetNameMode(True)
-                    writer.SetColorMode(True)
-                    writer.SetMaterialMode(True)
-                    writer.SetLayerMode(False)
-                    writer.SetPropsMode(False)
-                    if not writer.Transfer(doc, STEPControl_StepModelType.STEPControl_AsIs):
-                        raise ExportError(f"cannot write {dest}: OCCT could not transfer the document to STEP")
-                    del doc  # before the write's peak (30x30: 7 MiB); the writer keeps labels of it, not used again
-                    model = writer.ChangeWriter().Model()
-                    _, count = _fix_materials(model)
-                    _set_header(model, dest.name, asm.name, stamp)
-                    del model
-                    _write_file(writer, tmp)
-                    del writer  # free OCCT's model before the next batch and the text pass
-                    release_memory()
-                    texts.append((_canonical_batch(tmp), count))
+                    texts.append(_occt_text(doc, tmp, dest, asm.name, stamp))
+                    del doc  # freed before the next batch is transferred
                 pieces, last = _merge_batches(texts)
-                del texts
                 _complete(tmp, pieces, asm, names, root_name, solid_names, designations, last)
         finally:
             Interface_Static.SetIVal_s("write.surfacecurve.mode", surface_curves)
     return dest
 
 
-def _canonical_batch(tmp: Path) -> str:
-    """The text OCCT wrote to ``tmp`` for one batch of solids, in canonical order
-    (:func:`~evocad.export.step_canon.canonical_step`)."""
+def _occt_text(doc: Any, tmp: Path, dest: Path, asm_name: str, stamp: "str | None") -> tuple[str, int]:
+    """OCCT's STEP text of the prototype document ``doc`` (one batch of solids), written through ``tmp``,
+    in canonical order (:func:`~evocad.export.step_canon.canonical_step`), and its entity count."""
+    from OCP.STEPCAFControl import STEPCAFControl_Writer
+    from OCP.STEPControl import STEPControl_StepModelType
+
+    writer = STEPCAFControl_Writer()
+    writer.SetNameMode(True)
+    writer.SetColorMode(True)
+    writer.SetMaterialMode(True)
+    writer.SetLayerMode(False)
+    writer.SetPropsMode(False)
+    if not writer.Transfer(doc, STEPControl_StepModelType.STEPControl_AsIs):
+        raise ExportError(f"cannot write {dest}: OCCT could not transfer the document to STEP")
+    model = writer.ChangeWriter().Model()
+    _, count = _fix_materials(model)
+    _set_header(model, dest.name, asm_name, stamp)
+    del model
+    _write_file(writer, tmp)
+    del writer  # OCCT's model freed before the next batch and the text pass
+    release_memory()
     text = tmp.read_text(encoding="latin-1")
     if text.rfind("DATA;", 0, max(text.rfind("ENDSEC;"), 0)) < 0:
         raise ExportError(f"OCCT wrote no DATA section to {tmp}")
-    return canonical_step(text)
+    return canonical_step(text), count
 
 
 def _data_bounds(text: str) -> tuple[int, int]:
