@@ -32,8 +32,10 @@ CASES = {
     "build d.toml -o /proc/x": ["-m", "evocad", "build", "d.toml", "-o", "/proc/x"],
     "build --profile no-such": ["-m", "evocad", "build", "d.toml", "-o", "x", "--profile", "no-such-profile"],
     # (evocad.primitives alone is lazy: it loads no kernel) the build path with build123d and OCP, as a build
-    # imports it
-    "import the build path (kernel)": ["-c", "import evocad.app.pipeline, evocad.assembly, evocad.export"],
+    # imports it (the kernel after the layout: build123d through evocad._build123d)
+    "import the build path (kernel)": ["-c", "import evocad.app.pipeline, evocad.assembly, evocad.export\n"
+                                             "try:\n    import evocad._build123d\n"
+                                             "except ImportError:\n    pass  # an older tree: the modules above load it"],
 }
 
 
