@@ -158,7 +158,11 @@ def _exports(asm: Any, out: Path, n: int, tag: str, rows: list[dict]) -> None:
 def grid_rows(sizes: list[int]) -> tuple[list[dict], dict[str, dict[str, float]]]:
     """Rows and floors of the grid benchmark (and a printed table)."""
     from evocad.assembly import build_assembly
-    from evocad.export.stl import _placed_meshes, StlStream
+    from evocad.export import stl as stl_module
+
+    # the per-prototype writer (its input: placed meshes, or corner arrays in older trees; a tree without
+    # one skips the comparison)
+    placed = getattr(stl_module, "_placed_meshes", None) or getattr(stl_module, "_placed_corners", None)
 
     rows: list[dict] = []
     floors: dict[str, dict[str, float]] = {}
@@ -176,11 +180,13 @@ def grid_rows(sizes: list[int]) -> tuple[list[dict], dict[str, dict[str, float]]
             # old vs new STL records, same run, meshes already cached
             old, w, c = _timed(lambda: old_stl_records(asm))
             rows.append({"stage": "stl records, old per-placement loop", "size": size, "wall_s": w, "cpu_s": c})
-            new, w2, c2 = _timed(lambda: {k: StlStream(v)[:] for k, v in _placed_meshes(asm, 0.01).items()})
-            rows.append({"stage": "stl records, per-prototype numpy", "size": size, "wall_s": w2, "cpu_s": c2})
-            same = all(np.array_equal(old[k], new[k]) for k in old) and old.keys() == new.keys()
-            del old, new
-            print(f"{size}: old and new STL records identical: {same}")
+            if placed is not None:
+                new, w2, c2 = _timed(lambda: {k: stl_module.StlStream(v)[:] for k, v in placed(asm, 0.01).items()})
+                rows.append({"stage": "stl records, per-prototype numpy", "size": size, "wall_s": w2, "cpu_s": c2})
+                same = all(np.array_equal(old[k], new[k]) for k in old) and old.keys() == new.keys()
+                del new
+                print(f"{size}: old and new STL records identical: {same}")
+            del old
             _, w, c = _timed(lambda: _xde_floor(asm, out / "raw.step"))
             floors[f"raw XDE STEP {size}"] = {"wall_s": w, "cpu_s": c}
             _, w, c = _timed(lambda: _mesh_floor(asm))
