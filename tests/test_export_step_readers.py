@@ -204,3 +204,22 @@ def test_source_date_epoch_sets_the_time_stamp(tmp_path: Path, monkeypatch: pyte
     with pytest.raises(ParameterError, match="timestamp"):
         export_step(hexagon_coupon(), tmp_path / "y.step", timestamp="yesterday")
     assert not (tmp_path / "y.step").exists()
+
+
+def test_grid_nodes_read_back_within_their_bound_without_p_curves(tmp_path: Path) -> None:
+    """Without p-curves (the default) a reader computes each edge's curve on its faces: on a grid node's
+    fused arms (B-spline intersection edges) that is an approximation, and the nodes' volumes read back
+    within 1e-5 of the B-rep's (the sine grid model: 2.4e-6; with ``pcurves=True`` 2.1e-7); the other
+    bodies' (planes, cylinders, revolved strips) as with p-curves, to round-off."""
+    asm = small_grid()
+    lean = read_step(export_step(asm, tmp_path / "lean.step"))
+    full = read_step(export_step(asm, tmp_path / "full.step", pcurves=True))
+    placements = list(asm.placements())
+    assert len(lean) == len(full) == len(placements)
+    worst = {}
+    for p, a, b in zip(placements, lean, full):
+        v, kind = p.body.volume, "node" if p.body.name.startswith("node") else "other"
+        assert abs(b["volume"] - v) <= 1e-6 * v, (p.body.name, b["volume"], v)
+        assert abs(a["volume"] - v) <= (1e-5 if kind == "node" else 1e-9) * v, (p.body.name, a["volume"], v)
+        worst[kind] = max(worst.get(kind, 0.0), abs(a["volume"] - v) / v)
+    assert set(worst) == {"node", "other"}

@@ -622,8 +622,11 @@ def export_step(obj: Any, path: "str | os.PathLike[str]", schema: Schema = "AP21
     ``SURFACE_CURVE``; OCCT's ``write.surfacecurve.mode``).  They repeat what the 3D curves and surfaces
     define exactly, and readers (OCCT and so cadquery, build123d, gmsh and PrusaSlicer; Rhino, KiCad's
     generator) compute them, so they are off by default: the 30x30 grid's B-rep text is 10 instead of
-    23 MB, and OCCT's transferred model 79 instead of 129 MiB.  Turn them on for an importer that
-    wants them (some CAM software reads trims faster from them).
+    23 MB, and OCCT's transferred model 79 instead of 129 MiB.  What a reader computes is exact on
+    planes, cylinders and the revolved strips, and an approximation on the B-spline edges where a grid
+    node's arms meet: the sine grid model's nodes read back within 2.4e-6 of their volume (with
+    p-curves 2.1e-7).  Turn them on for an importer that wants them (some CAM software reads trims
+    faster from them).
 
     Raises :class:`~evocad.errors.ParameterError` for an unknown schema or time stamp and
     :class:`~evocad.errors.ExportError` (naming the path and the cause) if the file cannot be written,
