@@ -104,7 +104,7 @@ def model_view_html(glb: bytes, element_id: str = "evocad-glb", height: int = 48
 
 
 #: GLB bytes base64-encoded at a time (a multiple of 3: the pieces join into the one encoding)
-_B64_CHUNK = 3 << 20
+_B64_CHUNK = 3 << 18  # 768 KiB: 1 MB of text a piece
 
 
 def _model_view_pieces(glb: Any, element_id: str, height: int, script: bool) -> Iterator[str]:

@@ -46,10 +46,10 @@ CONTENT_TYPES = (
     '\t<Default Extension="config" ContentType="application/xml"/>\n'
     '</Types>\n')
 
-#: rows formatted at a time (about 2 MB of XML, and the Python numbers that fill it, per block; the
-#: 30x30 benchmark grid's 3MF write peaks 31 MiB over its start, against 62 MiB at 131,072 rows, with
-#: the same bytes and CPU time)
-BLOCK_ROWS = 1 << 15
+#: rows formatted at a time (about 1 MB of XML, and the Python numbers that fill it, per block; the
+#: 30x30 benchmark grid's 3MF write peaks 23 MiB over its start, against 28 at 32,768 and 62 MiB at
+#: 131,072 rows, with the same bytes and CPU time)
+BLOCK_ROWS = 1 << 14
 #: the largest coordinate written (mm); 3MF tools place nothing near it
 MAX_COORDINATE_MM = 1e9
 
