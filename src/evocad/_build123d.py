@@ -7,7 +7,8 @@ build123d through this module: ``from evocad._build123d import Location, Solid``
 runs :func:`load`; its other names are build123d's).  Modules that only sometimes need a shape (the data
 model, the primitives, the geometry helpers) import those names inside the functions that build one, so
 that the layout solver runs without the CAD kernel loaded.  While build123d's modules execute,
-``sklearn.cluster`` is a stand-in whose ``DBSCAN`` imports the real class on first use, so ``build123d.detect_primitives`` still works.
+``sklearn.cluster`` is a stand-in whose ``DBSCAN`` imports the real class on first use, so
+``build123d.detect_primitives`` still works.
 The stand-in is removed as soon as build123d is imported; if build123d or ``sklearn.cluster`` was
 already imported, nothing is done.
 """

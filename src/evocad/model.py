@@ -52,9 +52,9 @@ def identity() -> "Location":
     does not load the CAD kernel; ``evocad.model.IDENTITY`` is the same object."""
     global _IDENTITY
     if _IDENTITY is None:
-        from . import _build123d
+        from ._build123d import Location
 
-        _IDENTITY = _build123d.load().Location()
+        _IDENTITY = Location()
     return _IDENTITY
 
 

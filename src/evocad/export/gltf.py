@@ -28,7 +28,7 @@ from ..errors import EvocadError, ExportError, ParameterError
 from ..model import Assembly, location_matrix
 from ._atomic import atomic_output, check_destination
 from ._common import collect, materials_of, part_instances, resolve, solid_key
-from .mesh import mesh_solid
+from .mesh import face_normals, mesh_solid, triangle_corners
 
 __all__ = ["export_gltf", "gltf_bytes", "gltf_pieces", "read_glb", "posed_matrices"]
 
@@ -133,19 +133,16 @@ def _glb(asm: Assembly, tolerance: float, angular_tolerance: float, trajectory: 
 
 def _positions(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     """The flat-shaded mesh's vertex positions: three per triangle, its corners (float32, mm)."""
-    return np.asarray(vertices, np.float64)[np.asarray(triangles, np.int64)].reshape(-1, 3).astype(np.float32)
+    return triangle_corners(vertices, triangles).reshape(-1, 3).astype(np.float32)
 
 
 def _vertex_arrays(meshes: list[Any]) -> Iterator[memoryview]:
     """Each mesh's POSITION and NORMAL arrays (float32; the face normal at each of a triangle's corners),
     the bytes of the GLB's binary chunk in order, one mesh at a time."""
     for v, t in meshes:
-        corners = np.asarray(v, np.float64)[np.asarray(t, np.int64)]  # (m, 3, 3): flat shading
-        nrm = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
-        ln = np.linalg.norm(nrm, axis=1, keepdims=True)
-        nrm = np.divide(nrm, ln, out=np.zeros_like(nrm), where=ln > 0)
+        corners = triangle_corners(v, t)  # (m, 3, 3): flat shading
         yield memoryview(corners.reshape(-1, 3).astype(np.float32)).cast("B")
-        yield memoryview(np.repeat(nrm, 3, axis=0).astype(np.float32)).cast("B")
+        yield memoryview(np.repeat(face_normals(corners), 3, axis=0).astype(np.float32)).cast("B")
 
 
 def _json(value: Any) -> bytes:

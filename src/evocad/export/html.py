@@ -109,7 +109,7 @@ _B64_CHUNK = 3 << 18  # 768 KiB: 1 MB of text a piece
 
 def _model_view_pieces(glb: Any, element_id: str, height: int, script: bool) -> Iterator[str]:
     """:func:`model_view_html` in pieces, the base64 of ``glb`` (bytes-like, or a sequence of bytes-like
-    pieces that join to the file: :func:`evocad.export.gltf.gltf_pieces`) a few MB at a time (a big grid's
+    pieces that join to the file: :func:`evocad.export.gltf.gltf_pieces`) under 1 MB at a time (a big grid's
     GLB is tens of MB: whole, its base64 and the strings around it were the build's report-stage peak)."""
     eid = _esc(element_id)
     js = f"<script>{viewer_script()}</script>" if script else ""
@@ -186,7 +186,8 @@ def write_report_html(path: "str | os.PathLike[str]", reports: "Mapping[str, Any
     """Write a self-contained HTML report (no network, no other file): the summary and tables of each
     report dict (``evocad build``'s and ``simulate``'s JSON reports), the PNG/GIF ``images`` and, if
     ``glb`` (a path, GLB bytes, e.g. from :func:`evocad.export.export_gltf`, or the GLB's bytes-like pieces
-    in order, e.g. from :func:`evocad.export.gltf.gltf_pieces`) is given, an interactive 3D view.  Written in pieces (the GLB's base64 a few MB at a time: no copy of the whole page);
+    in order, e.g. from :func:`evocad.export.gltf.gltf_pieces`) is given, an interactive 3D view.  Written
+    in pieces (the GLB's base64 under 1 MB at a time: no copy of the whole page);
     atomic.  Returns the path.  Raises ExportError / ParameterError naming what is wrong.
     """
     dest = check_destination(path)

@@ -26,7 +26,8 @@ import numpy as np
 from ..errors import GeometryError, ParameterError
 from ..model import trsf_matrix
 
-__all__ = ["mesh_solid", "MeshData", "WELD_TOLERANCE", "clear_mesh_cache", "transform_points", "closed_edges"]
+__all__ = ["mesh_solid", "MeshData", "WELD_TOLERANCE", "clear_mesh_cache", "transform_points", "closed_edges",
+           "triangle_corners", "face_normals"]
 
 #: Vertices closer than this (mm) are merged when the face meshes are stitched.  Far below any printable
 #: feature (the printer's voxel is ~0.04 mm) and far above OCCT's round-off on shared edge nodes.
@@ -204,6 +205,19 @@ def _weld(vertices: np.ndarray, triangles: np.ndarray, eps: float) -> tuple[np.n
         t = remap[t]
         new_vertices = new_vertices[used]
     return np.ascontiguousarray(new_vertices, dtype=np.float64), np.ascontiguousarray(t, dtype=np.int64)
+
+
+def triangle_corners(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """The corners (m, 3, 3; float64, mm) of an indexed mesh's triangles."""
+    return np.asarray(vertices, dtype=np.float64)[np.asarray(triangles, dtype=np.int64)]
+
+
+def face_normals(corners: np.ndarray) -> np.ndarray:
+    """Unit normals (m, 3) of triangles given by their corners (outward for counter-clockwise ones seen
+    from outside); zero for a degenerate triangle."""
+    n = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    length = np.linalg.norm(n, axis=1, keepdims=True)
+    return np.divide(n, length, out=np.zeros_like(n), where=length > 0)
 
 
 def transform_points(matrix: np.ndarray, points: np.ndarray) -> np.ndarray:

@@ -338,10 +338,31 @@ class _Statements:
         self.frames: dict[int, np.ndarray] = {}
         self.items: list[list[int]] = []  # per product, in order: its representation's items
 
+    def _walk(self) -> Iterator[tuple]:
+        """The placement tree in file order, as events: ``("part", instance)`` opens the product of a
+        placed part or sub-assembly, ``("body", instance, prototype key, world matrix, body
+        name)`` is a body of the open part, ``("end",)`` places the open product in the one around it."""
+        stack: list[tuple[np.ndarray, Any]] = [(np.eye(4), iter(self.asm.instances))]
+        while stack:
+            world, todo = stack[-1]
+            inst = next(todo, None)
+            if inst is None:
+                stack.pop()
+                if stack:  # a finished sub-assembly
+                    yield ("end",)
+                continue
+            wl = world @ location_matrix(inst.location)
+            yield ("part", inst)
+            if isinstance(inst.item, Assembly):
+                stack.append((wl, iter(inst.item.instances)))
+                continue
+            for key, m, bname in self._bodies_of(inst.item):
+                yield ("body", inst, key, wl @ m, bname)
+            yield ("end",)
+
     def plan(self) -> int:
         """Number the entities (no text); returns their count."""
         top = self.first
-        stack: list[tuple[int, Any]] = []  # (product index, assembly whose instances it holds)
 
         def product() -> int:
             nonlocal top
@@ -354,23 +375,15 @@ class _Statements:
             self.items[parent].append(top + 3)
             top += 9
 
-        root = product()
-        stack.append((root, iter(self.asm.instances)))
-        while stack:
-            parent, todo = stack[-1]
-            inst = next(todo, None)
-            if inst is None:
-                stack.pop()
-                if stack:  # the finished sub-assembly, placed in its parent
-                    component(stack[-1][0])
-                continue
-            child = product()
-            if isinstance(inst.item, Assembly):
-                stack.append((child, iter(inst.item.instances)))
-                continue
-            for _ in self._bodies_of(inst.item):
-                component(child)
-            component(parent)
+        open_ = [product()]  # the products being filled, the root first
+        for event in self._walk():
+            if event[0] == "part":
+                open_.append(product())
+            elif event[0] == "body":
+                component(open_[-1])
+            else:
+                open_.pop()
+                component(open_[-1])
         return top - self.first
 
     def pieces(self, root_name: str) -> Iterator[str]:
@@ -418,26 +431,19 @@ class _Statements:
         text, root = product(root_name)
         yield text
         eye = np.eye(4)
-        # (product, its world matrix, its instance name, the instances still to place in it)
-        stack: list[tuple[tuple[int, int], np.ndarray, str, Any]] = [(root, eye, root_name, iter(self.asm.instances))]
-        while stack:
-            parent, world, _name, todo = stack[-1]
-            inst = next(todo, None)
-            if inst is None:
-                stack.pop()
-                if stack:  # the finished sub-assembly, placed in its parent
-                    yield component(stack[-1][0], (*parent, origin), eye, _name)
-                continue
-            wl = world @ location_matrix(inst.location)
-            name = self.names(inst.name)
-            text, child = product(name)
-            yield text
-            if isinstance(inst.item, Assembly):
-                stack.append((child, wl, name, iter(inst.item.instances)))
-                continue
-            for key, m, bname in self._bodies_of(inst.item):
-                yield component(child, self.solids[key], wl @ m, self.names(f"{inst.name}_{bname}"))
-            yield component(parent, (*child, origin), eye, name)
+        open_: list[tuple[tuple[int, int], str]] = [(root, root_name)]  # the products being filled, and names
+        for event in self._walk():
+            if event[0] == "part":
+                name = self.names(event[1].name)
+                text, child = product(name)
+                open_.append((child, name))
+                yield text
+            elif event[0] == "body":
+                _, inst, key, M, bname = event
+                yield component(open_[-1][0], self.solids[key], M, self.names(f"{inst.name}_{bname}"))
+            else:
+                child, name = open_.pop()
+                yield component(open_[-1][0], (*child, origin), eye, name)
 
     def _bodies_of(self, part: Any) -> list[tuple[Any, np.ndarray, str]]:
         hit = self.local.get(id(part))
@@ -703,17 +709,17 @@ def _occt_text(doc: Any, tmp: Path, dest: Path, asm_name: str, stamp: "str | Non
     del writer  # OCCT's model freed before the next batch and the text pass
     release_memory()
     text = tmp.read_text(encoding="latin-1")
-    if text.rfind("DATA;", 0, max(text.rfind("ENDSEC;"), 0)) < 0:
-        raise ExportError(f"OCCT wrote no DATA section to {tmp}")
+    _data_bounds(text, tmp)
     return canonical_step(text), count
 
 
-def _data_bounds(text: str) -> tuple[int, int]:
-    """Where the statements of ``text``'s DATA section start and end (its last ``ENDSEC;``)."""
+def _data_bounds(text: str, source: "Path | None" = None) -> tuple[int, int]:
+    """Where the statements of ``text``'s DATA section start and end (its last ``ENDSEC;``); an
+    ExportError naming ``source`` where it has none."""
     m = re.search(r"\nDATA;\n", text)
     end = text.rfind("ENDSEC;")
     if m is None or end < m.end():
-        raise ExportError("OCCT's STEP text of a batch has no DATA section")
+        raise ExportError(f"OCCT wrote no DATA section to {source or 'a batch of the STEP file'}")
     return m.end(), end
 
 
@@ -777,7 +783,7 @@ def _complete(tmp: Path, pieces: list[str], asm: Assembly, names: UniqueNames, r
     The product table reads the pieces where they are, and they are written one by one (30x30 grid,
     OCCT's 23 MB of text and 28 MB of assembly statements: the pass +146 -> +75 MiB over the memory it
     starts with).  What follows OCCT's part is numbered on from it in the (deterministic) order of the
-    assembly and refers to no colour block, so the file stays canonical."""
+    assembly and refers to no colour block: the same model gives the same bytes."""
     products = _Products(pieces)
     missing = [nm for nm in solid_names.values() if nm not in products.of_name]
     if missing:

@@ -20,7 +20,7 @@ from ..errors import EvocadError, ExportError
 from ..model import location_matrix
 from ._atomic import atomic_outputs
 from ._common import materials_of, part_instances, resolve, safe_name, solid_key
-from .mesh import mesh_solid
+from .mesh import face_normals, mesh_solid, triangle_corners
 
 __all__ = ["export_stl_per_material", "write_binary_stl", "stl_triangles", "StlStream", "CHUNK_TRIANGLES"]
 
@@ -34,16 +34,13 @@ _STL_DTYPE = np.dtype([("normal", "<f4", (3,)), ("v", "<f4", (3, 3)), ("attr", "
 
 def stl_triangles(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     """The binary-STL record array (normals, corners, attribute 0) of an indexed triangle mesh."""
-    return _corner_records(np.asarray(vertices, dtype=np.float64)[np.asarray(triangles, dtype=np.int64)])
+    return _corner_records(triangle_corners(vertices, triangles))
 
 
 def _corner_records(corners: np.ndarray) -> np.ndarray:
     """Records of triangles given by their corners (k, 3, 3) in mm (float64)."""
-    n = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
-    length = np.linalg.norm(n, axis=1, keepdims=True)
-    n = np.divide(n, length, out=np.zeros_like(n), where=length > 0)
     rec = np.zeros(len(corners), dtype=_STL_DTYPE)
-    rec["normal"] = n
+    rec["normal"] = face_normals(corners)
     rec["v"] = corners
     return rec
 
@@ -89,8 +86,7 @@ class StlStream:
             protos[id(mesh)] = mesh
             offset += len(mesh[1])
         for key, placed in groups.items():
-            vertices, triangles = protos[key]
-            c = np.asarray(vertices, dtype=np.float64)[np.asarray(triangles, dtype=np.int64)]  # (k, 3, 3)
+            c = triangle_corners(*protos[key])  # (k, 3, 3)
             k = len(c)
             mats = np.stack([m for _, m in placed])  # (P, 4, 4)
             pts = c.reshape(1, 3 * k, 3) @ np.transpose(mats[:, :3, :3], (0, 2, 1)) + mats[:, None, :3, 3]

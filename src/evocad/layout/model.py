@@ -22,7 +22,6 @@ so :meth:`Layout.from_json` gives back an equivalent layout without the design f
 from __future__ import annotations
 
 import functools
-import itertools
 import json
 from dataclasses import dataclass, field
 from types import GeneratorType
@@ -370,8 +369,8 @@ class Layout(NotebookDisplay):
         for k, (key, value) in enumerate(self._fields().items()):
             yield ("," if k else "{") + enc(key) + ":"
             if isinstance(value, GeneratorType):
-                yield "[" + ",".join(map(enc, itertools.islice(value, 1)))
-                yield from ("," + enc(item) for item in value)
+                yield "["
+                yield from (("," if i else "") + enc(item) for i, item in enumerate(value))
                 yield "]"
             else:
                 yield enc(value)
