@@ -4,10 +4,15 @@ The grids are the same double-curvature shape at a fixed cell size (15 mm), so t
 grows with the square of the cell count.  Prints one row per grid (wall and CPU seconds,
 ``time.process_time``; Gauss-Newton iterations and Hessian factorizations over the 25 frames) and the exponent of CPU
 time ~ elements^p fitted by least squares in log-log.
-Run: ``make bench`` or ``.venv/bin/python benchmarks/bench_simulate.py [--json PATH] [--render] [--amplitudes A,B,..] [sizes...]``.
+Run: ``make bench`` or ``.venv/bin/python benchmarks/bench_simulate.py [--json PATH] [--render] [--repeat K] [--amplitudes A,B,..] [sizes...]``.
 
 ``--render``: also time the simulate job's pictures of the main variant (its GIF and final PNG, CPU s;
 rows ``render_gif`` and ``render_png``).
+
+``--repeat K`` (default 1): simulate each grid K times (the same layout, a deterministic path) and
+count the least CPU and wall time of the K; the exponent is fitted to those.  On this shared machine one
+path's CPU time moved 5.4 -> 8.2 s between identical runs (the same 318 iterations), which alone moves
+the exponent by ~0.2.
 
 ``--amplitudes``: also run variants of the surface with other bump heights (default only 0.14, as a
 fraction of the grid width) and print, per size, the spread of CPU time and iterations over them.  The
@@ -77,13 +82,16 @@ def _render(tr: Any, d: Any, n: int, rows: list[dict[str, Any]]) -> None:
 
 
 def _run(n: int, amp: float, frames: int, simulate: Callable[..., Any], rows: list[dict[str, Any]],
-         main_row: bool, render: bool = False) -> dict[str, Any]:
-    """Solve and simulate the n x n grid of bump height ``amp``; append its rows (stages ``layout`` and
-    ``simulate`` for the main variant, ``simulate_variant`` for the others), print its line, return the
-    simulation row."""
+         main_row: bool, render: bool = False, repeat: int = 1) -> dict[str, Any]:
+    """Solve and simulate the n x n grid of bump height ``amp`` (the simulation ``repeat`` times: the least
+    wall and CPU time count, all CPU times are in the row's ``cpu_s_runs``); append its rows (stages
+    ``layout`` and ``simulate`` for the main variant, ``simulate_variant`` for the others), print its line,
+    return the simulation row."""
     d = design(n, amp)
     L, lw, lc = timed(lambda: solve_layout(d))
-    tr, sw, sc = timed(lambda: simulate(L, frames=frames, design=d))
+    runs = [timed(lambda: simulate(L, frames=frames, design=d)) for _ in range(repeat)]
+    tr = runs[0][0]
+    sw, sc = min(r[1] for r in runs), min(r[2] for r in runs)
     m = tr.metrics
     el = len(L.bodies) + len(L.joints)
     fact = int(sum(e.get("factorizations", 0) for e in m["log"]))
@@ -91,14 +99,16 @@ def _run(n: int, amp: float, frames: int, simulate: Callable[..., Any], rows: li
            "wall_s": sw, "cpu_s": sc, "elements": el, "iterations": int(m["solver"]["iterations"]),
            "factorizations": fact,
            "preview_frames_by_step_rule": int(sum(e.get("criterion") == "step" for e in m["log"])),
-           "converged": bool(m["converged"]), "rms_pct_diag": float(m["final"]["rms_pct_diag"])}
+           "converged": bool(m["converged"]), "rms_pct_diag": float(m["final"]["rms_pct_diag"]),
+           "cpu_s_runs": [r[2] for r in runs]}
     if main_row:
         rows.append({"stage": "layout", "size": f"{n}x{n}", "wall_s": lw, "cpu_s": lc, "elements": el})
     rows.append(sim)
     tag = "" if main_row else f"  (amplitude {amp:g})"
     print(f"{n:>3d}x{n:<3d} {len(L.bodies):7d} {len(L.joints):7d} {el:8d} {lw:9.2f} {sw:11.2f} {sc:8.2f} "
           f"{m['steps']:6d} {m['solver']['iterations']:6d} {fact:6d} {str(m['converged']):>5s} "
-          f"{m['final']['rms_pct_diag']:10.3f}{tag}")
+          f"{m['final']['rms_pct_diag']:10.3f}{tag}"
+          + (f"  (CPU of {repeat} runs: {', '.join(f'{r[2]:.2f}' for r in runs)})" if repeat > 1 else ""))
     sim["factorization"] = _backend()
     if main_row:  # (the floor is the grid's, printed once per size)
         sim["floor"] = factorization_floor(L, tr.poses[-1], {c["joint"]: c["moment_Nmm"] for c in m.get("contacts", [])})
@@ -167,7 +177,7 @@ def floor_text(floor: dict[str, dict[str, float]]) -> str:
 
 
 def main(sizes=(10, 20, 40), frames: int = 25, json_path: str | None = None,
-         amplitudes: tuple[float, ...] = (0.14,), render: bool = False) -> None:
+         amplitudes: tuple[float, ...] = (0.14,), render: bool = False, repeat: int = 1) -> None:
     from evocad.simulation import simulate
 
     print(f"{'grid':>7s} {'bodies':>7s} {'joints':>7s} {'elements':>8s} {'layout s':>9s} {'simulate s':>11s} "
@@ -177,7 +187,7 @@ def main(sizes=(10, 20, 40), frames: int = 25, json_path: str | None = None,
     for n in sizes:
         variants = []
         for k, amp in enumerate(amplitudes):
-            row = _run(n, amp, frames, simulate, rows, main_row=k == 0, render=render)
+            row = _run(n, amp, frames, simulate, rows, main_row=k == 0, render=render, repeat=repeat)
             variants.append(row)
         fl = variants[0]["floor"]
         if fl:
@@ -224,6 +234,16 @@ if __name__ == "__main__":
         i = args.index("--amplitudes")
         amps = _amplitudes(args[i + 1])
         del args[i:i + 2]
+    repeat = 1
+    if "--repeat" in args:
+        i = args.index("--repeat")
+        try:
+            repeat = int(args[i + 1])
+        except (IndexError, ValueError):
+            repeat = 0
+        if repeat < 1:
+            raise SystemExit(f"--repeat {' '.join(args[i + 1:i + 2])!r}: must be a whole number >= 1 (simulations per grid)")
+        del args[i:i + 2]
     render = "--render" in args
     args = [a for a in args if a != "--render"]
-    main(tuple(int(a) for a in args) or (10, 20, 40), json_path=out, amplitudes=amps, render=render)
+    main(tuple(int(a) for a in args) or (10, 20, 40), json_path=out, amplitudes=amps, render=render, repeat=repeat)

@@ -44,7 +44,7 @@ class Bench:
 BENCHES = (
     Bench("startup", "bench_startup.py", (), ("--runs", "3")),
     Bench("build", "bench_layout.py", ("10", "20", "30", "--warm"), ("10", "--warm")),
-    Bench("simulate", "bench_simulate.py", ("10", "20", "40", "--render"), ("10", "--render")),
+    Bench("simulate", "bench_simulate.py", ("10", "20", "40", "--render", "--repeat", "3"), ("10", "--render")),
     Bench("export", "bench_export.py", (), ("--repeat", "1")),
     Bench("mechanics", "bench_mechanics.py", ("10", "20", "40"), ("10",), default=False),
     Bench("models", "bench_models.py", (), (), default=False),

@@ -9,6 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -106,3 +107,28 @@ def test_simulate_benchmark_runs_amplitude_variants_and_refuses_bad_ones(tmp_pat
     bad = subprocess.run([sys.executable, str(bench), "--amplitudes", "0.14,x", "3"], capture_output=True,
                          text=True, timeout=120)
     assert bad.returncode != 0 and "--amplitudes" in bad.stderr
+
+
+def test_simulate_benchmark_repeats_and_counts_the_least_time(tmp_path):
+    """bench_simulate.py --repeat K: each grid is simulated K times; the row's CPU time is the least of
+    the K it lists (``cpu_s_runs``), the exponent is fitted to those; a bad count is refused."""
+    bench = ROOT / "benchmarks" / "bench_simulate.py"
+    out = tmp_path / "sim.json"
+    run = subprocess.run([sys.executable, str(bench), "--repeat", "2", "--json", str(out), "3", "4"],
+                         capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr
+    import json
+
+    doc = json.loads(out.read_text())
+    sims = [r for r in doc["rows"] if r["stage"] == "simulate"]
+    assert [r["size"] for r in sims] == ["3x3", "4x4"]
+    for r in sims:
+        assert len(r["cpu_s_runs"]) == 2 and r["cpu_s"] == min(r["cpu_s_runs"]) > 0
+    assert "(CPU of 2 runs:" in run.stdout
+    els = [r["elements"] for r in sims]
+    p = (np.log(sims[1]["cpu_s"]) - np.log(sims[0]["cpu_s"])) / (np.log(els[1]) - np.log(els[0]))
+    assert doc["exponents"]["simulate"] == pytest.approx(p, rel=1e-9)
+    for bad in ("0", "x"):
+        r = subprocess.run([sys.executable, str(bench), "--repeat", bad, "3"], capture_output=True, text=True,
+                           timeout=120)
+        assert r.returncode != 0 and "--repeat" in r.stderr and ">= 1" in r.stderr

@@ -311,6 +311,33 @@ def test_line_search_in_the_merits_round_off_stops_as_a_stall_when_the_gradient_
     assert len(trials) < 40, f"{len(trials)} trial evaluations: the line search crept on"
 
 
+def test_a_secant_step_that_fails_at_full_length_falls_back_to_the_plain_step(saddle, monkeypatch):
+    """A secant-corrected direction is tried at full length only: when it fails the Armijo test the step
+    is the one the solver takes without secant pairs (measured on the 40x40 benchmark grid: secant steps
+    that backtracked to 1e-3..1e-5 of their length were 9 of one frame's 45 iterations), not a backtrack
+    along the secant direction."""
+    m, asm, st, rho, lam, R, t, ev, g = _near_equilibrium(saddle, 1e-5)
+    plain = S._step(m, st, R, t, lam, rho, ev, g, asm, 1e-10, [], True)
+    assert plain[0] and plain[3] == 1.0
+    real, trials = S.evaluate, []
+
+    def counted(*a, **k):
+        if not k.get("derivatives"):
+            trials.append(1)
+        return real(*a, **k)
+
+    monkeypatch.setattr(S, "evaluate", counted)
+    # a descent direction six times too long: its full step raises the merit (backtracking along it would
+    # accept a quarter of it, 1.5 times the plain step)
+    monkeypatch.setattr(S, "secant_direction", lambda g_, solve_, pairs_: -6.0 * solve_(g_))
+    pairs = [(np.ones_like(g), np.ones_like(g))]
+    accepted, Rn, tn, step, _mu, dx, *_ = S._step(m, st, R, t, lam, rho, ev, g, asm, 1e-10, pairs, True)
+    assert accepted and step == 1.0
+    assert len(trials) == 2  # the secant step, then the plain one
+    np.testing.assert_allclose(dx, plain[5], rtol=0, atol=1e-12 * np.abs(plain[5]).max())
+    np.testing.assert_array_equal(tn, plain[2])
+
+
 def test_contact_tolerance_stops_at_what_the_gradient_resolves(saddle):
     """A contact tolerance finer than the inner solve can resolve (1e-14 rad here; through the penalty a
     gap g shows in the gradient as rho g) no longer keeps the multiplier loop shifting multipliers the

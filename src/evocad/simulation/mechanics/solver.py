@@ -628,7 +628,11 @@ def _step(model, st, R, t, lam, rho, ev, g, asm, mu_damp: float, pairs: list, co
     ``(accepted, R, t, step, mu_damp, dx, lu, fresh, trial)`` (``trial``: the accepted point's evaluation);
     with secant ``pairs`` the Gauss-Newton direction (on the contact-predicted model, when the prediction
     changes the stops' active set) is corrected by them
-    (:func:`~evocad.simulation.mechanics.newton.secant_direction`).  ``reuse``: a factorization of an
+    (:func:`~evocad.simulation.mechanics.newton.secant_direction`); the corrected direction is tried at
+    full length only, and when that fails the Armijo test the step is the one taken without pairs (a
+    backtrack along a failed secant direction accepted 1e-3..1e-5 of it).  Measured on the simulation
+    benchmark's layouts, 25 frames: 40x40 414 -> 375 iterations, 10x10 529 -> 458 and 20x20 1163 ->
+    1104 summed over four bump heights; the final states within 8.2e-6 mm.  ``reuse``: a factorization of an
     earlier iterate's damped Hessian to try first (the secant pairs then also carry the Hessian's change
     since); a full step must pass with it, else the current Hessian is factorized (``fresh``)."""
     H = None
@@ -646,13 +650,22 @@ def _step(model, st, R, t, lam, rho, ev, g, asm, mu_damp: float, pairs: list, co
             continue
         model_ = _contact_direction(asm, ev, lam, rho, g, dx, lu, max_rank=contact_rank) if contacts else None
         g_model, solve_, dx_model = model_ if model_ is not None else (g, lu.solve, None)
+        secant = None
         for dn in _candidates(g_model, solve_, pairs, dx_model):  # else the plain direction
             sn = float(dn @ g)
             if np.all(np.isfinite(dn)) and sn < 0:
+                if pairs and secant is None and dn is not dx_model:
+                    secant = (dn, sn)  # the secant direction: tried at full length first, below
+                    continue
                 dx, slope = dn, sn
                 break
-        step = 1.0
         noise = _merit_noise(ev)
+        if secant is not None:
+            Rn, tn = _apply(R, t, secant[0], asm.fi, model.n, 1.0)
+            trial = evaluate(model, st, Rn, tn, lam, rho)
+            if np.isfinite(trial.phi) and trial.phi <= ev.phi + 1e-4 * secant[1]:
+                return True, Rn, tn, 1.0, mu_damp, secant[0], lu, fresh, trial
+        step = 1.0
         for _ls in range(40 if fresh else 1):
             Rn, tn = _apply(R, t, dx, asm.fi, model.n, step)
             trial = evaluate(model, st, Rn, tn, lam, rho)
