@@ -9,10 +9,12 @@ Run: ``make bench`` or ``.venv/bin/python benchmarks/bench_simulate.py [--json P
 ``--render``: also time the simulate job's pictures of the main variant (its GIF and final PNG, CPU s;
 rows ``render_gif`` and ``render_png``).
 
-``--repeat K`` (default 1): simulate each grid K times (the same layout, a deterministic path) and
-count the least CPU and wall time of the K; the exponent is fitted to those.  On this shared machine one
-path's CPU time moved 5.4 -> 8.2 s between identical runs (the same 318 iterations), which alone moves
-the exponent by ~0.2.
+``--repeat K`` (default 1): simulate every grid K times (the same layout, a deterministic path: the
+iteration counts must agree), the grids in turn (10, 20, 40, 10, 20, 40, ...) so that a slow spell of
+the machine does not fall on one size only, and count the least CPU and wall time of the K; the
+exponent is fitted to those.  On this shared machine one path's CPU time moved 5.4 -> 8.2 s between
+identical runs (the same 318 iterations), and a 10x10 run measured in a busy spell took 1.74 s against
+0.9-1.0 s: either alone moves the exponent by 0.1-0.2.
 
 ``--amplitudes``: also run variants of the surface with other bump heights (default only 0.14, as a
 fraction of the grid width) and print, per size, the spread of CPU time and iterations over them.  The
@@ -82,16 +84,13 @@ def _render(tr: Any, d: Any, n: int, rows: list[dict[str, Any]]) -> None:
 
 
 def _run(n: int, amp: float, frames: int, simulate: Callable[..., Any], rows: list[dict[str, Any]],
-         main_row: bool, render: bool = False, repeat: int = 1) -> dict[str, Any]:
-    """Solve and simulate the n x n grid of bump height ``amp`` (the simulation ``repeat`` times: the least
-    wall and CPU time count, all CPU times are in the row's ``cpu_s_runs``); append its rows (stages
-    ``layout`` and ``simulate`` for the main variant, ``simulate_variant`` for the others), print its line,
-    return the simulation row."""
+         main_row: bool, render: bool = False) -> tuple[dict[str, Any], Any, Any]:
+    """Solve and simulate the n x n grid of bump height ``amp``; append its rows (stages ``layout`` and
+    ``simulate`` for the main variant, ``simulate_variant`` for the others), print its line, return the
+    simulation row, the layout and the design (for :func:`_repeat`)."""
     d = design(n, amp)
     L, lw, lc = timed(lambda: solve_layout(d))
-    runs = [timed(lambda: simulate(L, frames=frames, design=d)) for _ in range(repeat)]
-    tr = runs[0][0]
-    sw, sc = min(r[1] for r in runs), min(r[2] for r in runs)
+    tr, sw, sc = timed(lambda: simulate(L, frames=frames, design=d))
     m = tr.metrics
     el = len(L.bodies) + len(L.joints)
     fact = int(sum(e.get("factorizations", 0) for e in m["log"]))
@@ -100,21 +99,41 @@ def _run(n: int, amp: float, frames: int, simulate: Callable[..., Any], rows: li
            "factorizations": fact,
            "preview_frames_by_step_rule": int(sum(e.get("criterion") == "step" for e in m["log"])),
            "converged": bool(m["converged"]), "rms_pct_diag": float(m["final"]["rms_pct_diag"]),
-           "cpu_s_runs": [r[2] for r in runs]}
+           "cpu_s_runs": [sc], "wall_s_runs": [sw]}
     if main_row:
         rows.append({"stage": "layout", "size": f"{n}x{n}", "wall_s": lw, "cpu_s": lc, "elements": el})
     rows.append(sim)
     tag = "" if main_row else f"  (amplitude {amp:g})"
     print(f"{n:>3d}x{n:<3d} {len(L.bodies):7d} {len(L.joints):7d} {el:8d} {lw:9.2f} {sw:11.2f} {sc:8.2f} "
           f"{m['steps']:6d} {m['solver']['iterations']:6d} {fact:6d} {str(m['converged']):>5s} "
-          f"{m['final']['rms_pct_diag']:10.3f}{tag}"
-          + (f"  (CPU of {repeat} runs: {', '.join(f'{r[2]:.2f}' for r in runs)})" if repeat > 1 else ""))
+          f"{m['final']['rms_pct_diag']:10.3f}{tag}")
     sim["factorization"] = _backend()
     if main_row:  # (the floor is the grid's, printed once per size)
         sim["floor"] = factorization_floor(L, tr.poses[-1], {c["joint"]: c["moment_Nmm"] for c in m.get("contacts", [])})
         if render:
             _render(tr, d, n, rows)
-    return sim
+    return sim, L, d
+
+
+def _repeat(cases: list[tuple[dict[str, Any], Any, Any]], frames: int, simulate: Callable[..., Any],
+            repeat: int) -> None:
+    """Simulate every case (simulation row, layout, design) ``repeat - 1`` more times, the cases in turn;
+    each row's ``cpu_s`` and ``wall_s`` become the least of its runs (all kept in ``cpu_s_runs`` and
+    ``wall_s_runs``).  Raises RuntimeError if a run takes other iterations than the first (the path is
+    deterministic: a run that differs is not the same work)."""
+    for _ in range(repeat - 1):
+        for sim, L, d in cases:
+            tr, w, c = timed(lambda: simulate(L, frames=frames, design=d))
+            if int(tr.metrics["solver"]["iterations"]) != sim["iterations"]:
+                raise RuntimeError(f"{sim['size']} (amplitude {sim['amplitude']}): a repeated simulation took "
+                                   f"{tr.metrics['solver']['iterations']} iterations, the first {sim['iterations']}")
+            sim["cpu_s_runs"].append(c)
+            sim["wall_s_runs"].append(w)
+            sim["cpu_s"], sim["wall_s"] = min(sim["cpu_s_runs"]), min(sim["wall_s_runs"])
+            sys.stdout.flush()
+    for sim, _L, _d in cases:
+        print(f"  {sim['size']} (amplitude {sim['amplitude']:g}): least of {repeat} runs, CPU {sim['cpu_s']:.2f} s, "
+              f"wall {sim['wall_s']:.2f} s (CPU of the runs: {', '.join(f'{x:.2f}' for x in sim['cpu_s_runs'])})")
 
 
 def _backend() -> str:
@@ -184,21 +203,28 @@ def main(sizes=(10, 20, 40), frames: int = 25, json_path: str | None = None,
           f"{'cpu s':>8s} {'steps':>6s} {'iters':>6s} {'factor':>6s} {'conv':>5s} {'RMS %diag':>10s}")
     rows = []
     print(f"sparse factorization: {_backend()} (EVOCAD_FACTORIZATION chooses; floors below per backend)")
+    cases, by_size = [], []
     for n in sizes:
         variants = []
         for k, amp in enumerate(amplitudes):
-            row = _run(n, amp, frames, simulate, rows, main_row=k == 0, render=render, repeat=repeat)
+            row, L, d = _run(n, amp, frames, simulate, rows, main_row=k == 0, render=render)
             variants.append(row)
+            cases.append((row, L, d))
         fl = variants[0]["floor"]
         if fl:
             print(f"  {n}x{n} floor, one factorization / solve (CPU ms): {floor_text(fl)}")
+        by_size.append((n, variants))
+        sys.stdout.flush()
+    if repeat > 1:
+        _repeat(cases, frames, simulate, repeat)
+    del cases
+    for n, variants in by_size:
         if len(variants) > 1:
             cpu = sorted(r["cpu_s"] for r in variants)
             its = sorted(r["iterations"] for r in variants)
             print(f"  {n}x{n} over {len(variants)} amplitudes {list(amplitudes)}: CPU s min {cpu[0]:.2f} "
                   f"median {float(np.median(cpu)):.2f} max {cpu[-1]:.2f} (sum {sum(cpu):.2f}); iterations "
                   f"min {its[0]} median {float(np.median(its)):.0f} max {its[-1]}")
-        sys.stdout.flush()
     sims = [(r["elements"], r["cpu_s"]) for r in rows if r["stage"] == "simulate"]
     exps = {}
     if len(sims) >= 2:

@@ -110,8 +110,9 @@ def test_simulate_benchmark_runs_amplitude_variants_and_refuses_bad_ones(tmp_pat
 
 
 def test_simulate_benchmark_repeats_and_counts_the_least_time(tmp_path):
-    """bench_simulate.py --repeat K: each grid is simulated K times; the row's CPU time is the least of
-    the K it lists (``cpu_s_runs``), the exponent is fitted to those; a bad count is refused."""
+    """bench_simulate.py --repeat K: each grid is simulated K times (the grids in turn); the row's CPU and
+    wall times are the least of the K it lists (``cpu_s_runs``, ``wall_s_runs``), the exponent is fitted
+    to those; a bad count is refused."""
     bench = ROOT / "benchmarks" / "bench_simulate.py"
     out = tmp_path / "sim.json"
     run = subprocess.run([sys.executable, str(bench), "--repeat", "2", "--json", str(out), "3", "4"],
@@ -124,7 +125,8 @@ def test_simulate_benchmark_repeats_and_counts_the_least_time(tmp_path):
     assert [r["size"] for r in sims] == ["3x3", "4x4"]
     for r in sims:
         assert len(r["cpu_s_runs"]) == 2 and r["cpu_s"] == min(r["cpu_s_runs"]) > 0
-    assert "(CPU of 2 runs:" in run.stdout
+        assert len(r["wall_s_runs"]) == 2 and r["wall_s"] == min(r["wall_s_runs"])
+    assert "least of 2 runs" in run.stdout
     els = [r["elements"] for r in sims]
     p = (np.log(sims[1]["cpu_s"]) - np.log(sims[0]["cpu_s"])) / (np.log(els[1]) - np.log(els[0]))
     assert doc["exponents"]["simulate"] == pytest.approx(p, rel=1e-9)
