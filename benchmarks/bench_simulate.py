@@ -4,7 +4,7 @@ The grids are the same double-curvature shape at a fixed cell size (15 mm), so t
 grows with the square of the cell count.  Prints one row per grid (wall and CPU seconds,
 ``time.process_time``; Gauss-Newton iterations and Hessian factorizations over the 25 frames) and the exponent of CPU
 time ~ elements^p fitted by least squares in log-log.
-Run: ``make bench`` or ``.venv/bin/python benchmarks/bench_simulate.py [--json PATH] [--render] [--repeat K] [--amplitudes A,B,..] [sizes...]``.
+Run: ``make bench`` or ``.venv/bin/python benchmarks/bench_simulate.py [--json PATH] [--render] [--repeat K] [--layouts DIR] [--amplitudes A,B,..] [sizes...]``.
 
 ``--render``: also time the simulate job's pictures of the main variant (its GIF and final PNG, CPU s;
 rows ``render_gif`` and ``render_png``).
@@ -15,6 +15,13 @@ the machine does not fall on one size only, and count the least CPU and wall tim
 exponent is fitted to those.  On this shared machine one path's CPU time moved 5.4 -> 8.2 s between
 identical runs (the same 318 iterations), and a 10x10 run measured in a busy spell took 1.74 s against
 0.9-1.0 s: either alone moves the exponent by 0.1-0.2.
+
+``--layouts DIR``: simulate saved layouts.  A grid whose layout file is in DIR (``dc<n>_<amplitude>.layout.json``)
+is read from it; otherwise its layout is solved and saved there first, and the simulation reads the saved
+file in both cases.  Two trees then simulate one and the same input: the layout solve's correction uses
+the solver, so each tree's own layouts differ by round-off, and one path's iteration count moves by ~10 %
+with that (``run_all.py --only simulate --compare REV --args "simulate=10 20 40 --repeat 3 --layouts DIR"``:
+REV solves and saves, this tree reads).  The row ``layout`` then says ``"source": "saved"`` or ``"read"``.
 
 ``--amplitudes``: also run variants of the surface with other bump heights (default only 0.14, as a
 fraction of the grid width) and print, per size, the spread of CPU time and iterations over them.  The
@@ -83,13 +90,34 @@ def _render(tr: Any, d: Any, n: int, rows: list[dict[str, Any]]) -> None:
     print(f"  {n}x{n} pictures (CPU s): GIF {gc:.2f} (wall {gw:.2f}), final PNG {pc:.2f} (wall {pw:.2f})")
 
 
+def _layout(n: int, amp: float, d: Any, folder: str | None) -> tuple[Any, str]:
+    """The n x n grid's layout: solved (``folder`` None), or read from ``folder`` (solved and saved there
+    first when its file is missing; written to a temporary file, then renamed).  Returns the layout and
+    ``"solved"``, ``"saved"`` or ``"read"``."""
+    if folder is None:
+        return solve_layout(d), "solved"
+    from evocad.layout.model import Layout
+
+    path = os.path.join(folder, f"dc{n}_{amp:g}.layout.json")
+    source = "read"
+    if not os.path.exists(path):
+        os.makedirs(folder, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=".layout.", suffix=".json", dir=folder)
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(solve_layout(d).to_json())
+        os.replace(tmp, path)
+        source = "saved"
+    with open(path, encoding="utf-8") as fh:
+        return Layout.from_json(fh.read()), source
+
+
 def _run(n: int, amp: float, frames: int, simulate: Callable[..., Any], rows: list[dict[str, Any]],
-         main_row: bool, render: bool = False) -> tuple[dict[str, Any], Any, Any]:
-    """Solve and simulate the n x n grid of bump height ``amp``; append its rows (stages ``layout`` and
-    ``simulate`` for the main variant, ``simulate_variant`` for the others), print its line, return the
-    simulation row, the layout and the design (for :func:`_repeat`)."""
+         main_row: bool, render: bool = False, layouts: str | None = None) -> tuple[dict[str, Any], Any, Any]:
+    """Solve (or read, see :func:`_layout`) and simulate the n x n grid of bump height ``amp``; append its
+    rows (stages ``layout`` and ``simulate`` for the main variant, ``simulate_variant`` for the others),
+    print its line, return the simulation row, the layout and the design (for :func:`_repeat`)."""
     d = design(n, amp)
-    L, lw, lc = timed(lambda: solve_layout(d))
+    (L, source), lw, lc = timed(lambda: _layout(n, amp, d, layouts))
     tr, sw, sc = timed(lambda: simulate(L, frames=frames, design=d))
     m = tr.metrics
     el = len(L.bodies) + len(L.joints)
@@ -101,9 +129,10 @@ def _run(n: int, amp: float, frames: int, simulate: Callable[..., Any], rows: li
            "converged": bool(m["converged"]), "rms_pct_diag": float(m["final"]["rms_pct_diag"]),
            "cpu_s_runs": [sc], "wall_s_runs": [sw]}
     if main_row:
-        rows.append({"stage": "layout", "size": f"{n}x{n}", "wall_s": lw, "cpu_s": lc, "elements": el})
+        rows.append({"stage": "layout", "size": f"{n}x{n}", "wall_s": lw, "cpu_s": lc, "elements": el,
+                     "source": source})
     rows.append(sim)
-    tag = "" if main_row else f"  (amplitude {amp:g})"
+    tag = ("" if main_row else f"  (amplitude {amp:g})") + ("" if source == "solved" else f"  (layout {source})")
     print(f"{n:>3d}x{n:<3d} {len(L.bodies):7d} {len(L.joints):7d} {el:8d} {lw:9.2f} {sw:11.2f} {sc:8.2f} "
           f"{m['steps']:6d} {m['solver']['iterations']:6d} {fact:6d} {str(m['converged']):>5s} "
           f"{m['final']['rms_pct_diag']:10.3f}{tag}")
@@ -196,7 +225,8 @@ def floor_text(floor: dict[str, dict[str, float]]) -> str:
 
 
 def main(sizes=(10, 20, 40), frames: int = 25, json_path: str | None = None,
-         amplitudes: tuple[float, ...] = (0.14,), render: bool = False, repeat: int = 1) -> None:
+         amplitudes: tuple[float, ...] = (0.14,), render: bool = False, repeat: int = 1,
+         layouts: str | None = None) -> None:
     from evocad.simulation import simulate
 
     print(f"{'grid':>7s} {'bodies':>7s} {'joints':>7s} {'elements':>8s} {'layout s':>9s} {'simulate s':>11s} "
@@ -207,7 +237,7 @@ def main(sizes=(10, 20, 40), frames: int = 25, json_path: str | None = None,
     for n in sizes:
         variants = []
         for k, amp in enumerate(amplitudes):
-            row, L, d = _run(n, amp, frames, simulate, rows, main_row=k == 0, render=render)
+            row, L, d = _run(n, amp, frames, simulate, rows, main_row=k == 0, render=render, layouts=layouts)
             variants.append(row)
             cases.append((row, L, d))
         fl = variants[0]["floor"]
@@ -270,6 +300,16 @@ if __name__ == "__main__":
         if repeat < 1:
             raise SystemExit(f"--repeat {' '.join(args[i + 1:i + 2])!r}: must be a whole number >= 1 (simulations per grid)")
         del args[i:i + 2]
+    layouts = None
+    if "--layouts" in args:
+        i = args.index("--layouts")
+        if i + 1 >= len(args) or args[i + 1].startswith("--"):
+            raise SystemExit("--layouts: needs a folder (the saved layouts are read from it, or written to it)")
+        layouts = args[i + 1]
+        if os.path.exists(layouts) and not os.path.isdir(layouts):
+            raise SystemExit(f"--layouts {layouts!r}: is a file; must be a folder (created if missing)")
+        del args[i:i + 2]
     render = "--render" in args
     args = [a for a in args if a != "--render"]
-    main(tuple(int(a) for a in args) or (10, 20, 40), json_path=out, amplitudes=amps, render=render, repeat=repeat)
+    main(tuple(int(a) for a in args) or (10, 20, 40), json_path=out, amplitudes=amps, render=render, repeat=repeat,
+         layouts=layouts)

@@ -134,3 +134,29 @@ def test_simulate_benchmark_repeats_and_counts_the_least_time(tmp_path):
         r = subprocess.run([sys.executable, str(bench), "--repeat", bad, "3"], capture_output=True, text=True,
                            timeout=120)
         assert r.returncode != 0 and "--repeat" in r.stderr and ">= 1" in r.stderr
+
+
+def test_simulate_benchmark_saves_a_layout_once_and_reads_it_after(tmp_path):
+    """bench_simulate.py --layouts DIR: the first run solves the grid and saves its layout there, a second
+    run reads that file instead of solving (and so simulates the very same input: the same iterations);
+    a file given as the folder is refused."""
+    bench = ROOT / "benchmarks" / "bench_simulate.py"
+    folder = tmp_path / "layouts"
+    import json
+
+    docs = []
+    for k in range(2):
+        out = tmp_path / f"sim{k}.json"
+        run = subprocess.run([sys.executable, str(bench), "--layouts", str(folder), "--json", str(out), "3"],
+                             capture_output=True, text=True, timeout=600)
+        assert run.returncode == 0, run.stderr
+        docs.append(json.loads(out.read_text()))
+        assert ("(layout saved)" if k == 0 else "(layout read)") in run.stdout
+    assert [p.name for p in folder.iterdir()] == ["dc3_0.14.layout.json"]
+    src = [[r["source"] for r in d["rows"] if r["stage"] == "layout"] for d in docs]
+    assert src == [["saved"], ["read"]]
+    its = [[r["iterations"] for r in d["rows"] if r["stage"] == "simulate"] for d in docs]
+    assert its[0] == its[1]
+    bad = subprocess.run([sys.executable, str(bench), "--layouts", str(folder / "dc3_0.14.layout.json"), "3"],
+                         capture_output=True, text=True, timeout=120)
+    assert bad.returncode != 0 and "must be a folder" in bad.stderr
