@@ -67,13 +67,18 @@ def exponent(rows: list[tuple[int, float]]) -> float:
     return float(np.polyfit(np.log([r[0] for r in rows]), np.log([r[1] for r in rows]), 1)[0])
 
 
-def write_json(path: str, doc: dict[str, Any]) -> None:
-    """Write ``doc`` to ``path`` atomically (temporary file in the same folder, then rename)."""
+def write_text(path: str, text: str) -> None:
+    """Write ``text`` to ``path`` atomically (temporary file in the same folder, then rename)."""
     folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=".bench.", suffix=".json", dir=folder)
+    fd, tmp = tempfile.mkstemp(prefix=".bench.", suffix=".tmp", dir=folder)
     with os.fdopen(fd, "w", encoding="utf-8") as fh:
-        json.dump(doc, fh, indent=1)
+        fh.write(text)
     os.replace(tmp, path)
+
+
+def write_json(path: str, doc: dict[str, Any]) -> None:
+    """Write ``doc`` to ``path`` atomically (:func:`write_text`)."""
+    write_text(path, json.dumps(doc, indent=1))
 
 
 def _render(tr: Any, d: Any, n: int, rows: list[dict[str, Any]]) -> None:
@@ -102,10 +107,7 @@ def _layout(n: int, amp: float, d: Any, folder: str | None) -> tuple[Any, str]:
     source = "read"
     if not os.path.exists(path):
         os.makedirs(folder, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=".layout.", suffix=".json", dir=folder)
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(solve_layout(d).to_json())
-        os.replace(tmp, path)
+        write_text(path, solve_layout(d).to_json())
         source = "saved"
     with open(path, encoding="utf-8") as fh:
         return Layout.from_json(fh.read()), source
@@ -278,37 +280,40 @@ def _amplitudes(text: str) -> tuple[float, ...]:
     return amps
 
 
+def _pop(args: list[str], flag: str, needs: str) -> str | None:
+    """The value after ``flag`` in ``args`` (both removed), None when ``flag`` is absent; a flag without a
+    value exits naming what it ``needs``."""
+    if flag not in args:
+        return None
+    i = args.index(flag)
+    if i + 1 >= len(args) or args[i + 1].startswith("--"):
+        raise SystemExit(f"{flag}: needs {needs}")
+    value = args[i + 1]
+    del args[i:i + 2]
+    return value
+
+
+def _repeat_count(text: str) -> int:
+    """``--repeat`` K: a whole number >= 1."""
+    try:
+        k = int(text)
+    except ValueError:
+        k = 0
+    if k < 1:
+        raise SystemExit(f"--repeat {text!r}: must be a whole number >= 1 (simulations per grid)")
+    return k
+
+
 if __name__ == "__main__":
     args = sys.argv[1:]
-    out = None
-    amps = (0.14,)
-    if "--json" in args:
-        i = args.index("--json")
-        out = args[i + 1]
-        del args[i:i + 2]
-    if "--amplitudes" in args:
-        i = args.index("--amplitudes")
-        amps = _amplitudes(args[i + 1])
-        del args[i:i + 2]
-    repeat = 1
-    if "--repeat" in args:
-        i = args.index("--repeat")
-        try:
-            repeat = int(args[i + 1])
-        except (IndexError, ValueError):
-            repeat = 0
-        if repeat < 1:
-            raise SystemExit(f"--repeat {' '.join(args[i + 1:i + 2])!r}: must be a whole number >= 1 (simulations per grid)")
-        del args[i:i + 2]
-    layouts = None
-    if "--layouts" in args:
-        i = args.index("--layouts")
-        if i + 1 >= len(args) or args[i + 1].startswith("--"):
-            raise SystemExit("--layouts: needs a folder (the saved layouts are read from it, or written to it)")
-        layouts = args[i + 1]
-        if os.path.exists(layouts) and not os.path.isdir(layouts):
-            raise SystemExit(f"--layouts {layouts!r}: is a file; must be a folder (created if missing)")
-        del args[i:i + 2]
+    out = _pop(args, "--json", "a file path")
+    text = _pop(args, "--amplitudes", "comma-separated bump heights")
+    amps = (0.14,) if text is None else _amplitudes(text)
+    text = _pop(args, "--repeat", "a whole number >= 1 (simulations per grid)")
+    repeat = 1 if text is None else _repeat_count(text)
+    layouts = _pop(args, "--layouts", "a folder (the saved layouts are read from it, or written to it)")
+    if layouts is not None and os.path.exists(layouts) and not os.path.isdir(layouts):
+        raise SystemExit(f"--layouts {layouts!r}: is a file; must be a folder (created if missing)")
     render = "--render" in args
     args = [a for a in args if a != "--render"]
     main(tuple(int(a) for a in args) or (10, 20, 40), json_path=out, amplitudes=amps, render=render, repeat=repeat,

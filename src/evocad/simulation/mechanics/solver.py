@@ -600,14 +600,12 @@ def _contact_direction(asm: _Assembler, ev: Evaluation, lam, rho, g, dx, lu, rou
     return out
 
 
-def _candidates(g_model: np.ndarray, solve_: Any, pairs: list, dx_model: np.ndarray | None):
-    """The step directions to try before the plain one, best first: the secant-corrected one (with
-    ``pairs``), then the contact model's own step; each made only when the one before it is not a descent
-    direction (a secant direction costs two solves with the factorization)."""
-    if pairs:
-        yield secant_direction(g_model, solve_, pairs)
-    if dx_model is not None:
-        yield dx_model
+def _slope(d: np.ndarray | None, g: np.ndarray) -> float | None:
+    """``d . g`` when ``d`` is a finite descent direction for the gradient ``g``, else None."""
+    if d is None or not np.all(np.isfinite(d)):
+        return None
+    s = float(d @ g)
+    return s if s < 0 else None
 
 
 MERIT_NOISE = 1e-12  # relative round-off of the merit (observed ~2e-14 x its terms at 40x40; a 50x margin)
@@ -650,21 +648,17 @@ def _step(model, st, R, t, lam, rho, ev, g, asm, mu_damp: float, pairs: list, co
             continue
         model_ = _contact_direction(asm, ev, lam, rho, g, dx, lu, max_rank=contact_rank) if contacts else None
         g_model, solve_, dx_model = model_ if model_ is not None else (g, lu.solve, None)
-        secant = None
-        for dn in _candidates(g_model, solve_, pairs, dx_model):  # else the plain direction
-            sn = float(dn @ g)
-            if np.all(np.isfinite(dn)) and sn < 0:
-                if pairs and secant is None and dn is not dx_model:
-                    secant = (dn, sn)  # the secant direction: tried at full length first, below
-                    continue
-                dx, slope = dn, sn
-                break
         noise = _merit_noise(ev)
-        if secant is not None:
-            Rn, tn = _apply(R, t, secant[0], asm.fi, model.n, 1.0)
+        ds = secant_direction(g_model, solve_, pairs) if pairs else None  # two solves with the factorization
+        ss = _slope(ds, g)
+        if ss is not None:  # the secant direction: at full length only
+            Rn, tn = _apply(R, t, ds, asm.fi, model.n, 1.0)
             trial = evaluate(model, st, Rn, tn, lam, rho)
-            if np.isfinite(trial.phi) and trial.phi <= ev.phi + 1e-4 * secant[1]:
-                return True, Rn, tn, 1.0, mu_damp, secant[0], lu, fresh, trial
+            if np.isfinite(trial.phi) and trial.phi <= ev.phi + 1e-4 * ss:
+                return True, Rn, tn, 1.0, mu_damp, ds, lu, fresh, trial
+        sm = _slope(dx_model, g)
+        if sm is not None:  # the contact model's step, else the plain one, with backtracking
+            dx, slope = dx_model, sm
         step = 1.0
         for _ls in range(40 if fresh else 1):
             Rn, tn = _apply(R, t, dx, asm.fi, model.n, step)
