@@ -262,6 +262,12 @@ def main(sizes=(10, 20, 40), frames: int = 25, json_path: str | None = None,
     if len(sims) >= 2:
         exps["simulate"] = exponent(sims)
         print(f"growth exponent (cpu ~ elements^p): p = {exps['simulate']:.2f}  (goals: <= 1.27, issue 8; <= 1.15, issue 13)")
+        main = [r for r in rows if r["stage"] == "simulate"]
+        exps["iterations"] = exponent([(r["elements"], r["iterations"]) for r in main])
+        exps["cpu_per_iteration"] = exponent([(r["elements"], r["cpu_s"] / max(r["iterations"], 1)) for r in main])
+        per = ", ".join(f"{r['size']} {1e6 * r['cpu_s'] / max(r['iterations'], 1) / r['elements']:.2f}" for r in main)
+        print(f"  of which iterations ~ elements^{exps['iterations']:.2f} and CPU per iteration ~ "
+              f"elements^{exps['cpu_per_iteration']:.2f} (us per element and iteration: {per})")
         print("  targets (CPU, issue 8): 10x10 < 5 s; 40x40 < 60 s")
     if json_path:
         floors = {f"{r['size']} {k}": v for r in rows if "floor" in r for k, v in r["floor"].items()}

@@ -112,7 +112,7 @@ def test_simulate_benchmark_runs_amplitude_variants_and_refuses_bad_ones(tmp_pat
 def test_simulate_benchmark_repeats_and_counts_the_least_time(tmp_path):
     """bench_simulate.py --repeat K: each grid is simulated K times (the grids in turn); the row's CPU and
     wall times are the least of the K it lists (``cpu_s_runs``, ``wall_s_runs``), the exponent is fitted
-    to those; a bad count is refused."""
+    to those and split into the iterations' growth and the cost per iteration; a bad count is refused."""
     bench = ROOT / "benchmarks" / "bench_simulate.py"
     out = tmp_path / "sim.json"
     run = subprocess.run([sys.executable, str(bench), "--repeat", "2", "--json", str(out), "3", "4"],
@@ -130,6 +130,12 @@ def test_simulate_benchmark_repeats_and_counts_the_least_time(tmp_path):
     els = [r["elements"] for r in sims]
     p = (np.log(sims[1]["cpu_s"]) - np.log(sims[0]["cpu_s"])) / (np.log(els[1]) - np.log(els[0]))
     assert doc["exponents"]["simulate"] == pytest.approx(p, rel=1e-9)
+    # the exponent split into the iteration growth and the cost per iteration (they add up to it)
+    its = [r["iterations"] for r in sims]
+    p_it = (np.log(its[1]) - np.log(its[0])) / (np.log(els[1]) - np.log(els[0]))
+    assert doc["exponents"]["iterations"] == pytest.approx(p_it, rel=1e-9)
+    assert doc["exponents"]["iterations"] + doc["exponents"]["cpu_per_iteration"] == pytest.approx(p, rel=1e-9)
+    assert "of which iterations ~ elements^" in run.stdout
     for bad in ("0", "x"):
         r = subprocess.run([sys.executable, str(bench), "--repeat", bad, "3"], capture_output=True, text=True,
                            timeout=120)

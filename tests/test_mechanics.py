@@ -396,7 +396,7 @@ def test_contact_prediction_and_secant_reach_the_gauss_newton_equilibrium_in_few
     for name in ("hyperbolic_grid", "double_curvature"):
         L = layouts(name)
         old = equilibrium(L, 1.0, newton=False)
-        new = equilibrium(L, 1.0)
+        new = equilibrium(L, 1.0, geometric=False)  # (the full Newton steps: test_mechanics_solver)
         assert old.converged and new.converged
         # fewer on the grid whose stops engage one after another (40 -> 35); double_curvature: 30 vs 31,
         # the new one ending at half the gradient

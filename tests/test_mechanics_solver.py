@@ -116,8 +116,9 @@ def test_qdldl_missing_falls_back_to_superlu(saddle, monkeypatch):
 
 
 def test_factorization_reuse_counts_and_matches_one_factorization_per_iteration(saddle):
-    plain = equilibrium(saddle, 1.0, refactor_every=1, secant_keep=0)
-    fast = equilibrium(saddle, 1.0, refactor_every=3)  # the reuse option (off by default)
+    # (Gauss-Newton steps: a full Newton step that fails costs its own factorization, counted below)
+    plain = equilibrium(saddle, 1.0, refactor_every=1, secant_keep=0, geometric=False)
+    fast = equilibrium(saddle, 1.0, refactor_every=3, geometric=False)  # the reuse option (off by default)
     assert plain.converged and fast.converged
     assert plain.info.factorizations == plain.info.iterations
     assert fast.info.factorizations <= fast.info.iterations
@@ -355,3 +356,141 @@ def test_contact_tolerance_stops_at_what_the_gradient_resolves(saddle):
     assert float(np.maximum(0.0, -ev.gap).max()) <= 2 * float(floor.max())
     pts = lambda eq: saddle.points({b.id: eq.poses[i] for i, b in enumerate(saddle.bodies)})  # noqa: E731
     assert np.abs(pts(tight) - pts(ref)).max() < 1e-3
+
+
+# ------------------------------------------------------------------------------ full Newton steps
+
+
+def _loaded_state(layout, f=1.0, seed=0):
+    """The model, its state at ``f`` and poses off equilibrium (the kinematic guess, jittered): every
+    element carries a load, so the geometric stiffness is not small."""
+    m = MechanicsModel(layout)
+    st = m.state(f)
+    P = m.tree_poses(f)
+    rng = np.random.default_rng(seed)
+    R = np.array([S.expmap(0.02 * rng.standard_normal(3)) @ p[:3, :3] for p in P])
+    t = P[:, :3, 3] + 0.05 * rng.standard_normal((m.n, 3))
+    return m, st, R, t
+
+
+def _moved(el, k, h):
+    """Element poses (Ra, ta, Rb, tb) with local coordinate ``k`` (t_a, w_a, t_b, w_b) moved by ``h``."""
+    Ra, ta, Rb, tb = (x.copy() for x in el)
+    e = np.zeros(3)
+    e[k % 3] = h
+    if k < 3:
+        ta = ta + e
+    elif k < 6:
+        Ra = S.expmap(e) @ Ra
+    elif k < 9:
+        tb = tb + e
+    else:
+        Rb = S.expmap(e) @ Rb
+    return Ra, ta, Rb, tb
+
+
+def _frozen_load_hessian(jacobian_of, el, f, h=1e-6):
+    """Central differences of ``J(x)^T f`` with the loads ``f`` held, symmetrized (the difference of the
+    rotation increments' non-commutativity is antisymmetric: -[g_w]x / 2)."""
+    cols = [(np.einsum("mij,mi->mj", jacobian_of(_moved(el, k, h)), f)
+             - np.einsum("mij,mi->mj", jacobian_of(_moved(el, k, -h)), f)) / (2 * h) for k in range(12)]
+    G = np.stack(cols, 2)
+    return 0.5 * (G + np.swapaxes(G, 1, 2))
+
+
+def test_geometric_stiffness_is_the_second_derivative_of_the_element_loads(saddle):
+    """``_geometric`` against finite differences of ``J(x)^T f`` (loads held): the rigid and stretch
+    elements to the differences' accuracy, the fold elements (frames held at their hinge coordinate)
+    within the log map's own curvature it drops (~ moment x |phi|, the strain rotation); and it is not
+    small beside the Gauss-Newton blocks (what Gauss-Newton leaves out)."""
+    m, st, R, t = _loaded_state(saddle)
+    rho = 1e4 * st.k_hinge
+    lam = np.zeros(len(m.fold_ids))
+    ev = S.evaluate(m, st, R, t, lam, rho, derivatives=True, hessian="geometric")
+    gn = S.evaluate(m, st, R, t, lam, rho, derivatives=True)
+    assert np.array_equal(ev.hess_blocks, gn.hess_blocks) and np.array_equal(ev.grad_blocks, gn.grad_blocks)
+    assert gn.geo_blocks is None
+    el = S._element_poses(m, R, t)
+    nf = len(m.fold_ids)
+    other = S._other_terms(st, el[4:])
+    fd = _frozen_load_hessian(lambda e: S._jacobian(S._other_terms(st, e)["_x"]), el[4:], st.k_other * other["e"])
+    G = ev.geo_blocks[nf:]
+    assert np.abs(G - fd).max() <= 1e-3 * np.abs(fd).max()
+    assert np.abs(G - np.swapaxes(G, 1, 2)).max() == 0.0
+    fold = S._fold_terms(m, st, el[:4], lam, rho)
+    Ca, Cb, _ = m.fold_frames.at(fold["_x"][3])
+    load = fold["kf"] * fold["e"]
+    load[:, 1] = -(st.k_hinge * (fold["q_eff"] - st.q_nat) + fold["mu"])
+    fd = _frozen_load_hessian(lambda e: S._jacobian(S._strain(*e, Ca, Cb)[1]), el[:4], load)
+    G = ev.geo_blocks[:nf]
+    phi = np.linalg.norm(fold["_x"][5][5], axis=1)
+    err = np.abs(G - fd).max(axis=(1, 2))
+    # the dropped curvature of log is ~ |f_phi| |phi| (measured up to 0.17 of it here, 1.8 % of |G|)
+    assert np.all(err <= 0.25 * phi * np.linalg.norm(load[:, :3], axis=1) + 1e-6 * np.abs(fd).max())
+    assert np.abs(ev.geo_blocks).max() > 1e-2 * np.abs(ev.hess_blocks).max()
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_full_newton_steps_reach_the_same_equilibrium_in_fewer_iterations(seed):
+    """From an equilibrium moved 0.05 mm at random, Gauss-Newton plus the geometric stiffness gets back
+    in fewer iterations than Gauss-Newton alone (measured 7-8 against 10-12 on double_curvature; 9 against
+    26 on the 10x10 benchmark grid), to the same poses."""
+    L = solve_layout(load_design(MODELS / "double_curvature.toml"))
+    eq = equilibrium(L, 1.0)
+    m = MechanicsModel(L)
+    asm = S._Assembler(m)
+    st = m.state(1.0)
+    R0, t0 = eq.poses[:, :3, :3], eq.poses[:, :3, 3]
+    v = np.random.default_rng(seed).standard_normal(len(asm.fi))
+    R, t = S._apply(R0, t0, v, asm.fi, m.n, 0.05 / S._displacement(asm, m, v))
+    out = {geo: S.solve(m, st, R.copy(), t.copy(), eq.lam, geometric=geo) for geo in (False, True)}
+    gn, full = out[False][3], out[True][3]
+    assert gn.converged and full.converged
+    assert full.iterations < gn.iterations
+    assert full.factorizations >= full.iterations  # a failed Newton step counts its factorization
+    for geo in (False, True):
+        assert np.abs(out[geo][1] - t0).max() < 1e-5
+
+
+def test_preview_frames_keep_gauss_newton_and_the_last_frame_takes_newton_steps(saddle):
+    """The activation path's preview frames are the Gauss-Newton path (bit for bit: a snap-through between
+    frames may take another branch with other steps), the last frame (solved fully) converges in no more
+    iterations with the full Newton steps, to the same equilibrium."""
+    new = simulate_mechanics(saddle, frames=9)
+    old = simulate_mechanics(saddle, frames=9, geometric=False)
+    assert new.metrics["converged"] and old.metrics["converged"]
+    assert np.array_equal(new.positions[:-1], old.positions[:-1])
+    assert np.abs(new.positions[-1] - old.positions[-1]).max() < 1e-5
+    assert new.log[-1]["iterations"] <= old.log[-1]["iterations"]
+    assert [e["iterations"] for e in new.log[:-1]] == [e["iterations"] for e in old.log[:-1]]
+
+
+def test_superlu_takes_gauss_newton_steps_only(saddle, monkeypatch):
+    """SuperLU cannot tell whether the full Hessian is positive definite: its solves stay Gauss-Newton."""
+    monkeypatch.setenv("EVOCAD_FACTORIZATION", "superlu")
+    a = equilibrium(saddle, 1.0)
+    b = equilibrium(saddle, 1.0, geometric=False)
+    assert np.array_equal(a.poses, b.poses) and a.info.iterations == b.info.iterations
+
+
+def test_an_indefinite_full_hessian_is_refused_and_the_gauss_newton_step_taken(saddle, monkeypatch):
+    """Where Gauss-Newton plus the geometric stiffness is not positive definite the Newton step is None
+    (one factorization spent) and the solve goes on with Gauss-Newton steps."""
+    m, st, R, t = _loaded_state(saddle)
+    rho = 1e4 * st.k_hinge
+    lam = np.zeros(len(m.fold_ids))
+    asm = S._Assembler(m)
+    ev = S.evaluate(m, st, R, t, lam, rho, derivatives=True, hessian="geometric")
+    g = asm.gradient(ev.grad_blocks)
+    ev.geo_blocks = ev.geo_blocks - 10.0 * ev.hess_blocks  # make it indefinite
+    out, made = S._newton_step(m, st, R, t, lam, rho, ev, g, asm, 1e-10, True, 64)
+    assert out is None and made == 1
+    calls = []
+    real = S._newton_step
+    monkeypatch.setattr(S, "_newton_step", lambda *a: calls.append(1) or (None, 1))
+    res = S.solve(m, st, R, t, lam)
+    monkeypatch.setattr(S, "_newton_step", real)
+    ref = S.solve(m, st, R, t, lam, geometric=False)
+    assert calls and res[3].converged
+    assert np.array_equal(res[1], ref[1])  # every step Gauss-Newton: the Gauss-Newton solve
+    assert res[3].factorizations == ref[3].factorizations + len(calls)

@@ -20,6 +20,7 @@ __all__ = ["Equilibrium", "equilibrium", "simulate_mechanics", "Path", "one_blas
 
 KINDS = ("fold", "linear", "ring", "rigid")
 PREVIEW_CONTACT_RANK = 16  # the solver's contact_rank in preview frames (see solver.solve)
+PREVIEW_GEOMETRIC = False  # the solver's geometric (full Newton) steps in preview frames (see simulate_mechanics)
 
 
 @dataclass
@@ -243,7 +244,8 @@ def simulate_mechanics(layout: Any, times: Sequence[float] | None = None, frames
             preview = {"tol_rel": max(frame_tol_rel, solver_options.get("tol_rel", 0.0)),
                        "tol_contact": max(100 * frame_tol_rel ** 1.5, solver_options.get("tol_contact", 0.0)),
                        "tol_step": max(tol_step, solver_options.get("tol_step", 0.0)),
-                       "contact_rank": solver_options.get("contact_rank", PREVIEW_CONTACT_RANK)}
+                       "contact_rank": solver_options.get("contact_rank", PREVIEW_CONTACT_RANK),
+                       "geometric": solver_options.get("geometric", PREVIEW_GEOMETRIC)}
             eq = path.solve(float(fk)) if last else path.solve(float(fk), **preview)
             states.append(eq)
             log.append({"fraction": float(fk), "time_min": float(tk), **eq.summary()})

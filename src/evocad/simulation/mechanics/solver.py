@@ -5,8 +5,9 @@ Unknowns: translation and rotation vector of every body but the root (world-fram
 ``R <- exp([w]x) R``).  Each state minimises ``Phi = E_elastic + sum psi(g_k; lam_k, rho_k)`` with
 ``psi = (max(0, lam - rho g)^2 - lam^2) / (2 rho)``, ``g = q_stop - q_eff`` the stop gap, by Gauss-Newton
 on SE(3) (exact gradient, Gauss-Newton Hessian assembled sparse, Levenberg-Marquardt damping, Armijo line
-search: ``Phi`` decreases at every accepted step); then ``lam <- max(0, lam - rho g)`` until the contact
-residuals vanish.  It stops on the gradient and the contact residuals (penetration and complementarity),
+search: ``Phi`` decreases at every accepted step), each step first tried as a full Newton step (the
+Gauss-Newton Hessian plus the loads' geometric stiffness, where that is positive definite); then
+``lam <- max(0, lam - rho g)`` until the contact residuals vanish.  It stops on the gradient and the contact residuals (penetration and complementarity),
 never on an iteration count (a safety cap reports non-convergence).
 """
 
@@ -140,6 +141,36 @@ def _jacobian(parts, jri: np.ndarray | None = None) -> np.ndarray:
     return J
 
 
+def _geometric(parts, f: np.ndarray, jri: np.ndarray) -> np.ndarray:
+    """Geometric stiffness blocks (m, 12, 12) of the element loads ``f`` (m, 6) (moment N mm, force N, in
+    the element's mid frame): the Hessian of ``f . e`` over (t_a, w_a, t_b, w_b) with ``f`` and the element
+    frames held, what the Gauss-Newton Hessian ``J^T K J`` leaves out.  From the second-order expansion of
+    ``u = Qa^T d`` (``F = Qa f_u``, the world force) and of ``phi = log(Qa^T Qb)`` (BCH: ``-1/2 w_a x w_b``,
+    ``M = Qb Jr^-T f_phi``), dropping the log map's own curvature (about ``|f_phi| |phi|``, ``phi`` the
+    strain's rotation: measured at most 0.17 of that, 1.8 % of the block, against finite differences)::
+
+        w_a w_a: sym(F pa^T) - (F.pa) I,  pa = d + ra    w_b w_b: sym(F rb^T) - (F.rb) I
+        w_a w_b: (F.rb) I - rb F^T + [M]x / 2           w_a t_b: [F]x,  w_a t_a: -[F]x
+
+    (symmetric; ``sym(a b^T) = (a b^T + b a^T) / 2``)."""
+    Qa, Qb, ra, rb, d, _phi = parts
+    F = np.einsum("mij,mj->mi", Qa, f[:, 3:])
+    M = np.einsum("mij,mj->mi", Qb, np.einsum("mji,mj->mi", jri, f[:, :3]))
+    pa = d + ra
+    eye = np.eye(3)
+    G = np.zeros((len(Qa), 12, 12))
+    for (i, v) in ((3, pa), (9, rb)):
+        o = F[:, :, None] * v[:, None, :]
+        G[:, i:i + 3, i:i + 3] = 0.5 * (o + np.swapaxes(o, 1, 2)) - np.einsum("mi,mi->m", F, v)[:, None, None] * eye
+    ab = np.einsum("mi,mi->m", F, rb)[:, None, None] * eye - rb[:, :, None] * F[:, None, :] + 0.5 * _skew(M)
+    G[:, 3:6, 9:12] = ab
+    G[:, 9:12, 3:6] = np.swapaxes(ab, 1, 2)
+    sF = _skew(F)
+    G[:, 3:6, 6:9] = G[:, 0:3, 3:6] = sF
+    G[:, 6:9, 3:6] = G[:, 3:6, 0:3] = -sF
+    return G
+
+
 @dataclass
 class Evaluation:
     """Energy (N mm) and, when asked, its gradient and Gauss-Newton Hessian blocks at one set of poses."""
@@ -156,6 +187,7 @@ class Evaluation:
     roundoff: float = 0.0  # gradient at round-off: 1e-14 x largest stiffness x model size
     grad_blocks: np.ndarray | None = None  # (m, 12)
     hess_blocks: np.ndarray | None = None  # (m, 12, 12)
+    geo_blocks: np.ndarray | None = None  # (m, 12, 12) geometric stiffness (``hessian="geometric"``)
     dq_blocks: np.ndarray | None = None  # (nf, 12) d q_eff / d x of the fold elements (the stop gaps' -gradient)
     terms: tuple | None = field(default=None, repr=False, compare=False)  # the element terms, for ``base``
 
@@ -166,11 +198,13 @@ def evaluate(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarr
     """Total energy of the poses ``R`` (n,3,3), ``t`` (n,3) at state ``st`` with contact multipliers ``lam``.
 
     With ``derivatives`` also the element gradient blocks and (``hessian="gn"``) the Gauss-Newton Hessian
-    blocks ``J^T K J`` (``hessian="none"``: gradient only).  ``base``: an evaluation without derivatives of
+    blocks ``J^T K J`` (``hessian="geometric"``: and the geometric stiffness blocks, :func:`_geometric`, the
+    elements' frames held at their current hinge coordinates; ``hessian="none"``: gradient only).  ``base``: an evaluation without derivatives of
     these same poses, state and multipliers (an accepted line-search trial): its element terms are reused,
     only the derivatives are computed (the same numbers as a fresh evaluation)."""
     mo = model
-    hess = hessian == "gn"
+    hess = hessian in ("gn", "geometric")
+    geo = hessian == "geometric"
     if base is not None and base.terms is not None:
         fold, other = base.terms
     else:
@@ -178,8 +212,8 @@ def evaluate(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarr
         fold = _fold_terms(mo, st, el[:4], lam, rho) if mo.fold_ids.size else None
         other = _other_terms(st, el[4:]) if mo.other_ids.size else None
     if derivatives:
-        fold = _fold_derivatives(mo, st, fold, lam, rho, hess) if fold is not None else None
-        other = _other_derivatives(st, other, hess) if other is not None else None
+        fold = _fold_derivatives(mo, st, fold, lam, rho, hess, geo) if fold is not None else None
+        other = _other_derivatives(st, other, hess, geo) if other is not None else None
     if fold is not None:
         q_eff, g, mu, e_h, e_o, psi = fold["q_eff"], fold["gap"], fold["mu"], fold["e_h"], fold["e_o"], fold["psi"]
     else:
@@ -201,8 +235,10 @@ def evaluate(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarr
     parts = [x for x in (fold, other) if x is not None]
     out.grad_blocks = np.concatenate([x["grad"] for x in parts]) if parts else np.zeros((0, 12))
     out.dq_blocks = fold["dq"] if fold is not None else np.zeros((0, 12))
-    if hessian == "gn":
+    if hess:
         out.hess_blocks = np.concatenate([x["hess"] for x in parts]) if parts else np.zeros((0, 12, 12))
+    if geo:
+        out.geo_blocks = np.concatenate([x["geo"] for x in parts]) if parts else np.zeros((0, 12, 12))
     return out
 
 
@@ -235,8 +271,9 @@ def _fold_terms(mo: MechanicsModel, st: ElementState, el, lam, rho) -> dict[str,
 
 
 def _fold_derivatives(mo: MechanicsModel, st: ElementState, terms: dict[str, Any], lam, rho,
-                      hessian: bool = True) -> dict[str, Any]:
-    """The fold ``terms`` of :func:`_fold_terms` with their gradient and Gauss-Newton Hessian blocks."""
+                      hessian: bool = True, geometric: bool = False) -> dict[str, Any]:
+    """The fold ``terms`` of :func:`_fold_terms` with their gradient and Gauss-Newton Hessian blocks (and
+    the geometric stiffness of their loads, the element frames held at the current hinge coordinate)."""
     Fb, rel, Sx, q, twists, parts_f = terms["_x"]
     e, kf, g, mu, q_eff = terms["e"], terms["kf"], terms["gap"], terms["mu"], terms["q_eff"]
     out = dict(terms)
@@ -260,6 +297,8 @@ def _fold_derivatives(mo: MechanicsModel, st: ElementState, terms: dict[str, Any
         kh = st.k_hinge + np.where(active, rho, 0.0)
         out["hess"] = ((np.swapaxes(Jt, 1, 2) * kf[:, None, :]) @ Jt
                        + kh[:, None, None] * a_eff[:, :, None] * a_eff[:, None, :])
+    if geometric:
+        out["geo"] = _geometric(parts_f, grad_e, jri)
     return out
 
 
@@ -270,14 +309,20 @@ def _other_terms(st: ElementState, el) -> dict[str, Any]:
     return {"e": eo, "energy": 0.5 * np.einsum("mi,mi->m", st.k_other, eo * eo), "_x": parts_o}
 
 
-def _other_derivatives(st: ElementState, terms: dict[str, Any], hessian: bool = True) -> dict[str, Any]:
-    """The stretch and rigid ``terms`` of :func:`_other_terms` with their gradient and Hessian blocks."""
+def _other_derivatives(st: ElementState, terms: dict[str, Any], hessian: bool = True,
+                       geometric: bool = False) -> dict[str, Any]:
+    """The stretch and rigid ``terms`` of :func:`_other_terms` with their gradient and Hessian blocks (and
+    their loads' geometric stiffness)."""
     out = dict(terms)
     eo = out["e"]
-    Jo = _jacobian(out["_x"])
-    out["grad"] = np.einsum("mij,mi->mj", Jo, st.k_other * eo)
+    jri = jr_inv(out["_x"][5])
+    Jo = _jacobian(out["_x"], jri)
+    load = st.k_other * eo
+    out["grad"] = np.einsum("mij,mi->mj", Jo, load)
     if hessian:
         out["hess"] = (np.swapaxes(Jo, 1, 2) * st.k_other[:, None, :]) @ Jo
+    if geometric:
+        out["geo"] = _geometric(out["_x"], load, jri)
     return out
 
 
@@ -524,6 +569,20 @@ def _factorize(asm: "_Assembler", A: sp.csc_matrix) -> _Factorization:
     return _Factorization(ldl=asm.ldl, A=A)
 
 
+def _factorize_definite(asm: "_Assembler", A: sp.csc_matrix) -> _Factorization | None:
+    """The factorization of ``A`` when it is positive definite, else None (also None where the backend
+    cannot tell: SuperLU).  PARDISO's Cholesky stops at a non-positive pivot; QDLDL's ``D`` is read."""
+    if asm.backend == "superlu":
+        return None
+    try:
+        lu = _factorize(asm, A)
+    except (RuntimeError, ValueError):
+        return None
+    if asm.backend == "qdldl" and not np.all(asm.ldl.factors()[1] > 0):
+        return None
+    return lu
+
+
 def _damped(asm: "_Assembler", H: sp.csc_matrix, mu: float) -> sp.csc_matrix:
     """``H + mu diag(H)`` (a copy, ``asm``'s pattern; diagonal entries below 1e-12 damped as 1e-12)."""
     A = H.copy()
@@ -620,6 +679,32 @@ def _merit_noise(ev: Evaluation) -> float:
     return MERIT_NOISE * max(abs(ev.energy) + abs(ev.phi - ev.energy), 1e-300)
 
 
+def _newton_step(model, st, R, t, lam, rho, ev, g, asm, mu_damp: float, contacts: bool, contact_rank: int):
+    """The full Newton step: Gauss-Newton plus the geometric stiffness (``ev.geo_blocks``), taken at full
+    length when that Hessian is positive definite (its factorization says so), the step a descent
+    direction (on the contact-predicted model when the prediction changes the stops' active set) and
+    the Armijo test passes; else None (the caller takes the Gauss-Newton step, :func:`_step`).  Returns
+    ``_step``'s tuple or None, and the factorizations made (1: one was tried, whether or not it passed)."""
+    H = asm.hessian(ev.hess_blocks + ev.geo_blocks)
+    lu = _factorize_definite(asm, _damped(asm, H, mu_damp))
+    if lu is None:
+        return None, 1
+    dx = -lu.solve(g)
+    slope = _slope(dx, g)
+    if slope is None:
+        return None, 1
+    if contacts:
+        model_ = _contact_direction(asm, ev, lam, rho, g, dx, lu, max_rank=contact_rank)
+        sm = _slope(model_[2], g) if model_ is not None else None
+        if sm is not None:
+            dx, slope = model_[2], sm
+    Rn, tn = _apply(R, t, dx, asm.fi, model.n, 1.0)
+    trial = evaluate(model, st, Rn, tn, lam, rho)
+    if np.isfinite(trial.phi) and trial.phi <= ev.phi + 1e-4 * slope:
+        return (True, Rn, tn, 1.0, mu_damp, dx, lu, 1, trial), 1
+    return None, 1
+
+
 def _step(model, st, R, t, lam, rho, ev, g, asm, mu_damp: float, pairs: list, contacts: bool, reuse=None,
           contact_rank: int = 64):
     """One damped (Gauss-)Newton step with Armijo backtracking on the merit.  Returns
@@ -632,13 +717,16 @@ def _step(model, st, R, t, lam, rho, ev, g, asm, mu_damp: float, pairs: list, co
     benchmark's layouts, 25 frames: 40x40 414 -> 375 iterations, 10x10 529 -> 458 and 20x20 1163 ->
     1104 summed over four bump heights; the final states within 8.2e-6 mm.  ``reuse``: a factorization of an
     earlier iterate's damped Hessian to try first (the secant pairs then also carry the Hessian's change
-    since); a full step must pass with it, else the current Hessian is factorized (``fresh``)."""
+    since); a full step must pass with it, else the current Hessian is factorized (``fresh``: how many
+    factorizations the step made)."""
     H = None
+    made = 0
     for _ in range(12):
         fresh = reuse is None
         if fresh:
             H = asm.hessian(ev.hess_blocks) if H is None else H
             dx, lu = _direction(asm, H, g, mu_damp)
+            made += 1
         else:
             lu, reuse = reuse, None
             dx = -lu.solve(g)
@@ -655,7 +743,7 @@ def _step(model, st, R, t, lam, rho, ev, g, asm, mu_damp: float, pairs: list, co
             Rn, tn = _apply(R, t, ds, asm.fi, model.n, 1.0)
             trial = evaluate(model, st, Rn, tn, lam, rho)
             if np.isfinite(trial.phi) and trial.phi <= ev.phi + 1e-4 * ss:
-                return True, Rn, tn, 1.0, mu_damp, ds, lu, fresh, trial
+                return True, Rn, tn, 1.0, mu_damp, ds, lu, made, trial
         sm = _slope(dx_model, g)
         if sm is not None:  # the contact model's step, else the plain one, with backtracking
             dx, slope = dx_model, sm
@@ -664,24 +752,25 @@ def _step(model, st, R, t, lam, rho, ev, g, asm, mu_damp: float, pairs: list, co
             Rn, tn = _apply(R, t, dx, asm.fi, model.n, step)
             trial = evaluate(model, st, Rn, tn, lam, rho)
             if np.isfinite(trial.phi) and trial.phi <= ev.phi + 1e-4 * step * slope:
-                return True, Rn, tn, step, mu_damp, step * dx, lu, fresh, trial
+                return True, Rn, tn, step, mu_damp, step * dx, lu, made, trial
             if step == 1.0 and fresh and trial.phi <= ev.phi + noise:
                 # the merit cannot show the decrease (round-off): take the full step if it lowers the gradient
-                full = evaluate(model, st, Rn, tn, lam, rho, derivatives=True, base=trial)
+                full = evaluate(model, st, Rn, tn, lam, rho, derivatives=True, base=trial,
+                                hessian="gn" if ev.geo_blocks is None else "geometric")
                 if np.linalg.norm(asm.gradient(full.grad_blocks)) < np.linalg.norm(g):
-                    return True, Rn, tn, step, mu_damp, step * dx, lu, fresh, full
+                    return True, Rn, tn, step, mu_damp, step * dx, lu, made, full
             step *= 0.5
             if step * -slope < 0.1 * noise:  # no decrease left that the merit could resolve: a stall
-                return False, R, t, 0.0, mu_damp, None, None, True, None
+                return False, R, t, 0.0, mu_damp, None, None, made, None
         mu_damp = max(mu_damp * 100, 1e-8) if fresh else mu_damp
-    return False, R, t, 0.0, mu_damp, None, None, True, None
+    return False, R, t, 0.0, mu_damp, None, None, made, None
 
 
 def solve(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarray, lam: np.ndarray, *,
           tol_grad: float = 1e-12, tol_rel: float = 1e-6, tol_contact: float = 1e-10, rho_factor: float = 1e4, max_iter: int = 500,
           assembler: _Assembler | None = None, newton: bool = True, memory: int = 8,
           secant_keep: int = 2, refactor_every: int = 1, tol_step: float = 0.0,
-          contact_rank: int = 64) -> tuple[np.ndarray, np.ndarray, np.ndarray, SolveResult]:
+          contact_rank: int = 64, geometric: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray, SolveResult]:
     """Minimise from the poses ``R``, ``t`` (warm start) with multipliers ``lam``; returns the new poses,
     multipliers and a :class:`SolveResult`.  The gradient (N, N mm) is converged at ``tol_grad`` or at
     ``tol_rel`` times the largest element force or moment (the internal load scale); ``tol_contact``: rad
@@ -703,9 +792,14 @@ def solve(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarray,
     10x10 benchmark grid accepted, and made it five times slower).
     ``tol_step`` (mm, 0: off): an inner solve also ends when the displacement still to come, predicted
     from the last two full steps (:func:`_step_small`), is within it (a preview's accuracy: a fraction of
-    the printer's voxel); ``SolveResult.criterion`` says which rule ended the last inner solve."""
+    the printer's voxel); ``SolveResult.criterion`` says which rule ended the last inner solve.
+    ``geometric``: each iteration first tries the full Newton step, the Gauss-Newton Hessian plus the
+    loads' geometric stiffness (:func:`_geometric`), where that Hessian is positive definite (PARDISO or
+    QDLDL tell; not with SuperLU), and takes the Gauss-Newton step where it is not or the step fails the
+    Armijo test (False: Gauss-Newton only).  ``SolveResult.factorizations`` counts both kinds."""
     t0 = time.perf_counter()
     asm = assembler or _Assembler(model)
+    mode = "geometric" if geometric and newton and asm.backend != "superlu" else "gn"
     rho = rho_factor * st.k_hinge
     lam = lam.copy()
     it = outer = products = factorizations = 0
@@ -716,12 +810,13 @@ def solve(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarray,
     while it < max_iter:
         outer += 1
         small, d_prev = False, None
-        ev = evaluate(model, st, R, t, lam, rho, derivatives=True)
+        ev = evaluate(model, st, R, t, lam, rho, derivatives=True, hessian=mode)
         history.append([ev.phi])
         mu_damp = 1e-10
         pairs: list[tuple[np.ndarray, np.ndarray]] = []
         active = keep = None
         age = 0
+        misses = wait = 0  # full Newton steps failed in a row; Gauss-Newton steps still to take before the next try
         while it < max_iter:
             g = asm.gradient(ev.grad_blocks)
             gmax = float(np.abs(g).max()) if g.size else 0.0
@@ -730,9 +825,18 @@ def solve(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarray,
             if small:
                 break
             reuse = keep if keep is not None and age < refactor_every else None
-            accepted, R, t, step, mu_damp, s_k, lu, fresh, trial = _step(
-                model, st, R, t, lam, rho, ev, g, asm, mu_damp, pairs, newton, reuse, contact_rank)
-            products += bool(pairs)
+            out = None
+            if reuse is None and ev.geo_blocks is not None and wait == 0:
+                out, n_f = _newton_step(model, st, R, t, lam, rho, ev, g, asm, mu_damp, newton, contact_rank)
+                factorizations += 0 if out is not None else n_f  # (a passing step counts its own below)
+                misses = 0 if out is not None else misses + 1
+                wait = 2 ** misses - 1 if misses > 1 else 0  # back off after failures: 0, 1, 3, 7 steps
+            else:
+                wait = max(wait - 1, 0)
+            if out is None:
+                out = _step(model, st, R, t, lam, rho, ev, g, asm, mu_damp, pairs, newton, reuse, contact_rank)
+                products += bool(pairs)
+            accepted, R, t, step, mu_damp, s_k, lu, fresh, trial = out
             factorizations += fresh
             it += 1
             if not accepted:
@@ -742,7 +846,7 @@ def solve(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarray,
                 small = step == 1.0 and _step_small(d_last, d_prev, tol_step)
                 d_prev = d_last if step == 1.0 else None
             ev = trial if trial.grad_blocks is not None else evaluate(model, st, R, t, lam, rho, derivatives=True,
-                                                                          base=trial)
+                                                                          base=trial, hessian=mode)
             act = (lam - rho * ev.gap) >= 0
             if newton and step == 1.0 and active is not None and int((act != active).sum()) <= secant_keep:
                 pairs = (pairs + [(s_k, asm.gradient(ev.grad_blocks) - g)])[-memory:]
