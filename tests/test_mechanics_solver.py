@@ -433,8 +433,8 @@ def test_geometric_stiffness_is_the_second_derivative_of_the_element_loads(saddl
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_full_newton_steps_reach_the_same_equilibrium_in_fewer_iterations(seed):
     """From an equilibrium moved 0.05 mm at random, Gauss-Newton plus the geometric stiffness gets back
-    in fewer iterations than Gauss-Newton alone (measured 7-8 against 10-12 on double_curvature; 9 against
-    26 on the 10x10 benchmark grid), to the same poses."""
+    in fewer iterations than Gauss-Newton alone (measured 7-8 against 10-12 on double_curvature; 16-17
+    against 22-26 on the 10x10 benchmark grid), to the same poses."""
     L = solve_layout(load_design(MODELS / "double_curvature.toml"))
     eq = equilibrium(L, 1.0)
     m = MechanicsModel(L)

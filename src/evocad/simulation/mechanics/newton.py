@@ -8,7 +8,10 @@ iterations on the last activation state of a 10x10 grid, the gradient falling ~2
 steps (limited-memory BFGS on top of the factorized Gauss-Newton Hessian as the initial inverse), at the
 cost of a few vector products per step: no extra gradient evaluation, no extra factorization.  (Measured
 and not kept: conjugate gradients on finite-difference full-Hessian products, preconditioned by the
-Gauss-Newton factorization, halved the iterations but cost ~10 gradient evaluations per step.)
+Gauss-Newton factorization, halved the iterations but cost ~10 gradient evaluations per step.)  Full
+solves first try the full Newton step with that geometric stiffness in closed form
+(:func:`evocad.simulation.mechanics.solver._geometric`); the secant correction serves the Gauss-Newton
+steps, the preview frames' and where the full Hessian is not positive definite.
 """
 
 from __future__ import annotations

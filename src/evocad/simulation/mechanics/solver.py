@@ -7,8 +7,9 @@ Unknowns: translation and rotation vector of every body but the root (world-fram
 on SE(3) (exact gradient, Gauss-Newton Hessian assembled sparse, Levenberg-Marquardt damping, Armijo line
 search: ``Phi`` decreases at every accepted step), each step first tried as a full Newton step (the
 Gauss-Newton Hessian plus the loads' geometric stiffness, where that is positive definite); then
-``lam <- max(0, lam - rho g)`` until the contact residuals vanish.  It stops on the gradient and the contact residuals (penetration and complementarity),
-never on an iteration count (a safety cap reports non-convergence).
+``lam <- max(0, lam - rho g)`` until the contact residuals vanish.  It stops on the gradient and the
+contact residuals (penetration and complementarity), never on an iteration count (a safety cap reports
+non-convergence).
 """
 
 from __future__ import annotations
@@ -199,9 +200,10 @@ def evaluate(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarr
 
     With ``derivatives`` also the element gradient blocks and (``hessian="gn"``) the Gauss-Newton Hessian
     blocks ``J^T K J`` (``hessian="geometric"``: and the geometric stiffness blocks, :func:`_geometric`, the
-    elements' frames held at their current hinge coordinates; ``hessian="none"``: gradient only).  ``base``: an evaluation without derivatives of
-    these same poses, state and multipliers (an accepted line-search trial): its element terms are reused,
-    only the derivatives are computed (the same numbers as a fresh evaluation)."""
+    elements' frames held at their current hinge coordinates; ``hessian="none"``: gradient only).
+    ``base``: an evaluation without derivatives of these same poses, state and multipliers (an accepted
+    line-search trial): its element terms are reused, only the derivatives are computed (the same numbers
+    as a fresh evaluation)."""
     mo = model
     hess = hessian in ("gn", "geometric")
     geo = hessian == "geometric"
@@ -796,7 +798,8 @@ def solve(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarray,
     ``geometric``: each iteration first tries the full Newton step, the Gauss-Newton Hessian plus the
     loads' geometric stiffness (:func:`_geometric`), where that Hessian is positive definite (PARDISO or
     QDLDL tell; not with SuperLU), and takes the Gauss-Newton step where it is not or the step fails the
-    Armijo test (False: Gauss-Newton only).  ``SolveResult.factorizations`` counts both kinds."""
+    Armijo test (False, or ``newton=False``: Gauss-Newton only).  ``SolveResult.factorizations`` counts
+    both kinds."""
     t0 = time.perf_counter()
     asm = assembler or _Assembler(model)
     mode = "geometric" if geometric and newton and asm.backend != "superlu" else "gn"
