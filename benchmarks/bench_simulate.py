@@ -257,15 +257,15 @@ def main(sizes=(10, 20, 40), frames: int = 25, json_path: str | None = None,
             print(f"  {n}x{n} over {len(variants)} amplitudes {list(amplitudes)}: CPU s min {cpu[0]:.2f} "
                   f"median {float(np.median(cpu)):.2f} max {cpu[-1]:.2f} (sum {sum(cpu):.2f}); iterations "
                   f"min {its[0]} median {float(np.median(its)):.0f} max {its[-1]}")
-    sims = [(r["elements"], r["cpu_s"]) for r in rows if r["stage"] == "simulate"]
+    sims = [r for r in rows if r["stage"] == "simulate"]
     exps = {}
     if len(sims) >= 2:
-        exps["simulate"] = exponent(sims)
+        exps["simulate"] = exponent([(r["elements"], r["cpu_s"]) for r in sims])
         print(f"growth exponent (cpu ~ elements^p): p = {exps['simulate']:.2f}  (goals: <= 1.27, issue 8; <= 1.15, issue 13)")
-        main = [r for r in rows if r["stage"] == "simulate"]
-        exps["iterations"] = exponent([(r["elements"], r["iterations"]) for r in main])
-        exps["cpu_per_iteration"] = exponent([(r["elements"], r["cpu_s"] / max(r["iterations"], 1)) for r in main])
-        per = ", ".join(f"{r['size']} {1e6 * r['cpu_s'] / max(r['iterations'], 1) / r['elements']:.2f}" for r in main)
+        per_it = [r["cpu_s"] / max(r["iterations"], 1) for r in sims]
+        exps["iterations"] = exponent([(r["elements"], r["iterations"]) for r in sims])
+        exps["cpu_per_iteration"] = exponent([(r["elements"], c) for r, c in zip(sims, per_it)])
+        per = ", ".join(f"{r['size']} {1e6 * c / r['elements']:.2f}" for r, c in zip(sims, per_it))
         print(f"  of which iterations ~ elements^{exps['iterations']:.2f} and CPU per iteration ~ "
               f"elements^{exps['cpu_per_iteration']:.2f} (us per element and iteration: {per})")
         print("  targets (CPU, issue 8): 10x10 < 5 s; 40x40 < 60 s")

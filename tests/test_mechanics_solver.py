@@ -483,11 +483,10 @@ def test_an_indefinite_full_hessian_is_refused_and_the_gauss_newton_step_taken(s
     ev = S.evaluate(m, st, R, t, lam, rho, derivatives=True, hessian="geometric")
     g = asm.gradient(ev.grad_blocks)
     ev.geo_blocks = ev.geo_blocks - 10.0 * ev.hess_blocks  # make it indefinite
-    out, made = S._newton_step(m, st, R, t, lam, rho, ev, g, asm, 1e-10, True, 64)
-    assert out is None and made == 1
+    assert S._newton_step(m, st, R, t, lam, rho, ev, g, asm, 1e-10, True, 64) is None
     calls = []
     real = S._newton_step
-    monkeypatch.setattr(S, "_newton_step", lambda *a: calls.append(1) or (None, 1))
+    monkeypatch.setattr(S, "_newton_step", lambda *a: calls.append(1))
     res = S.solve(m, st, R, t, lam)
     monkeypatch.setattr(S, "_newton_step", real)
     ref = S.solve(m, st, R, t, lam, geometric=False)

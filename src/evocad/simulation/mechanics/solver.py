@@ -681,30 +681,37 @@ def _merit_noise(ev: Evaluation) -> float:
     return MERIT_NOISE * max(abs(ev.energy) + abs(ev.phi - ev.energy), 1e-300)
 
 
+def _full_step(model, st, R, t, lam, rho, ev, asm, d: np.ndarray, slope: float):
+    """``(R, t, trial)`` after the step ``d`` at full length when it passes the Armijo test on the merit
+    (``slope = d . g``), else None."""
+    Rn, tn = _apply(R, t, d, asm.fi, model.n, 1.0)
+    trial = evaluate(model, st, Rn, tn, lam, rho)
+    if np.isfinite(trial.phi) and trial.phi <= ev.phi + 1e-4 * slope:
+        return Rn, tn, trial
+    return None
+
+
 def _newton_step(model, st, R, t, lam, rho, ev, g, asm, mu_damp: float, contacts: bool, contact_rank: int):
     """The full Newton step: Gauss-Newton plus the geometric stiffness (``ev.geo_blocks``), taken at full
     length when that Hessian is positive definite (its factorization says so), the step a descent
     direction (on the contact-predicted model when the prediction changes the stops' active set) and
-    the Armijo test passes; else None (the caller takes the Gauss-Newton step, :func:`_step`).  Returns
-    ``_step``'s tuple or None, and the factorizations made (1: one was tried, whether or not it passed)."""
+    the Armijo test passes.  Returns :func:`_step`'s tuple, or None (one factorization spent; the caller
+    takes the Gauss-Newton step)."""
     H = asm.hessian(ev.hess_blocks + ev.geo_blocks)
     lu = _factorize_definite(asm, _damped(asm, H, mu_damp))
     if lu is None:
-        return None, 1
+        return None
     dx = -lu.solve(g)
     slope = _slope(dx, g)
     if slope is None:
-        return None, 1
+        return None
     if contacts:
         model_ = _contact_direction(asm, ev, lam, rho, g, dx, lu, max_rank=contact_rank)
         sm = _slope(model_[2], g) if model_ is not None else None
         if sm is not None:
             dx, slope = model_[2], sm
-    Rn, tn = _apply(R, t, dx, asm.fi, model.n, 1.0)
-    trial = evaluate(model, st, Rn, tn, lam, rho)
-    if np.isfinite(trial.phi) and trial.phi <= ev.phi + 1e-4 * slope:
-        return (True, Rn, tn, 1.0, mu_damp, dx, lu, 1, trial), 1
-    return None, 1
+    full = _full_step(model, st, R, t, lam, rho, ev, asm, dx, slope)
+    return None if full is None else (True, full[0], full[1], 1.0, mu_damp, dx, lu, 1, full[2])
 
 
 def _step(model, st, R, t, lam, rho, ev, g, asm, mu_damp: float, pairs: list, contacts: bool, reuse=None,
@@ -741,11 +748,9 @@ def _step(model, st, R, t, lam, rho, ev, g, asm, mu_damp: float, pairs: list, co
         noise = _merit_noise(ev)
         ds = secant_direction(g_model, solve_, pairs) if pairs else None  # two solves with the factorization
         ss = _slope(ds, g)
-        if ss is not None:  # the secant direction: at full length only
-            Rn, tn = _apply(R, t, ds, asm.fi, model.n, 1.0)
-            trial = evaluate(model, st, Rn, tn, lam, rho)
-            if np.isfinite(trial.phi) and trial.phi <= ev.phi + 1e-4 * ss:
-                return True, Rn, tn, 1.0, mu_damp, ds, lu, made, trial
+        full = _full_step(model, st, R, t, lam, rho, ev, asm, ds, ss) if ss is not None else None
+        if full is not None:  # the secant direction: at full length only
+            return True, full[0], full[1], 1.0, mu_damp, ds, lu, made, full[2]
         sm = _slope(dx_model, g)
         if sm is not None:  # the contact model's step, else the plain one, with backtracking
             dx, slope = dx_model, sm
@@ -830,8 +835,8 @@ def solve(model: MechanicsModel, st: ElementState, R: np.ndarray, t: np.ndarray,
             reuse = keep if keep is not None and age < refactor_every else None
             out = None
             if reuse is None and ev.geo_blocks is not None and wait == 0:
-                out, n_f = _newton_step(model, st, R, t, lam, rho, ev, g, asm, mu_damp, newton, contact_rank)
-                factorizations += 0 if out is not None else n_f  # (a passing step counts its own below)
+                out = _newton_step(model, st, R, t, lam, rho, ev, g, asm, mu_damp, newton, contact_rank)
+                factorizations += out is None  # (a passing step counts its factorization below)
                 misses = 0 if out is not None else misses + 1
                 wait = 2 ** misses - 1 if misses > 1 else 0  # back off after failures: 0, 1, 3, 7 steps
             else:
